@@ -1,0 +1,5 @@
+"""Imports every command module so that their commands are registered on the app."""
+
+from flexlink.cli import model_commands  # noqa: F401
+
+__all__: list[str] = []
