@@ -7,6 +7,7 @@ __all__ = [
     "FlexlinkError",
     "KinematicsError",
     "ParameterError",
+    "PlanningError",
     "SimulationError",
 ]
 
@@ -29,3 +30,7 @@ class ConfigurationError(FlexlinkError):
 
 class SimulationError(FlexlinkError):
     """A simulation diverged or could not proceed."""
+
+
+class PlanningError(FlexlinkError):
+    """A trajectory cannot be planned: bad path or settings, or the optimiser did not converge."""
