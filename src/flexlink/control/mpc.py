@@ -1,0 +1,448 @@
+"""Model predictive control in velocity form (paper eq. 1; L. Wang 2009, ch. 1-3).
+
+Prediction model: the discrete-time linear model ``x(k+1) = A x(k) + B w(k)``, ``z = C x`` (the
+controlled outputs), rewritten with an embedded integrator on the augmented state
+``x_a(k) = [Δx(k); z(k)]``:
+
+.. math::
+
+    A_a = \\begin{bmatrix} A & 0 \\\\ C A & I \\end{bmatrix},\\quad
+    B_a = \\begin{bmatrix} B \\\\ C B \\end{bmatrix},\\quad
+    C_a = \\begin{bmatrix} 0 & I \\end{bmatrix}.
+
+Over the horizon ``Z = F x_a + Φ ΔU`` with ``Z = [z(k+1); …; z(k+Hp)]`` and
+``ΔU = [Δw(k); …; Δw(k+Hc−1)]``. The cost of eq. 1,
+``(R_s − Z)ᵀ Q̄ (R_s − Z) + ΔUᵀ R̄ ΔU``, gives the dense QP
+
+.. math::
+
+    \\min_{ΔU} \\tfrac12 ΔU^T H ΔU + f^T ΔU,\\quad H = Φ^T Q̄ Φ + R̄,\\quad
+    f = K_x x_a − K_r R_s,\\; K_x = Φ^T Q̄ F,\\; K_r = Φ^T Q̄,
+
+(the factor 2 dropped), with the increment bounds as simple bounds on ``ΔU`` and the input bounds
+``w_min − w(k−1) ≤ L ΔU ≤ w_max − w(k−1)``, ``L`` block lower-triangular ones. ``H``, ``K_x``,
+``K_r``, ``L`` and the solver's factorisation are built in :meth:`MPC.set_model`; a step only forms
+``x_a``, ``f`` and the bound vectors. The velocity form makes the controller offset-free for
+constant disturbances and insensitive to the affine term of a linearisation (it cancels in ``Δx``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+from flexlink.control.qp import DenseQP
+from flexlink.control.settings import MPCSettings
+from flexlink.errors import ConfigurationError, ParameterError, SimulationError
+
+__all__ = ["MPC", "MPCStepInfo", "augment_velocity_form", "prediction_matrices"]
+
+
+@dataclass(frozen=True, slots=True)
+class MPCStepInfo:
+    """What one :meth:`MPC.step` did.
+
+    Attributes
+    ----------
+    status : str
+        ``"optimal"`` (QP solved), ``"unconstrained"`` (no finite bound: closed-form gain used),
+        ``"failed"`` (no solver succeeded: safe fallback applied) or ``"invalid_input"``
+        (non-finite estimate or reference: safe fallback applied).
+    solver : str
+        Solver that produced the input (``"daqp"``, ``"quadprog"``, ``"closed_form"`` or
+        ``"fallback"``).
+    iterations : int
+        Active-set iterations of the successful solve (0 otherwise).
+    solve_time_s : float
+        Time spent in the QP solver(s), seconds.
+    fallback_used : bool
+        True when the safe fallback (previous input, saturated) was applied.
+    """
+
+    status: str
+    solver: str
+    iterations: int
+    solve_time_s: float
+    fallback_used: bool
+
+
+def augment_velocity_form(
+    A: np.ndarray, B: np.ndarray, C: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Return the velocity-form (embedded-integrator) model ``(A_a, B_a, C_a)`` of ``(A, B, C)``.
+
+    Parameters
+    ----------
+    A, B, C : numpy.ndarray
+        Discrete-time model matrices, shapes (n_x, n_x), (n_x, n_u), (n_z, n_x).
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        ``A_a`` (n_a × n_a), ``B_a`` (n_a × n_u), ``C_a`` (n_z × n_a) with ``n_a = n_x + n_z``.
+    """
+    nx, nz = A.shape[0], C.shape[0]
+    Aa = np.zeros((nx + nz, nx + nz))
+    Aa[:nx, :nx] = A
+    Aa[nx:, :nx] = C @ A
+    Aa[nx:, nx:] = np.eye(nz)
+    Ba = np.vstack([B, C @ B])
+    Ca = np.hstack([np.zeros((nz, nx)), np.eye(nz)])
+    return Aa, Ba, Ca
+
+
+def prediction_matrices(
+    Aa: np.ndarray, Ba: np.ndarray, Ca: np.ndarray, Hp: int, Hc: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Return ``(F, Φ, A_a^Hp, Γ)`` of the augmented model over the horizons.
+
+    ``Z = F x_a + Φ ΔU`` stacks the outputs ``z(k+1..k+Hp)``, and
+    ``x_a(k+Hp) = A_a^Hp x_a + Γ ΔU`` is the augmented state at the end of the horizon.
+
+    Parameters
+    ----------
+    Aa, Ba, Ca : numpy.ndarray
+        Augmented model (see :func:`augment_velocity_form`).
+    Hp, Hc : int
+        Prediction and control horizons, ``1 ≤ Hc ≤ Hp``.
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        ``F`` (Hp·n_z × n_a), ``Φ`` (Hp·n_z × Hc·n_u), ``A_a^Hp`` (n_a × n_a), ``Γ`` (n_a × Hc·n_u).
+    """
+    na, nu = Ba.shape
+    nz = Ca.shape[0]
+    F = np.empty((Hp * nz, na))
+    Phi = np.zeros((Hp * nz, Hc * nu))
+    powers_B = [Ba]  # A_a^l B_a, l = 0..Hp-1
+    for _ in range(Hp - 1):
+        powers_B.append(Aa @ powers_B[-1])
+    markov = [Ca @ P for P in powers_B]  # C_a A_a^l B_a
+    G = np.eye(na)
+    for i in range(Hp):
+        G = Aa @ G
+        F[i * nz : (i + 1) * nz] = Ca @ G
+        for j in range(min(i + 1, Hc)):
+            Phi[i * nz : (i + 1) * nz, j * nu : (j + 1) * nu] = markov[i - j]
+    Gamma = np.hstack([powers_B[Hp - 1 - j] for j in range(Hc)])
+    return F, Phi, G, Gamma
+
+
+class MPC:
+    """Velocity-form linear MPC with input and input-rate bounds (paper eq. 1).
+
+    Parameters
+    ----------
+    settings : MPCSettings
+        Horizons, weights, bounds, terminal cost and solver.
+    A, B, C : numpy.ndarray, optional
+        Discrete-time prediction model; if given, :meth:`set_model` is called.
+
+    Notes
+    -----
+    Step order in a loop: ``reset(w0)`` once, then per sample ``w, info = step(x_hat, r)``.
+    The controller keeps only the previous state estimate (for ``Δx``) and the previous input
+    (for ``Δw`` and the bounds); the caller records the history.
+
+    **First step.** After :meth:`reset` without ``x_prev``, the first step uses ``Δx = 0``, i.e.
+    the plant is taken to be at rest (in steady state) at the first sample.
+
+    **Safe fallback.** If the estimate or reference is not finite, or no solver succeeds (daqp,
+    then quadprog if ``retry_with_quadprog``), the previous input saturated to ``[w_min, w_max]``
+    is applied (``Δw = 0``, feasible for every rate bound), :attr:`failures` is incremented and
+    the step returns normally. The state estimate is still stored, so the next ``Δx`` is right.
+
+    Since ``reset`` requires ``w_min ≤ w0 ≤ w_max`` and each applied input is clipped to the
+    bounds, ``ΔU = 0`` is always feasible: the QP cannot be infeasible by construction.
+    """
+
+    def __init__(
+        self,
+        settings: MPCSettings,
+        A: np.ndarray | None = None,
+        B: np.ndarray | None = None,
+        C: np.ndarray | None = None,
+    ) -> None:
+        if not isinstance(settings, MPCSettings):
+            raise ConfigurationError(f"settings must be an MPCSettings, got {type(settings)!r}")
+        self.settings = settings
+        self._ready = False
+        self._failures = 0
+        self._qp: DenseQP | None = None
+        self.nx = self.nu = self.nz = 0
+        if A is not None or B is not None or C is not None:
+            if A is None or B is None or C is None:
+                raise ParameterError("A, B and C must be given together (or none of them)")
+            self.set_model(A, B, C)
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def failures(self) -> int:
+        """Number of steps since the last reset that applied the safe fallback."""
+        return self._failures
+
+    @property
+    def previous_input(self) -> np.ndarray:
+        """The input applied at the last step (or ``w0`` after a reset), a copy."""
+        return self._w_prev.copy()
+
+    @property
+    def hessian(self) -> np.ndarray:
+        """The QP Hessian ``H`` of the current model (a copy)."""
+        self._require_model()
+        return self._H.copy()
+
+    # ------------------------------------------------------------------ model
+    def set_model(self, A: np.ndarray, B: np.ndarray, C: np.ndarray) -> None:
+        """Set the discrete-time prediction model and rebuild the QP matrices.
+
+        Parameters
+        ----------
+        A : numpy.ndarray
+            State matrix (n_x × n_x) of ``x(k+1) = A x(k) + B w(k)``.
+        B : numpy.ndarray
+            Input matrix (n_x × n_u).
+        C : numpy.ndarray
+            Controlled-output matrix (n_z × n_x), ``z = C x``.
+
+        Raises
+        ------
+        ParameterError
+            Wrong shapes, non-finite entries, or a Hessian that is not positive definite.
+        ConfigurationError
+            The settings' vectors do not match ``n_z`` or ``n_u``, or the dimensions changed
+            from the previous model.
+        SimulationError
+            ``terminal="dare"`` and the Riccati equation has no stabilising solution.
+        """
+        A, B, C = (np.array(M, dtype=float, ndmin=2) for M in (A, B, C))
+        nx = A.shape[0]
+        if A.shape != (nx, nx):
+            raise ParameterError(f"A must be square, got shape {A.shape}")
+        if B.shape[0] != nx or C.shape[1] != nx:
+            raise ParameterError(
+                f"B must have {nx} rows and C {nx} columns, got shapes {B.shape} and {C.shape}"
+            )
+        for name, M in (("A", A), ("B", B), ("C", C)):
+            if not np.all(np.isfinite(M)):
+                raise ParameterError(f"{name} must be finite")
+        nu, nz = B.shape[1], C.shape[0]
+        if self._ready and (nx, nu, nz) != (self.nx, self.nu, self.nz):
+            raise ConfigurationError(
+                f"model dimensions changed from (n_x, n_u, n_z) = {(self.nx, self.nu, self.nz)} "
+                f"to {(nx, nu, nz)}; create a new MPC instead"
+            )
+        s = self.settings
+        q = s.output_vector(nz)
+        r, w_min, w_max, dw_max = s.input_vectors(nu)
+        Hp, Hc = s.Hp, s.Hc
+        Aa, Ba, Ca = augment_velocity_form(A, B, C)
+        F, Phi, AaHp, Gamma = prediction_matrices(Aa, Ba, Ca, Hp, Hc)
+
+        qbar = np.tile(q, Hp)
+        if s.terminal == "output":
+            qbar[-nz:] *= s.terminal_factor
+        elif s.terminal == "dare":
+            qbar[-nz:] = 0.0
+        QPhi = qbar[:, None] * Phi
+        H = Phi.T @ QPhi + np.diag(np.tile(r, Hc))
+        Kx = QPhi.T @ F
+        Kr = QPhi.T.copy()
+        if s.terminal == "dare":
+            P = self._solve_dare(Aa, Ba, Ca, q, r)
+            GP = Gamma.T @ P
+            H += GP @ Gamma
+            Kx += GP @ AaHp
+            Kr[:, -nz:] += GP[:, nx:]
+        H = 0.5 * (H + H.T)
+        try:
+            cho = scipy.linalg.cho_factor(H)
+        except np.linalg.LinAlgError:
+            raise ParameterError(
+                "the MPC Hessian is not positive definite for this model: use input_weights > 0"
+            ) from None
+
+        n = Hc * nu
+        finite_w = np.isfinite(w_min).any() or np.isfinite(w_max).any()
+        self._constrained = finite_w or bool(np.isfinite(dw_max).any())
+        if not self._ready or self._qp is None or self._qp.solver != s.solver:
+            m = n if finite_w else 0
+            self._qp = DenseQP(n, m, s.solver, max_iterations=s.max_iterations)
+        L = np.kron(np.tril(np.ones((Hc, Hc))), np.eye(nu)) if self._qp.m else None
+        self._qp.set_matrices(H, L)
+
+        self.nx, self.nu, self.nz = nx, nu, nz
+        self._C = C
+        self._H, self._Kx, self._Kr = H, Kx, Kr
+        # first move of the unconstrained optimum: Δw(k) = −(H⁻¹ f)[:n_u]
+        self._Kx0 = scipy.linalg.cho_solve(cho, Kx)[:nu].copy()
+        self._Kr0 = scipy.linalg.cho_solve(cho, Kr)[:nu].copy()
+        self._w_min, self._w_max, self._dw_max = w_min, w_max, dw_max
+        self._lb = np.tile(-dw_max, Hc)
+        self._ub = np.tile(dw_max, Hc)
+        self._wmin_t = np.tile(w_min, Hc)
+        self._wmax_t = np.tile(w_max, Hc)
+        self._bl = np.empty(self._qp.m)
+        self._bu = np.empty(self._qp.m)
+        self._xa = np.zeros(nx + nz)
+        self._f = np.empty(n)
+        if not self._ready:
+            self._ready = True
+            self.reset()
+
+    def _solve_dare(
+        self, Aa: np.ndarray, Ba: np.ndarray, Ca: np.ndarray, q: np.ndarray, r: np.ndarray
+    ) -> np.ndarray:
+        Qa = Ca.T @ (q[:, None] * Ca)
+        try:
+            P = scipy.linalg.solve_discrete_are(Aa, Ba, Qa, np.diag(r))
+        except (np.linalg.LinAlgError, ValueError) as exc:
+            raise SimulationError(
+                f"terminal='dare': the Riccati equation of the augmented model has no stabilising "
+                f"solution ({exc}); use terminal='output' or 'none'"
+            ) from None
+        if not np.all(np.isfinite(P)):
+            raise SimulationError("terminal='dare': the Riccati solution is not finite")
+        return 0.5 * (P + P.T)
+
+    def _require_model(self) -> None:
+        if not self._ready:
+            raise ConfigurationError("MPC.set_model(A, B, C) must be called before use")
+
+    # ------------------------------------------------------------------ run
+    def reset(self, w0: np.ndarray | None = None, x_prev: np.ndarray | None = None) -> None:
+        """Forget the past: set the previous input and (optionally) the previous state estimate.
+
+        Parameters
+        ----------
+        w0 : numpy.ndarray, optional
+            Input applied before the first step (default zeros, clipped into the bounds).
+            Must satisfy ``w_min ≤ w0 ≤ w_max``.
+        x_prev : numpy.ndarray, optional
+            State estimate of the sample before the first step; default: none, so the first step
+            uses ``Δx = 0``.
+
+        Raises
+        ------
+        ParameterError
+            ``w0`` or ``x_prev`` has the wrong size, is not finite, or ``w0`` is out of bounds.
+        """
+        self._require_model()
+        if w0 is None:
+            w = np.clip(np.zeros(self.nu), self._w_min, self._w_max)
+        else:
+            w = np.array(w0, dtype=float).reshape(-1)
+            if w.size != self.nu or not np.all(np.isfinite(w)):
+                raise ParameterError(f"w0 must be {self.nu} finite numbers, got {w0!r}")
+            if np.any(w < self._w_min) or np.any(w > self._w_max):
+                raise ParameterError(
+                    f"w0 must lie within [w_min, w_max] = [{self._w_min.tolist()}, "
+                    f"{self._w_max.tolist()}], got {w.tolist()}"
+                )
+        self._w_prev = w
+        if x_prev is None:
+            self._x_prev: np.ndarray | None = None
+        else:
+            xp = np.array(x_prev, dtype=float).reshape(-1)
+            if xp.size != self.nx or not np.all(np.isfinite(xp)):
+                raise ParameterError(f"x_prev must be {self.nx} finite numbers")
+            self._x_prev = xp
+        self._failures = 0
+
+    def step(self, x_hat: np.ndarray, reference: np.ndarray) -> tuple[np.ndarray, MPCStepInfo]:
+        """Compute the input for this sample.
+
+        Parameters
+        ----------
+        x_hat : numpy.ndarray
+            Current state estimate, shape (n_x,).
+        reference : numpy.ndarray
+            Output reference over the horizon, shape (Hp, n_z): row ``i−1`` is ``r(k+i)``.
+            A shape (n_z,) array is held constant over the horizon.
+
+        Returns
+        -------
+        w : numpy.ndarray
+            Input to apply, shape (n_u,), within ``[w_min, w_max]`` and the rate bound.
+        info : MPCStepInfo
+            Solver status, iterations, solve time and whether the fallback was used.
+
+        Raises
+        ------
+        ConfigurationError
+            No model has been set.
+        ParameterError
+            ``x_hat`` or ``reference`` has the wrong shape (non-finite values do not raise: they
+            trigger the safe fallback).
+        """
+        self._require_model()
+        x = np.asarray(x_hat, dtype=float)
+        if x.shape != (self.nx,):
+            raise ParameterError(f"x_hat must have shape ({self.nx},), got {x.shape}")
+        ref = np.asarray(reference, dtype=float)
+        Hp, nz = self.settings.Hp, self.nz
+        if ref.shape == (nz,):
+            ref = np.broadcast_to(ref, (Hp, nz))
+        elif ref.shape != (Hp, nz):
+            raise ParameterError(
+                f"reference must have shape (Hp, n_z) = ({Hp}, {nz}) or ({nz},), got {ref.shape}"
+            )
+        r_flat = ref.reshape(-1)
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(r_flat))):
+            return self._fallback(x, "invalid_input", 0.0)
+
+        xa, nx = self._xa, self.nx
+        if self._x_prev is None:
+            xa[:nx] = 0.0
+        else:
+            np.subtract(x, self._x_prev, out=xa[:nx])
+        np.dot(self._C, x, out=xa[nx:])
+
+        if not self._constrained:
+            dw = self._Kr0 @ r_flat - self._Kx0 @ xa
+            info = MPCStepInfo("unconstrained", "closed_form", 0, 0.0, False)
+            return self._apply(x, dw), info
+
+        f = self._f
+        np.dot(self._Kx, xa, out=f)
+        f -= self._Kr @ r_flat
+        if self._qp.m:
+            wp = np.tile(self._w_prev, self.settings.Hc)
+            np.subtract(self._wmin_t, wp, out=self._bl)
+            np.subtract(self._wmax_t, wp, out=self._bu)
+        bl, bu = self._bl, self._bu
+        res = self._qp.solve(f, self._lb, self._ub, bl, bu)
+        t_solve = res.solve_time_s
+        if not res.success and self.settings.retry_with_quadprog and res.solver != "quadprog":
+            res = self._qp.solve(f, self._lb, self._ub, bl, bu, solver="quadprog")
+            t_solve += res.solve_time_s
+        if not res.success or not np.all(np.isfinite(res.x)):
+            return self._fallback(x, "failed", t_solve)
+        info = MPCStepInfo("optimal", res.solver, res.iterations, t_solve, False)
+        return self._apply(x, res.x[: self.nu]), info
+
+    def _apply(self, x: np.ndarray, dw: np.ndarray) -> np.ndarray:
+        """Clip the first increment to the bounds, store the new previous values, return ``w``."""
+        w_prev = self._w_prev
+        w = np.clip(w_prev + dw, w_prev - self._dw_max, w_prev + self._dw_max)
+        np.clip(w, self._w_min, self._w_max, out=w)
+        self._w_prev = w
+        if self._x_prev is None:
+            self._x_prev = x.copy()
+        else:
+            self._x_prev[:] = x
+        return w.copy()
+
+    def _fallback(
+        self, x: np.ndarray, status: str, t_solve: float
+    ) -> tuple[np.ndarray, MPCStepInfo]:
+        self._failures += 1
+        w = np.clip(self._w_prev, self._w_min, self._w_max)
+        self._w_prev = w
+        if np.all(np.isfinite(x)):
+            self._x_prev = x.copy()
+        info = MPCStepInfo(status, "fallback", 0, t_solve, True)
+        return w.copy(), info
