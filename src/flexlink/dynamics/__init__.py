@@ -1,0 +1,15 @@
+"""ERLS dynamics: the nonlinear model, its exact linearisation, and modal analysis."""
+
+from flexlink.dynamics.dofs import DofMap, build_dof_map
+from flexlink.dynamics.modal import CONDITIONS, ModalResult, modal_analysis
+from flexlink.dynamics.model import ERLSModel, Observable
+
+__all__ = [
+    "CONDITIONS",
+    "DofMap",
+    "ERLSModel",
+    "ModalResult",
+    "Observable",
+    "build_dof_map",
+    "modal_analysis",
+]

@@ -1,0 +1,321 @@
+"""Compiled ERLS equations of motion (paper eq. 2), their exact Jacobian, and energies.
+
+State ``x = [u, q, u̇, q̇]``. With the full nodal vectors ``u_f = P u``, the ERLS sensitivity
+``S = ∂r/∂q`` and convective term ``Ṡq̇``, and the global ``M``, ``K``, ``M_G`` assembled from the
+element matrices rotated by ``T(φ)``::
+
+    [PᵀMP  PᵀMS ] [ü]   [ Pᵀ(−(2M_G + αM + βK) u̇_f − M Ṡq̇ − K u_f + M g)   ]
+    [SᵀMP  SᵀMS ] [q̈] = [ Sᵀ(−(2M_G + αM) u̇_f − M Ṡq̇ + M g) + Sᵀ B_f τ     ]
+
+All ``q`` dependence enters through the link angles and ERLS points, whose derivatives up to third
+order are exact (see :mod:`flexlink.mechanisms._kernels`), so the Jacobian is exact too.
+
+``data`` is the tuple built by :class:`flexlink.dynamics.model.ERLSModel`::
+
+    (kin, fem, n_u, n_q, alpha, beta)
+    kin = (n_links, ind, dep, loop_c, loop_w, loop_dep, loop_sign,
+           kind, point, link, point_c, point_w)
+    fem = (free, el_link, el_dofs, m_loc, k_loc, x_loc, dm_loc, dk_loc, dx_loc,
+           hub_diag, b_full, g_full)
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from flexlink.mechanisms._kernels import angle_derivatives, point_derivatives
+
+__all__ = ["energies", "jacobian", "power_terms", "rhs"]
+
+
+@njit(cache=True)
+def _kinematics(q, kin, order):
+    n_links, ind, dep, loop_c, loop_w, loop_dep, loop_sign, kind, point, link, pc, pw = kin
+    phi, J, H, T, _ = angle_derivatives(
+        q, n_links, ind, dep, loop_c, loop_w, loop_dep, loop_sign, order
+    )
+    p, dp, ddp, dddp = point_derivatives(pc, pw, phi, J, H, T, order)
+    n = kind.size
+    m = ind.size
+    S = np.zeros((n, m))
+    Hr = np.zeros((n, m, m))
+    Tr = np.zeros((n, m, m, m))
+    for d in range(n):
+        if kind[d] == 2:
+            S[d] = J[link[d]]
+            Hr[d] = H[link[d]]
+            Tr[d] = T[link[d]]
+        else:
+            S[d] = dp[point[d], kind[d]]
+            Hr[d] = ddp[point[d], kind[d]]
+            Tr[d] = dddp[point[d], kind[d]]
+    return phi, J, H, S, Hr, Tr
+
+
+@njit(cache=True)
+def _rotated(a, c, s):
+    """``Tᵀ a T`` for ``T = blkdiag(Rᵀ, 1, Rᵀ, 1)`` with ``R = rot(φ)``, ``c, s = cos φ, sin φ``."""
+    # column j of T has at most two non-zeros: rows (r0, r1) with values (v0, v1)
+    r0 = (0, 0, 2, 3, 3, 5)
+    r1 = (1, 1, 2, 4, 4, 5)
+    v0 = (c, s, 1.0, c, s, 1.0)
+    v1 = (-s, c, 0.0, -s, c, 0.0)
+    at = np.empty((6, 6))
+    for i in range(6):
+        for j in range(6):
+            at[i, j] = a[i, r0[j]] * v0[j] + a[i, r1[j]] * v1[j]
+    out = np.empty((6, 6))
+    for i in range(6):
+        for j in range(6):
+            out[i, j] = v0[i] * at[r0[i], j] + v1[i] * at[r1[i], j]
+    return out
+
+
+@njit(cache=True)
+def _scatter(target, el_dofs, e, a, scale):
+    for i in range(6):
+        di = el_dofs[e, i]
+        for j in range(6):
+            target[di, el_dofs[e, j]] += scale * a[i, j]
+
+
+@njit(cache=True)
+def _cholesky_solve(A, b):
+    """Solve ``A x = b`` for a symmetric positive definite ``A`` (``b`` of shape (n,) or (n, k))."""
+    n = A.shape[0]
+    L = np.zeros((n, n))
+    for j in range(n):
+        d = A[j, j]
+        for k in range(j):
+            d -= L[j, k] * L[j, k]
+        if not d > 0.0:
+            return np.full(b.shape, np.nan)
+        L[j, j] = np.sqrt(d)
+        for i in range(j + 1, n):
+            v = A[i, j]
+            for k in range(j):
+                v -= L[i, k] * L[j, k]
+            L[i, j] = v / L[j, j]
+    x = b.copy().reshape(n, -1)
+    for c in range(x.shape[1]):
+        for i in range(n):
+            v = x[i, c]
+            for k in range(i):
+                v -= L[i, k] * x[k, c]
+            x[i, c] = v / L[i, i]
+        for i in range(n - 1, -1, -1):
+            v = x[i, c]
+            for k in range(i + 1, n):
+                v -= L[k, i] * x[k, c]
+            x[i, c] = v / L[i, i]
+    return x.reshape(b.shape)
+
+
+@njit(cache=True)
+def _assemble(phi, omega, fem, n_full):
+    free, el_link, el_dofs, m_loc, k_loc, x_loc = fem[0], fem[1], fem[2], fem[3], fem[4], fem[5]
+    hub_diag = fem[9]
+    M = np.zeros((n_full, n_full))
+    K = np.zeros((n_full, n_full))
+    MG = np.zeros((n_full, n_full))
+    for e in range(el_link.size):
+        k = el_link[e]
+        c, s = np.cos(phi[k]), np.sin(phi[k])
+        _scatter(M, el_dofs, e, _rotated(m_loc[e], c, s), 1.0)
+        _scatter(K, el_dofs, e, _rotated(k_loc[e], c, s), 1.0)
+        if omega[k] != 0.0:
+            _scatter(MG, el_dofs, e, _rotated(x_loc[e], c, s), omega[k])
+    for d in range(n_full):
+        M[d, d] += hub_diag[d]
+    return M, K, MG
+
+
+@njit(cache=True)
+def _split(x, n_u, n_q, free, n_full):
+    u = x[:n_u]
+    q = x[n_u : n_u + n_q].copy()
+    ud = x[n_u + n_q : 2 * n_u + n_q]
+    qd = x[2 * n_u + n_q :].copy()
+    uf = np.zeros(n_full)
+    udf = np.zeros(n_full)
+    uf[free] = u
+    udf[free] = ud
+    return u, q, ud, qd, uf, udf
+
+
+@njit(cache=True)
+def _convective(Hr, qd):
+    n, m = Hr.shape[0], Hr.shape[1]
+    out = np.zeros(n)
+    for d in range(n):
+        for a in range(m):
+            for b in range(m):
+                out[d] += Hr[d, a, b] * qd[a] * qd[b]
+    return out
+
+
+@njit(cache=True)
+def _mass_matrix(M, S, free):
+    n_u, m = free.size, S.shape[1]
+    MS = M @ S
+    Mm = np.zeros((n_u + m, n_u + m))
+    for i in range(n_u):
+        for j in range(n_u):
+            Mm[i, j] = M[free[i], free[j]]
+        for a in range(m):
+            Mm[i, n_u + a] = MS[free[i], a]
+            Mm[n_u + a, i] = MS[free[i], a]
+    Mm[n_u:, n_u:] = S.T @ MS
+    return Mm
+
+
+@njit(cache=True)
+def _forces(M, K, MG, S, Sdq, uf, udf, tau, alpha, beta, fem):
+    free, b_full, g_full = fem[0], fem[10], fem[11]
+    cor = (2.0 * MG + alpha * M) @ udf
+    inertial = M @ (Sdq - g_full)
+    hu = -(cor + beta * (K @ udf) + inertial + K @ uf)[free]
+    hq = -S.T @ (cor + inertial) + S.T @ (b_full @ tau)
+    return np.concatenate((hu, hq))
+
+
+@njit(cache=True)
+def rhs(x, tau, data):
+    """State derivative ``ẋ = f(x, τ)`` of the ERLS model."""
+    kin, fem, n_u, n_q, alpha, beta = data
+    free = fem[0]
+    n_full = kin[7].size
+    u, q, ud, qd, uf, udf = _split(x, n_u, n_q, free, n_full)
+    phi, J, H, S, Hr, Tr = _kinematics(q, kin, 2)
+    omega = J @ qd
+    M, K, MG = _assemble(phi, omega, fem, n_full)
+    Sdq = _convective(Hr, qd)
+    h = _forces(M, K, MG, S, Sdq, uf, udf, tau, alpha, beta, fem)
+    acc = _cholesky_solve(_mass_matrix(M, S, free), h)
+    out = np.empty(x.size)
+    out[: n_u + n_q] = x[n_u + n_q :]
+    out[n_u + n_q :] = acc
+    return out
+
+
+@njit(cache=True)
+def jacobian(x, tau, data):
+    """Exact ``A = ∂f/∂x`` and ``B = ∂f/∂τ`` of :func:`rhs` (analytic derivatives)."""
+    kin, fem, n_u, n_q, alpha, beta = data
+    free, el_link, el_dofs = fem[0], fem[1], fem[2]
+    x_loc, dm_loc, dk_loc, dx_loc, b_full, g_full = fem[5], fem[6], fem[7], fem[8], fem[10], fem[11]
+    n_full = kin[7].size
+    u, q, ud, qd, uf, udf = _split(x, n_u, n_q, free, n_full)
+    phi, J, H, S, Hr, Tr = _kinematics(q, kin, 3)
+    omega = J @ qd
+    M, K, MG = _assemble(phi, omega, fem, n_full)
+    Sdq = _convective(Hr, qd)
+    Mm = _mass_matrix(M, S, free)
+    h = _forces(M, K, MG, S, Sdq, uf, udf, tau, alpha, beta, fem)
+    acc = _cholesky_solve(Mm, h)
+    accf_u = np.zeros(n_full)
+    accf_u[free] = acc[:n_u]
+    acc_q = acc[n_u:]
+    nr = n_u + n_q
+    nx = x.size
+    rhs_cols = np.zeros((nr, nx + n_q))
+    # ∂h/∂u and ∂h/∂u̇
+    D = 2.0 * MG + alpha * M
+    for j in range(n_u):
+        fj = free[j]
+        for i in range(n_u):
+            rhs_cols[i, j] = -K[free[i], fj]
+            rhs_cols[i, nr + j] = -(D[free[i], fj] + beta * K[free[i], fj])
+        for a in range(n_q):
+            acc_s = 0.0
+            for d in range(n_full):
+                acc_s += S[d, a] * D[d, fj]
+            rhs_cols[n_u + a, nr + j] = -acc_s
+    # ∂h/∂q̇ and ∂h/∂q, element by element for the matrices that depend on them
+    cs, sn = np.cos(phi), np.sin(phi)
+    for c in range(n_q):
+        MG1 = np.zeros((n_full, n_full))
+        dM = np.zeros((n_full, n_full))
+        dK = np.zeros((n_full, n_full))
+        dMG = np.zeros((n_full, n_full))
+        for e in range(el_link.size):
+            k = el_link[e]
+            jc = J[k, c]
+            domega = 0.0
+            for a in range(n_q):
+                domega += H[k, a, c] * qd[a]
+            xr = _rotated(x_loc[e], cs[k], sn[k])
+            _scatter(MG1, el_dofs, e, xr, jc)
+            if jc != 0.0:
+                _scatter(dM, el_dofs, e, _rotated(dm_loc[e], cs[k], sn[k]), jc)
+                _scatter(dK, el_dofs, e, _rotated(dk_loc[e], cs[k], sn[k]), jc)
+                _scatter(dMG, el_dofs, e, _rotated(dx_loc[e], cs[k], sn[k]), omega[k] * jc)
+            if domega != 0.0:
+                _scatter(dMG, el_dofs, e, xr, domega)
+        # q̇ column
+        dsdq_qd = np.zeros(n_full)
+        for d in range(n_full):
+            for b in range(n_q):
+                dsdq_qd[d] += 2.0 * Hr[d, c, b] * qd[b]
+        v = -2.0 * (MG1 @ udf) - M @ dsdq_qd
+        col = nr + n_u + c
+        rhs_cols[:n_u, col] = v[free]
+        rhs_cols[n_u:, col] = S.T @ v
+        # q column
+        dS = Hr[:, :, c].copy()
+        dSdq = np.zeros(n_full)
+        for d in range(n_full):
+            for a in range(n_q):
+                for b in range(n_q):
+                    dSdq[d] += Tr[d, a, b, c] * qd[a] * qd[b]
+        cor = D @ udf
+        dcor = (2.0 * dMG + alpha * dM) @ udf
+        inertial = M @ (Sdq - g_full)
+        dinertial = dM @ (Sdq - g_full) + M @ dSdq
+        dhu = -(dcor + beta * (dK @ udf) + dinertial + dK @ uf)
+        dhq = -dS.T @ (cor + inertial) - S.T @ (dcor + dinertial) + dS.T @ (b_full @ tau)
+        # − (∂Mm/∂q_c) acc
+        dMS = dM @ S + M @ dS
+        corr_u = dM @ accf_u + dMS @ acc_q
+        corr_q = dMS.T @ accf_u + (dS.T @ (M @ S) + S.T @ dMS) @ acc_q
+        rhs_cols[:n_u, n_u + c] = dhu[free] - corr_u[free]
+        rhs_cols[n_u:, n_u + c] = dhq - corr_q
+    # ∂h/∂τ
+    rhs_cols[n_u:, nx:] = S.T @ b_full
+    sol = _cholesky_solve(Mm, rhs_cols)
+    A = np.zeros((nx, nx))
+    for i in range(nr):
+        A[i, nr + i] = 1.0
+    A[nr:, :] = sol[:, :nx]
+    B = np.zeros((nx, n_q))
+    B[nr:, :] = sol[:, nx:]
+    return A, B
+
+
+@njit(cache=True)
+def energies(x, data):
+    """``(kinetic, elastic)`` energy (J): ERLS plus elastic motion, and strain energy."""
+    kin, fem, n_u, n_q, alpha, beta = data
+    free = fem[0]
+    n_full = kin[7].size
+    u, q, ud, qd, uf, udf = _split(x, n_u, n_q, free, n_full)
+    phi, J, H, S, Hr, Tr = _kinematics(q, kin, 1)
+    M, K, MG = _assemble(phi, np.zeros(phi.size), fem, n_full)
+    v = udf + S @ qd
+    return 0.5 * v @ (M @ v), 0.5 * uf @ (K @ uf)
+
+
+@njit(cache=True)
+def power_terms(x, tau, data):
+    """``(input power, dissipated power)`` (W): torques and gravity in, Rayleigh damping out."""
+    kin, fem, n_u, n_q, alpha, beta = data
+    free, b_full, g_full = fem[0], fem[10], fem[11]
+    n_full = kin[7].size
+    u, q, ud, qd, uf, udf = _split(x, n_u, n_q, free, n_full)
+    phi, J, H, S, Hr, Tr = _kinematics(q, kin, 1)
+    M, K, MG = _assemble(phi, np.zeros(phi.size), fem, n_full)
+    v = udf + S @ qd
+    p_in = (b_full @ tau) @ (S @ qd) + (M @ g_full) @ v
+    p_d = alpha * (udf @ (M @ v)) + beta * (udf @ (K @ udf))
+    return p_in, p_d

@@ -1,0 +1,256 @@
+"""The ERLS finite-element model of a planar flexible-link mechanism (paper eq. 2)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from flexlink.dynamics import _kernels
+from flexlink.dynamics.dofs import KIND_ROT, DofMap, build_dof_map
+from flexlink.errors import ParameterError
+from flexlink.fem import (
+    OMEGA6,
+    element_gyroscopic,
+    element_mass,
+    element_stiffness,
+    shape_functions,
+)
+from flexlink.mechanisms import Linkage, Mechanism
+from flexlink.validation import finite_array
+
+__all__ = ["ERLSModel", "Observable"]
+
+
+@dataclass(frozen=True)
+class Observable:
+    """A named linear functional of the elastic displacements, ``y = c(φ) · u``.
+
+    ``kind`` is ``"transverse"`` or ``"axial"`` (local deflection of ``link`` at distance ``s``
+    from its start, from the element's shape functions), or ``"x"`` / ``"y"`` (a global component
+    of the elastic displacement of joint ``joint``).
+    """
+
+    name: str
+    kind: str
+    link: int = -1
+    s: float = 0.0
+    joint: str = ""
+
+
+class ERLSModel:
+    """Nonlinear ERLS dynamics of a mechanism with state ``x = [u, q, u̇, q̇]``.
+
+    Parameters
+    ----------
+    mechanism
+        The mechanism (links, joints, actuators, damping, gravity).
+
+    Notes
+    -----
+    The elastic coordinates ``u`` are numbered by :mod:`flexlink.dynamics.dofs`. Use
+    :meth:`rhs` for ``ẋ = f(x, τ)`` and :meth:`linearize` for the exact ``A = ∂f/∂x``,
+    ``B = ∂f/∂τ``; both call compiled kernels.
+    """
+
+    def __init__(self, mechanism: Mechanism) -> None:
+        self.mechanism = mechanism
+        self.linkage = Linkage(mechanism)
+        self.dofs: DofMap = build_dof_map(self.linkage)
+        self.n_u = self.dofs.n_free
+        self.n_q = mechanism.n_q
+        self.n_x = 2 * (self.n_u + self.n_q)
+        self._data = self._pack()
+        self.observables = self._default_observables()
+
+    # ------------------------------------------------------------------ construction
+    def _pack(self) -> tuple:
+        mech, lk, d = self.mechanism, self.linkage, self.dofs
+        n_el = d.element_link.size
+        m_loc, k_loc, x_loc = (np.zeros((n_el, 6, 6)) for _ in range(3))
+        for e in range(n_el):
+            link = mech.links[d.element_link[e]]
+            rho_a = link.section.mass_per_length_kg_m
+            ea = link.material.youngs_modulus_Pa * link.section.area_m2
+            ej = link.material.youngs_modulus_Pa * link.section.second_moment_m4
+            l = d.element_length[e]
+            m_loc[e] = element_mass(rho_a, l)
+            k_loc[e] = element_stiffness(ea, ej, l)
+            x_loc[e] = element_gyroscopic(rho_a, l) - m_loc[e] @ OMEGA6
+        # derivatives of Tᵀ a T with respect to the link angle: Tᵀ (Ω6 a − a Ω6) T
+        dm_loc = OMEGA6 @ m_loc - m_loc @ OMEGA6
+        dk_loc = OMEGA6 @ k_loc - k_loc @ OMEGA6
+        dx_loc = OMEGA6 @ x_loc - x_loc @ OMEGA6
+        hub = np.zeros(d.n_full)
+        b_full = np.zeros((d.n_full, self.n_q))
+        for j, act in enumerate(mech.actuators):
+            hub[d.root_rotation[j]] += act.rotor_inertia_kg_m2
+            b_full[d.root_rotation[j], j] = 1.0
+        g_full = np.zeros(d.n_full)
+        gvec = mech.gravity.vector
+        g_full[d.kind == 0] = gvec[0]
+        g_full[d.kind == 1] = gvec[1]
+        kin = (
+            np.int64(lk.n_links), lk.q_links, lk.dep_links, lk.loop_c, lk.loop_w, lk.loop_dep,
+            lk.loop_sign, d.kind, d.point, d.link, d.point_c, d.point_w,
+        )  # fmt: skip
+        fem = (
+            d.free, d.element_link, d.element_dofs, m_loc, k_loc, x_loc, dm_loc, dk_loc, dx_loc,
+            hub, b_full, g_full,
+        )  # fmt: skip
+        return (
+            kin,
+            fem,
+            np.int64(self.n_u),
+            np.int64(self.n_q),
+            float(mech.rayleigh_alpha_per_s),
+            float(mech.rayleigh_beta_s),
+        )
+
+    @property
+    def data(self) -> tuple:
+        """The packed arrays passed to the compiled kernels (read-only use)."""
+        return self._data
+
+    def _default_observables(self) -> dict[str, Observable]:
+        mech = self.mechanism
+        obs: dict[str, Observable] = {}
+        for ik, link in enumerate(mech.links):
+            obs[f"{link.name}_mid_transverse"] = Observable(
+                f"{link.name}_mid_transverse", "transverse", ik, 0.5 * link.length_m
+            )
+        for axis in "xy":
+            name = f"end_effector_{axis}"
+            obs[name] = Observable(name, axis, joint=mech.end_effector)
+        return obs
+
+    # ------------------------------------------------------------------ state helpers
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        """Names of the state entries: ``u1…``, ``q1…``, ``u1_dot…``, ``q1_dot…``."""
+        u = self.dofs.free_names
+        q = tuple(f"q{j + 1}" for j in range(self.n_q))
+        return u + q + tuple(f"{n}_dot" for n in u + q)
+
+    def state(
+        self,
+        q: np.ndarray | list[float],
+        u: np.ndarray | None = None,
+        qd: np.ndarray | list[float] | None = None,
+        ud: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """Assemble a state vector ``[u, q, u̇, q̇]`` (missing parts are zero)."""
+        x = np.zeros(self.n_x)
+        x[self.n_u : self.n_u + self.n_q] = finite_array(q, "q", self.n_q)
+        if u is not None:
+            x[: self.n_u] = finite_array(u, "u", self.n_u)
+        if ud is not None:
+            x[self.n_u + self.n_q : 2 * self.n_u + self.n_q] = finite_array(ud, "u_dot", self.n_u)
+        if qd is not None:
+            x[2 * self.n_u + self.n_q :] = finite_array(qd, "q_dot", self.n_q)
+        return x
+
+    def split(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(u, q, u̇, q̇)`` views of a state vector (or of the last axis of a state array)."""
+        n, m = self.n_u, self.n_q
+        return x[..., :n], x[..., n : n + m], x[..., n + m : 2 * n + m], x[..., 2 * n + m :]
+
+    def _check(self, x: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        x = finite_array(x, "state x", self.n_x)
+        tau = finite_array(tau, "torque", self.n_q)
+        self.linkage.angles(x[self.n_u : self.n_u + self.n_q], order=0)
+        return x, tau
+
+    # ------------------------------------------------------------------ dynamics
+    def rhs(self, x: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """State derivative ``ẋ = f(x, τ)`` (validated; the kernel is :func:`_kernels.rhs`)."""
+        x, tau = self._check(x, tau)
+        return _kernels.rhs(x, tau, self._data)
+
+    def linearize(self, x: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Exact linearisation ``(A, B) = (∂f/∂x, ∂f/∂τ)`` at the state ``x`` and torque ``τ``."""
+        x, tau = self._check(x, tau)
+        return _kernels.jacobian(x, tau, self._data)
+
+    def energies(self, x: np.ndarray) -> tuple[float, float]:
+        """``(kinetic, elastic)`` energy in J at state ``x``."""
+        x = finite_array(x, "state x", self.n_x)
+        return _kernels.energies(x, self._data)
+
+    # ------------------------------------------------------------------ matrices at rest
+    def matrices(self, q: np.ndarray | list[float]) -> dict[str, np.ndarray]:
+        """Well-posed matrices at configuration ``q`` (at rest).
+
+        Returns ``mass`` (the coupled ``(n_u + n_q)²`` matrix of eq. 2), ``stiffness`` (``PᵀKP``),
+        ``M_full``, ``K_full``, ``S`` (full ``∂r/∂q``) and ``P`` (``u_full = P u``).
+        """
+        q = finite_array(q, "q", self.n_q)
+        ang = self.linkage.angles(q, order=1)
+        kin, fem = self._data[0], self._data[1]
+        _, _, _, S, _, _ = _kernels._kinematics(q, kin, 1)
+        M, K, _ = _kernels._assemble(ang.phi, np.zeros(ang.phi.size), fem, self.dofs.n_full)
+        P = np.zeros((self.dofs.n_full, self.n_u))
+        P[self.dofs.free, np.arange(self.n_u)] = 1.0
+        return {
+            "mass": _kernels._mass_matrix(M, S, self.dofs.free),
+            "stiffness": P.T @ K @ P,
+            "M_full": M,
+            "K_full": K,
+            "S": S,
+            "P": P,
+        }
+
+    def static_deflection(self, q: np.ndarray | list[float], load: np.ndarray) -> np.ndarray:
+        """Elastic displacements ``u`` under nodal forces ``load`` (full vector) with q locked."""
+        mats = self.matrices(q)
+        load = finite_array(load, "load", self.dofs.n_full)
+        return np.linalg.solve(mats["stiffness"], mats["P"].T @ load)
+
+    # ------------------------------------------------------------------ outputs
+    def observable(self, name: str) -> Observable:
+        """The named observable; valid names are the keys of :attr:`observables`."""
+        if name not in self.observables:
+            raise ParameterError(
+                f"unknown elastic output {name!r}; valid: {', '.join(self.observables)} "
+                f"or an elastic coordinate {self.dofs.free_names[0]}..{self.dofs.free_names[-1]}"
+            )
+        return self.observables[name]
+
+    def output_row(self, name: str, q: np.ndarray | list[float]) -> np.ndarray:
+        """Row ``c`` with ``y = c · u`` for an observable or an elastic coordinate (``u18``)."""
+        row = np.zeros(self.n_u)
+        if name in self.dofs.free_names or name in self.dofs.free_labels:
+            row[self.dofs.free_index(name)] = 1.0
+            return row
+        obs = self.observable(name)
+        d = self.dofs
+        full = np.zeros(d.n_full)
+        if obs.kind in ("x", "y"):
+            node = self._joint_translation(obs.joint)
+            full[node[0 if obs.kind == "x" else 1]] = 1.0
+        else:
+            phi = self.linkage.angles(q, order=0).phi[obs.link]
+            link = self.mechanism.links[obs.link]
+            le = link.length_m / link.n_elements
+            e = min(int(obs.s // le), link.n_elements - 1)
+            xi = obs.s / le - e
+            n = shape_functions(xi, le)[0 if obs.kind == "axial" else 1]
+            c, s = np.cos(phi), np.sin(phi)
+            t = np.eye(6)
+            for b in (0, 3):
+                t[b : b + 2, b : b + 2] = [[c, s], [-s, c]]
+            nodes = d.node_dofs[obs.link]
+            dofs = np.concatenate((nodes[e], nodes[e + 1]))
+            np.add.at(full, dofs, n @ t)
+        return full[d.free]
+
+    def _joint_translation(self, joint: str) -> tuple[int, int]:
+        d = self.dofs
+        for i, label in enumerate(d.labels):
+            if label == f"{joint}.x":
+                return i, i + 1
+        raise ParameterError(f"no joint {joint!r}")
+
+    def rotation_dof_of(self, full_index: int) -> bool:
+        """Whether a full coordinate is a nodal rotation."""
+        return bool(self.dofs.kind[full_index] == KIND_ROT)

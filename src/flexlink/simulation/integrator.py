@@ -1,0 +1,51 @@
+"""Fixed-step, L-stable two-stage Rosenbrock W-method (ROS2) for the stiff ERLS plant.
+
+ROS2 (Verwer, Spee, Blom & Hundsdorfer 1999), with ``γ = 1 + 1/√2`` and ``W = I − γ h J``::
+
+    W k1 = f(x_n)
+    W k2 = f(x_n + h k1) − 2 k1
+    x_{n+1} = x_n + h (3/2 k1 + 1/2 k2)
+
+It is second order for any Jacobian approximation ``J`` (a W-method), so ``J`` is frozen over an
+interval of steps, and L-stable with the exact Jacobian: the kHz axial modes that a torque step
+excites are damped instead of resolved.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from flexlink.dynamics import _kernels
+
+__all__ = ["GAMMA", "ros2_steps", "w_inverse"]
+
+GAMMA = 1.0 + 1.0 / np.sqrt(2.0)
+
+
+def w_inverse(A: np.ndarray, h: float) -> np.ndarray:
+    """``(I − γ h A)⁻¹`` for the frozen Jacobian ``A`` and step ``h``."""
+    return np.linalg.inv(np.eye(A.shape[0]) - GAMMA * h * A)
+
+
+@njit(cache=True)
+def ros2_steps(x, tau, w_inv, h, n_steps, data, track_energy):
+    """Advance ``x`` by ``n_steps`` ROS2 steps of size ``h`` with the torque ``tau`` held.
+
+    Returns ``(x, work, dissipated)``: the new state and, when ``track_energy``, the work of the
+    inputs and the energy dissipated by damping over the steps (trapezoidal rule per step).
+    """
+    work = 0.0
+    dissipated = 0.0
+    if track_energy:
+        p_in, p_d = _kernels.power_terms(x, tau, data)
+    for _ in range(n_steps):
+        k1 = w_inv @ _kernels.rhs(x, tau, data)
+        k2 = w_inv @ (_kernels.rhs(x + h * k1, tau, data) - 2.0 * k1)
+        x = x + h * (1.5 * k1 + 0.5 * k2)
+        if track_energy:
+            p_in1, p_d1 = _kernels.power_terms(x, tau, data)
+            work += 0.5 * h * (p_in + p_in1)
+            dissipated += 0.5 * h * (p_d + p_d1)
+            p_in, p_d = p_in1, p_d1
+    return x, work, dissipated

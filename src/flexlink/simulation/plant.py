@@ -1,0 +1,167 @@
+"""Open-loop simulation of the ERLS plant: torque inputs, sampling, energy bookkeeping."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from flexlink.dynamics import ERLSModel, _kernels
+from flexlink.errors import ParameterError
+from flexlink.simulation.integrator import ros2_steps, w_inverse
+from flexlink.validation import finite_array, positive
+
+__all__ = ["OpenLoopResult", "PiecewiseConstant", "PlantSimulator", "simulate"]
+
+DEFAULT_STEP_S = 5e-5
+"""Integrator step: 50 µs (step-size convergence is shown in the tests)."""
+
+
+@dataclass(frozen=True)
+class PiecewiseConstant:
+    """Torque samples ``values`` (n × n_q) held for ``period_s`` each; the last is held after."""
+
+    values: np.ndarray
+    period_s: float
+
+    def __post_init__(self) -> None:
+        positive(self.period_s, "period_s")
+        if np.asarray(self.values).ndim != 2:
+            raise ParameterError("torque samples must be an (n, n_q) array")
+
+    def __call__(self, t: float) -> np.ndarray:
+        i = min(int(np.floor(t / self.period_s + 1e-9)), len(self.values) - 1)
+        return np.asarray(self.values[max(i, 0)], dtype=float)
+
+
+TorqueInput = np.ndarray | list[float] | Callable[[float], np.ndarray] | PiecewiseConstant
+
+
+class PlantSimulator:
+    """Advances the ERLS plant over intervals with the torque held (zero-order hold).
+
+    The Jacobian of the W-method is evaluated exactly at the start of every interval.
+
+    Parameters
+    ----------
+    model
+        The plant model.
+    step_s
+        Integrator step in seconds.
+    track_energy
+        Accumulate the work of the torques and the energy dissipated by damping.
+    """
+
+    def __init__(
+        self, model: ERLSModel, step_s: float = DEFAULT_STEP_S, track_energy: bool = False
+    ) -> None:
+        self.model = model
+        self.step_s = positive(step_s, "integrator step_s")
+        self.track_energy = bool(track_energy)
+
+    def advance(
+        self, x: np.ndarray, tau: np.ndarray, duration: float
+    ) -> tuple[np.ndarray, float, float]:
+        """State after ``duration`` s under the constant torque ``tau``, with work and dissipation."""
+        n = max(1, int(round(duration / self.step_s)))
+        h = duration / n
+        A, _ = _kernels.jacobian(x, tau, self.model.data)
+        return ros2_steps(x, tau, w_inverse(A, h), h, n, self.model.data, self.track_energy)
+
+
+@dataclass(frozen=True)
+class OpenLoopResult:
+    """Samples of an open-loop run; energies in J, ``work`` and ``dissipated`` cumulative."""
+
+    t: np.ndarray
+    x: np.ndarray
+    tau: np.ndarray
+    kinetic: np.ndarray
+    elastic: np.ndarray
+    work: np.ndarray
+    dissipated: np.ndarray
+    completed: bool
+    message: str = ""
+
+    @property
+    def total_energy(self) -> np.ndarray:
+        """Kinetic plus elastic energy (J)."""
+        return self.kinetic + self.elastic
+
+    @property
+    def energy_drift(self) -> float:
+        """Largest energy-balance error ``|ΔE − W + D|`` divided by the largest total energy."""
+        e = self.total_energy
+        balance = e - e[0] - self.work + self.dissipated
+        scale = max(float(np.max(np.abs(e))), 1e-300)
+        return float(np.max(np.abs(balance)) / scale)
+
+
+def _torque_function(torque: TorqueInput, n_q: int) -> Callable[[float], np.ndarray]:
+    if callable(torque):
+        return lambda t: finite_array(torque(t), "torque", n_q)
+    constant = finite_array(torque, "torque", n_q)
+    return lambda t: constant
+
+
+def simulate(
+    model: ERLSModel,
+    x0: np.ndarray,
+    torque: TorqueInput,
+    duration: float,
+    sample_s: float = 1e-3,
+    step_s: float = DEFAULT_STEP_S,
+    track_energy: bool = True,
+    max_elastic_m: float | None = None,
+) -> OpenLoopResult:
+    """Simulate the plant from ``x0`` for ``duration`` s; outputs every ``sample_s`` s.
+
+    ``torque`` is a constant (one value per actuator), a function of time, or
+    :class:`PiecewiseConstant` samples; it is sampled at the start of each output interval and
+    held over it. The run stops early, marked incomplete, if the state becomes non-finite or an
+    elastic displacement exceeds ``max_elastic_m`` (default: a tenth of the shortest link).
+    """
+    duration = positive(duration, "duration")
+    sample_s = positive(sample_s, "sample_s")
+    x = finite_array(x0, "initial state x0", model.n_x)
+    model.linkage.angles(x[model.n_u : model.n_u + model.n_q], order=0)
+    tau_of = _torque_function(torque, model.n_q)
+    if max_elastic_m is None:
+        max_elastic_m = 0.1 * min(k.length_m for k in model.mechanism.links)
+    n = max(1, int(round(duration / sample_s)))
+    plant = PlantSimulator(model, step_s, track_energy)
+    ts, xs, taus, kin, ela, work, diss = [0.0], [x], [], [], [], [0.0], [0.0]
+    completed, message = True, ""
+    for i in range(n):
+        tau = tau_of(i * sample_s)
+        taus.append(tau)
+        x, w, d = plant.advance(x, tau, sample_s)
+        if not np.all(np.isfinite(x)) or np.max(np.abs(x[: model.n_u])) > max_elastic_m:
+            completed = False
+            message = (
+                f"diverged at t = {(i + 1) * sample_s:.6g} s: non-finite state or elastic "
+                f"displacement beyond {max_elastic_m:g} m"
+            )
+            break
+        ts.append((i + 1) * sample_s)
+        xs.append(x)
+        work.append(work[-1] + w)
+        diss.append(diss[-1] + d)
+    taus.append(taus[-1] if taus else tau_of(0.0))
+    xs_arr = np.array(xs)
+    for xi in xs_arr:
+        k, e = _kernels.energies(xi, model.data)
+        kin.append(k)
+        ela.append(e)
+    return OpenLoopResult(
+        t=np.array(ts),
+        x=xs_arr,
+        tau=np.array(taus[: len(ts)]),
+        kinetic=np.array(kin),
+        elastic=np.array(ela),
+        work=np.array(work),
+        dissipated=np.array(diss),
+        completed=completed,
+        message=message,
+    )
