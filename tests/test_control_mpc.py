@@ -417,3 +417,11 @@ def test_settings_are_frozen_and_broadcast():
     with pytest.raises(AttributeError):
         s.Hp = 3  # type: ignore[misc]
     assert math.isinf(s.w_rate_max[0])
+
+
+def test_constant_reference_vector_is_held_over_the_horizon(problem):
+    p = problem
+    r = np.array([0.3, -0.2, 0.1])
+    w_vec, _ = make_mpc(p).step(p["x_k"], r)
+    w_mat, _ = make_mpc(p).step(p["x_k"], np.tile(r, (p["Hp"], 1)))
+    np.testing.assert_array_equal(w_vec, w_mat)
