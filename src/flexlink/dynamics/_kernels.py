@@ -54,9 +54,12 @@ def _kinematics(q, kin, order):
 
 
 @njit(cache=True)
-def _rotated(a, c, s):
-    """``Tᵀ a T`` for ``T = blkdiag(Rᵀ, 1, Rᵀ, 1)`` with ``R = rot(φ)``, ``c, s = cos φ, sin φ``."""
-    # column j of T has at most two non-zeros: rows (r0, r1) with values (v0, v1)
+def _add_rotated(target, dofs, a, c, s, scale):
+    """``target[dofs, dofs] += scale · Tᵀ a T`` with ``T = blkdiag(Rᵀ, 1, Rᵀ, 1)``, ``R = rot(φ)``.
+
+    ``c, s = cos φ, sin φ``. Column ``j`` of ``T`` has non-zeros in rows ``r0[j]`` and
+    ``r1[j]`` with values ``v0[j]`` and ``v1[j]``.
+    """
     r0 = (0, 0, 2, 3, 3, 5)
     r1 = (1, 1, 2, 4, 4, 5)
     v0 = (c, s, 1.0, c, s, 1.0)
@@ -65,19 +68,10 @@ def _rotated(a, c, s):
     for i in range(6):
         for j in range(6):
             at[i, j] = a[i, r0[j]] * v0[j] + a[i, r1[j]] * v1[j]
-    out = np.empty((6, 6))
     for i in range(6):
+        di = dofs[i]
         for j in range(6):
-            out[i, j] = v0[i] * at[r0[i], j] + v1[i] * at[r1[i], j]
-    return out
-
-
-@njit(cache=True)
-def _scatter(target, el_dofs, e, a, scale):
-    for i in range(6):
-        di = el_dofs[e, i]
-        for j in range(6):
-            target[di, el_dofs[e, j]] += scale * a[i, j]
+            target[di, dofs[j]] += scale * (v0[i] * at[r0[i], j] + v1[i] * at[r1[i], j])
 
 
 @njit(cache=True)
@@ -122,10 +116,11 @@ def _assemble(phi, omega, fem, n_full):
     for e in range(el_link.size):
         k = el_link[e]
         c, s = np.cos(phi[k]), np.sin(phi[k])
-        _scatter(M, el_dofs, e, _rotated(m_loc[e], c, s), 1.0)
-        _scatter(K, el_dofs, e, _rotated(k_loc[e], c, s), 1.0)
+        dofs = el_dofs[e]
+        _add_rotated(M, dofs, m_loc[e], c, s, 1.0)
+        _add_rotated(K, dofs, k_loc[e], c, s, 1.0)
         if omega[k] != 0.0:
-            _scatter(MG, el_dofs, e, _rotated(x_loc[e], c, s), omega[k])
+            _add_rotated(MG, dofs, x_loc[e], c, s, omega[k])
     for d in range(n_full):
         M[d, d] += hub_diag[d]
     return M, K, MG
@@ -245,14 +240,14 @@ def jacobian(x, tau, data):
             domega = 0.0
             for a in range(n_q):
                 domega += H[k, a, c] * qd[a]
-            xr = _rotated(x_loc[e], cs[k], sn[k])
-            _scatter(MG1, el_dofs, e, xr, jc)
+            dofs = el_dofs[e]
             if jc != 0.0:
-                _scatter(dM, el_dofs, e, _rotated(dm_loc[e], cs[k], sn[k]), jc)
-                _scatter(dK, el_dofs, e, _rotated(dk_loc[e], cs[k], sn[k]), jc)
-                _scatter(dMG, el_dofs, e, _rotated(dx_loc[e], cs[k], sn[k]), omega[k] * jc)
+                _add_rotated(MG1, dofs, x_loc[e], cs[k], sn[k], jc)
+                _add_rotated(dM, dofs, dm_loc[e], cs[k], sn[k], jc)
+                _add_rotated(dK, dofs, dk_loc[e], cs[k], sn[k], jc)
+                _add_rotated(dMG, dofs, dx_loc[e], cs[k], sn[k], omega[k] * jc)
             if domega != 0.0:
-                _scatter(dMG, el_dofs, e, xr, domega)
+                _add_rotated(dMG, dofs, x_loc[e], cs[k], sn[k], domega)
         # q̇ column
         dsdq_qd = np.zeros(n_full)
         for d in range(n_full):

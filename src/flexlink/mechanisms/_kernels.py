@@ -53,6 +53,46 @@ def _solve_angles(q, n_links, ind, loop_c, loop_w, loop_dep, loop_sign, worst):
 
 
 @njit(cache=True)
+def _inverse(a):
+    """Inverse of a small square matrix by Gauss–Jordan elimination with partial pivoting."""
+    n = a.shape[0]
+    m = a.copy()
+    inv = np.eye(n)
+    for c in range(n):
+        p = c
+        for r in range(c + 1, n):
+            if abs(m[r, c]) > abs(m[p, c]):
+                p = r
+        if m[p, c] == 0.0:
+            return np.full((n, n), np.nan)
+        for j in range(n):
+            m[c, j], m[p, j] = m[p, j], m[c, j]
+            inv[c, j], inv[p, j] = inv[p, j], inv[c, j]
+        d = m[c, c]
+        for j in range(n):
+            m[c, j] /= d
+            inv[c, j] /= d
+        for r in range(n):
+            if r != c and m[r, c] != 0.0:
+                f = m[r, c]
+                for j in range(n):
+                    m[r, j] -= f * m[c, j]
+                    inv[r, j] -= f * inv[c, j]
+    return inv
+
+
+@njit(cache=True)
+def _matmul(a, b):
+    out = np.zeros((a.shape[0], b.shape[1]))
+    for i in range(a.shape[0]):
+        for k in range(a.shape[1]):
+            aik = a[i, k]
+            for j in range(b.shape[1]):
+                out[i, j] += aik * b[k, j]
+    return out
+
+
+@njit(cache=True)
 def angle_derivatives(q, n_links, ind, dep, loop_c, loop_w, loop_dep, loop_sign, order):
     """Link angles ``φ`` and their derivatives ``J = ∂φ/∂q``, ``H = ∂²φ/∂q²``, ``T = ∂³φ/∂q³``.
 
@@ -86,7 +126,8 @@ def angle_derivatives(q, n_links, ind, dep, loop_c, loop_w, loop_dep, loop_sign,
             k = ind[a]
             rhs[2 * i, a] = loop_w[i, k] * sn[k]
             rhs[2 * i + 1, a] = -loop_w[i, k] * cs[k]
-    sol = np.linalg.solve(G, rhs)
+    Ginv = _inverse(G)
+    sol = _matmul(Ginv, rhs)
     for j in range(nd):
         J[dep[j], :] = sol[j, :]
     if order < 2:
@@ -102,7 +143,7 @@ def angle_derivatives(q, n_links, ind, dep, loop_c, loop_w, loop_dep, loop_sign,
                     jj = J[k, a] * J[k, b]
                     rhs2[2 * i, a * m + b] += w * cs[k] * jj
                     rhs2[2 * i + 1, a * m + b] += w * sn[k] * jj
-    sol2 = np.linalg.solve(G, rhs2)
+    sol2 = _matmul(Ginv, rhs2)
     for j in range(nd):
         for a in range(m):
             for b in range(m):
@@ -123,7 +164,7 @@ def angle_derivatives(q, n_links, ind, dep, loop_c, loop_w, loop_dep, loop_sign,
                         col = (a * m + b) * m + c
                         rhs3[2 * i, col] += w * (cs[k] * s - sn[k] * p)
                         rhs3[2 * i + 1, col] += w * (sn[k] * s + cs[k] * p)
-    sol3 = np.linalg.solve(G, rhs3)
+    sol3 = _matmul(Ginv, rhs3)
     for j in range(nd):
         for a in range(m):
             for b in range(m):
