@@ -57,7 +57,7 @@ def interpolating_spline(times: np.ndarray, q: np.ndarray, degree: int = 5) -> B
 
 
 def to_ppoly(spline: BSpline) -> PPoly:
-    """Exact piecewise-polynomial form of a (vector-valued) B-spline, coefficients ``(k+1, m, n_q)``.
+    """Exact piecewise-polynomial form of a vector-valued B-spline, coefficients ``(k+1, m, n_q)``.
 
     The same construction as ``PPoly.from_spline`` (the local Taylor coefficients
     ``q⁽ᵐ⁾(x_i⁺) / m!`` at the left end of every span), done for all columns at once.
@@ -80,6 +80,10 @@ def jerk_integral(spline: BSpline) -> float:
     On each span the jerk is a polynomial ``Σ_a c_a s^a`` in the local time ``s ∈ [0, h]``; its
     square integrates to ``Σ_{a,b} c_a c_b h^(a+b+1) / (a+b+1)``.
     """
+    if spline.k == 3:  # piecewise-constant jerk: Σ h_i q⃛(mid-span)²
+        x = np.unique(spline.t)
+        jerk = spline(0.5 * (x[:-1] + x[1:]), 3).reshape(x.size - 1, -1)
+        return float(np.sum(np.diff(x)[:, None] * jerk**2))
     pp = to_ppoly(spline).derivative(3)
     c = pp.c  # (d+1, m, n_q), highest power first
     d = c.shape[0] - 1
