@@ -6,7 +6,7 @@ near the ends of each piece. Near a start from rest the planned joint motion is 
 quintic's zero end velocity and acceleration leave it too few degrees of freedom to follow the
 curvature of the joint-space path over a long first span; clustering shortens those spans. On the
 paper's circle with 31 via-points this brings the end-effector's deviation from the circle from
-≈ 60 µm (uniform spacing) to ≈ 0.5 µm (β = 1).
+≈ 60 µm (uniform spacing) to ≈ 0.3 µm (β = 1).
 """
 
 from __future__ import annotations
