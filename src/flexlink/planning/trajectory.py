@@ -231,9 +231,9 @@ class Trajectory:
 
         This is the MPC's lookahead ``r(k+1), …, r(k+Hp)`` with ``t0 = k·Ts`` and ``dt = Ts``.
         """
-        t0 = finite(t0, "t0")
-        n = positive_int(n, "n")
-        dt = positive(dt, "dt")
+        t0 = finite(t0, "preview t0", PlanningError)
+        n = positive_int(n, "preview n", PlanningError)
+        dt = positive(dt, "preview dt", PlanningError)
         return self.sample(t0 + dt * np.arange(1, n + 1))
 
     def cartesian(self, t: float | np.ndarray) -> CartesianSample:
