@@ -1,0 +1,521 @@
+"""Model commands of the CLI: ``modes``, ``simulate`` and ``bench model``.
+
+Default configurations (when neither ``--q`` nor ``--at`` is given): the five-bar with its
+end-effector at the centre of the paper's circle, (0.15, 0.51) m, in the default working mode
+("elbows out": θ1 ≈ 161.35°, θ4 ≈ 18.65°); the four-bar with its crank at 60°; the single link at
+0°. Every mechanism is built from its default parameter set (:data:`DEFAULT_PARAMETER_SETS`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import platform
+import statistics
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Annotated, Any
+
+import numba
+import numpy as np
+import typer
+from numba import njit
+from rich.console import Console
+from rich.table import Table
+from rich.text import Text
+from threadpoolctl import threadpool_limits
+
+from flexlink.cli import app, bench_app, emit, fail, parse_floats
+from flexlink.dynamics import ERLSModel, _kernels, modal_analysis
+from flexlink.dynamics.dofs import KIND_ROT
+from flexlink.errors import FlexlinkError
+from flexlink.mechanisms import (
+    DEFAULT_WORKING_MODE,
+    MECHANISMS,
+    build_mechanism,
+    inverse_kinematics,
+)
+from flexlink.params import load_parameter_set
+from flexlink.results.timeseries import erls_end_effector
+from flexlink.simulation import DEFAULT_STEP_S, OpenLoopResult, simulate
+
+__all__ = [
+    "DEFAULT_PARAMETER_SETS",
+    "DEFAULT_POINT_M",
+    "DEFAULT_Q_DEG",
+    "NETCDF_NAME",
+    "PLOT_NAME",
+    "bench_model",
+    "modes",
+    "simulate_command",
+]
+
+DEFAULT_PARAMETER_SETS: dict[str, str] = {
+    "five-bar": "paper-5r",
+    "four-bar": "steel-four-bar",
+    "single-link": "steel-single-link",
+}
+"""Parameter set each mechanism is built from."""
+
+DEFAULT_POINT_M: dict[str, tuple[float, float]] = {"five-bar": (0.15, 0.51)}
+"""Default end-effector position (m) of mechanisms placed by inverse kinematics."""
+
+DEFAULT_Q_DEG: dict[str, tuple[float, ...]] = {"four-bar": (60.0,), "single-link": (0.0,)}
+"""Default crank angles (deg) of the other mechanisms."""
+
+NETCDF_NAME = "simulation.nc"
+"""Name of the time-series file ``simulate --out DIR`` writes."""
+
+PLOT_NAME = "simulation.png"
+"""Name of the plot ``simulate --out DIR`` writes."""
+
+_MECH_HELP = f"Mechanism: {', '.join(MECHANISMS)}."
+_Q_HELP = (
+    "Crank angles in degrees, comma-separated, one per actuated joint (absolute, from +x, "
+    "counter-clockwise); default: see the command help."
+)
+_ELEMENTS_HELP = "Number of beam elements per link (integer >= 1); default: the parameter set's."
+_JSON_HELP = "Print one JSON object on stdout instead of a table."
+
+
+# ---------------------------------------------------------------------------------- helpers
+@contextlib.contextmanager
+def _errors() -> Iterator[None]:
+    """Turn a project error into the one-line ``error: ...`` message with exit code 2."""
+    try:
+        yield
+    except FlexlinkError as exc:
+        fail(str(exc))
+
+
+def _number(text: str, option: str) -> float:
+    values = parse_floats(text, option, 1)
+    assert values is not None
+    return values[0]
+
+
+def _integer(text: str | None, option: str, minimum: int = 1) -> int | None:
+    if text is None:
+        return None
+    try:
+        value = int(text)
+    except ValueError:
+        fail(f"{option} must be an integer >= {minimum}, got {text!r}")
+    if value < minimum:
+        fail(f"{option} must be an integer >= {minimum}, got {value}")
+    return value
+
+
+def _model(mechanism: str, elements: int | None, damping: bool = True) -> ERLSModel:
+    if mechanism not in MECHANISMS:
+        fail(f"unknown mechanism {mechanism!r}; valid: {', '.join(MECHANISMS)}")
+    params = load_parameter_set(DEFAULT_PARAMETER_SETS[mechanism])
+    if not damping:
+        params = params.without_damping()
+    return ERLSModel(build_mechanism(mechanism, params, elements))
+
+
+def _configuration(model: ERLSModel, q_text: str | None, at_text: str | None) -> np.ndarray:
+    """Crank angles (rad) from ``--q`` (deg) or ``--at`` (m), or the default configuration."""
+    name = model.mechanism.name
+    if q_text is not None and at_text is not None:
+        fail("give either --q or --at, not both")
+    if q_text is not None:
+        q_deg = parse_floats(q_text, "--q", model.n_q)
+        assert q_deg is not None
+        q = np.radians(q_deg)
+    elif at_text is not None or name in DEFAULT_POINT_M:
+        point = parse_floats(at_text, "--at", 2) if at_text is not None else DEFAULT_POINT_M[name]
+        if name != "five-bar":
+            fail(f"--at (inverse kinematics) is available for the five-bar only, not for {name}")
+        q = inverse_kinematics(model.linkage, point, DEFAULT_WORKING_MODE)
+    else:
+        q = np.radians(DEFAULT_Q_DEG[name])
+    model.linkage.angles(q, order=0)  # raises if the loop cannot close or is singular
+    return np.asarray(q, dtype=float)
+
+
+def _print_pairs(title: str, rows: list[tuple[str, str]]) -> None:
+    table = Table(title=title, show_header=False)
+    table.add_column("quantity", style="bold")
+    table.add_column("value")
+    for key, value in rows:
+        table.add_row(Text(key), Text(value))
+    Console().print(table)
+
+
+def _fmt(values: list[float], digits: int = 6) -> str:
+    return ", ".join(f"{v:.{digits}g}" for v in values)
+
+
+# ---------------------------------------------------------------------------------- modes
+@app.command()
+def modes(
+    mechanism: Annotated[str, typer.Argument(help=_MECH_HELP, show_default=False)],
+    q: Annotated[str | None, typer.Option("--q", metavar="DEG,DEG", help=_Q_HELP)] = None,
+    at: Annotated[
+        str | None,
+        typer.Option(
+            "--at",
+            metavar="X,Y",
+            help="End-effector position in metres, placed by inverse kinematics in the default "
+            "working mode (five-bar only; elbows out).",
+        ),
+    ] = None,
+    elements: Annotated[
+        str | None, typer.Option("--elements", metavar="N", help=_ELEMENTS_HELP)
+    ] = None,
+    free: Annotated[
+        bool,
+        typer.Option(
+            "--free/--locked",
+            help="Motors free (zero torque, cranks may turn) or locked (crank angles held).",
+        ),
+    ] = False,
+    count: Annotated[
+        str | None,
+        typer.Option(
+            "--count", metavar="K", help="Report only the K lowest frequencies (Hz); default all."
+        ),
+    ] = None,
+    as_json: Annotated[bool, typer.Option("--json", help=_JSON_HELP)] = False,
+) -> None:
+    """Natural frequencies (Hz) of small vibrations about a rest configuration.
+
+    Default configuration: five-bar with the end-effector at (0.15, 0.51) m (the centre of the
+    paper's circle), four-bar with the crank at 60 deg, single link at 0 deg.
+    """
+    with _errors():
+        n_el = _integer(elements, "--elements")
+        k = _integer(count, "--count")
+        model = _model(mechanism, n_el)
+        config = _configuration(model, q, at)
+        condition = "free" if free else "locked"
+        result = modal_analysis(model, config, condition)
+        freqs = result.frequencies_hz
+        if k is not None:
+            if k > freqs.size:
+                fail(f"--count must be between 1 and {freqs.size} for this mesh, got {k}")
+            freqs = freqs[:k]
+        payload = {
+            "mechanism": mechanism,
+            "q_deg": np.round(np.degrees(config), 10),
+            "condition": condition,
+            "n_elastic": model.n_u,
+            "elements_per_link": model.mechanism.links[0].n_elements,
+            "end_effector_m": model.linkage.end_effector(config),
+            "frequencies_hz": freqs,
+        }
+
+    def human(p: dict[str, Any]) -> None:
+        console = Console()
+        console.print(
+            Text(
+                f"{p['mechanism']}: natural frequencies with the motors {p['condition']}\n"
+                f"q = [{_fmt(p['q_deg'])}] deg, "
+                f"end-effector at [{_fmt(p['end_effector_m'], 4)}] m, "
+                f"{p['n_elastic']} elastic coordinates "
+                f"({p['elements_per_link']} elements per link)"
+            )
+        )
+        table = Table()
+        table.add_column("mode", justify="right")
+        table.add_column("frequency [Hz]", justify="right")
+        for i, f in enumerate(p["frequencies_hz"], start=1):
+            table.add_row(str(i), f"{f:.4f}")
+        console.print(table)
+
+    emit(payload, as_json, human)
+
+
+# ---------------------------------------------------------------------------------- simulate
+def _simulate_payload(model: ERLSModel, result: OpenLoopResult) -> dict[str, Any]:
+    u_end, q_end, _, _ = model.split(result.x[-1])
+    elastic_ee = np.array(
+        [model.output_row(f"end_effector_{axis}", q_end) @ u_end for axis in "xy"]
+    )
+    translations = model.dofs.kind[model.dofs.free] != KIND_ROT
+    u_all = model.split(result.x)[0][:, translations]
+    return {
+        "mechanism": model.mechanism.name,
+        "t_end": float(result.t[-1]),
+        "q_deg": np.round(np.degrees(q_end), 10),
+        "end_effector_m": erls_end_effector(model, q_end) + elastic_ee,
+        "elastic_max_m": float(np.max(np.abs(u_all))) if u_all.size else 0.0,
+        "energy_drift": result.energy_drift,
+        "completed": result.completed,
+        "message": result.message,
+    }
+
+
+@app.command("simulate")
+def simulate_command(
+    mechanism: Annotated[str, typer.Argument(help=_MECH_HELP, show_default=False)],
+    torque: Annotated[
+        str,
+        typer.Option(
+            "--torque",
+            metavar="T1,T2",
+            help="Constant motor torques in N m, comma-separated, one per actuator "
+            "(positive turns the crank counter-clockwise).",
+            show_default=False,
+        ),
+    ],
+    duration: Annotated[
+        str,
+        typer.Option("--duration", metavar="S", help="Simulated time in seconds (> 0)."),
+    ],
+    q: Annotated[str | None, typer.Option("--q", metavar="DEG,DEG", help=_Q_HELP)] = None,
+    elements: Annotated[
+        str | None, typer.Option("--elements", metavar="N", help=_ELEMENTS_HELP)
+    ] = None,
+    no_damping: Annotated[
+        bool, typer.Option("--no-damping", help="Set the Rayleigh constants α [1/s], β [s] to 0.")
+    ] = False,
+    sample: Annotated[
+        str, typer.Option("--sample", metavar="S", help="Output sample period in seconds.")
+    ] = "0.001",
+    step: Annotated[
+        str, typer.Option("--step", metavar="S", help="Integrator step in seconds.")
+    ] = str(DEFAULT_STEP_S),
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            "--out",
+            metavar="DIR",
+            help=f"Directory to write {NETCDF_NAME} (time series, SI units) and {PLOT_NAME} "
+            "(crank angles in deg, mid-span deflections in mm); created if missing.",
+        ),
+    ] = None,
+    force: Annotated[
+        bool, typer.Option("--force", help="Overwrite existing result files in --out.")
+    ] = False,
+    as_json: Annotated[bool, typer.Option("--json", help=_JSON_HELP)] = False,
+) -> None:
+    """Open-loop run from rest, undeformed, under constant torques.
+
+    The start configuration defaults as for ``modes``. Prints the final time (s), crank angles
+    (deg), end-effector position including its elastic displacement (m), the largest elastic
+    nodal translation of the run (m) and the energy-balance error relative to the largest total
+    energy. Exits with code 1 (after writing what was recorded) if the run diverges.
+    """
+    with _errors():
+        t_end = _number(duration, "--duration")
+        if t_end <= 0:
+            fail(f"--duration must be > 0 s, got {t_end:g}")
+        sample_s = _number(sample, "--sample")
+        step_s = _number(step, "--step")
+        for value, option in ((sample_s, "--sample"), (step_s, "--step")):
+            if value <= 0:
+                fail(f"{option} must be > 0 s, got {value:g}")
+        n_el = _integer(elements, "--elements")
+        model = _model(mechanism, n_el, damping=not no_damping)
+        tau = parse_floats(torque, "--torque", model.n_q)
+        config = _configuration(model, q, None)
+        files: dict[str, Path] = {}
+        if out is not None:
+            if out.exists() and not out.is_dir():
+                fail(f"--out {str(out)!r} exists and is not a directory")
+            files = {"netcdf": out / NETCDF_NAME, "plot": out / PLOT_NAME}
+            existing = [str(p) for p in files.values() if p.exists()]
+            if existing and not force:
+                fail(f"{', '.join(existing)} already exist(s); pass --force to overwrite")
+        result = simulate(
+            model,
+            model.state(config),
+            np.asarray(tau, dtype=float),
+            t_end,
+            sample_s=min(sample_s, t_end),
+            step_s=step_s,
+            track_energy=True,
+        )
+        payload = _simulate_payload(model, result)
+        if out is not None:
+            _write_outputs(model, result, files, out, mechanism, config, tau, t_end, no_damping)
+            payload["files"] = {k: str(v) for k, v in files.items()}
+
+    def human(p: dict[str, Any]) -> None:
+        rows = [
+            ("t_end [s]", f"{p['t_end']:.6g}"),
+            ("q [deg]", _fmt(p["q_deg"])),
+            ("end-effector [m]", _fmt(p["end_effector_m"])),
+            ("largest elastic translation [m]", f"{p['elastic_max_m']:.4g}"),
+            ("energy drift [-]", f"{p['energy_drift']:.3g}"),
+            ("completed", str(p["completed"])),
+        ]
+        rows += [(f"file ({k})", v) for k, v in p.get("files", {}).items()]
+        _print_pairs(f"{p['mechanism']} open-loop run", rows)
+
+    emit(payload, as_json, human)
+    if not result.completed:
+        where = f"; recorded samples written to {out}" if out is not None else ""
+        typer.echo(f"error: simulation did not complete: {result.message}{where}", err=True)
+        raise typer.Exit(code=1)
+
+
+def _write_outputs(
+    model: ERLSModel,
+    result: OpenLoopResult,
+    files: dict[str, Path],
+    out: Path,
+    mechanism: str,
+    config: np.ndarray,
+    tau: list[float],
+    duration: float,
+    no_damping: bool,
+) -> None:
+    """Write the NetCDF time series and the PNG plot (each atomically)."""
+    from flexlink.plotting.simulation import save_open_loop_plot
+    from flexlink.results.timeseries import open_loop_dataset, write_dataset
+
+    mech = model.mechanism
+    metadata = {
+        "parameter_set": DEFAULT_PARAMETER_SETS[mechanism],
+        "elements_per_link": mech.links[0].n_elements,
+        "rayleigh_alpha_per_s": mech.rayleigh_alpha_per_s,
+        "rayleigh_beta_s": mech.rayleigh_beta_s,
+        "damping": "off" if no_damping else "on",
+        "q0_deg": np.degrees(config),
+        "torque_N_m": tau,
+        "duration_requested_s": duration,
+        "initial_state": "at rest, undeformed",
+    }
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        fail(f"cannot create --out directory {str(out)!r}: {exc.strerror}")
+    dataset = open_loop_dataset(model, result, metadata)
+    write_dataset(dataset, files["netcdf"])
+    save_open_loop_plot(dataset, files["plot"])
+
+
+# ---------------------------------------------------------------------------------- bench
+@njit(cache=True)
+def _rhs_loop(x, tau, data, n):  # pragma: no cover - compiled
+    """Call the compiled ``f(x, τ)`` ``n`` times from compiled code (no unboxing per call)."""
+    acc = 0.0
+    for _ in range(n):
+        acc += _kernels.rhs(x, tau, data)[0]
+    return acc
+
+
+def _median_per_call(fn: Any, calls: int, repeat: int) -> float:
+    """Median over ``repeat`` runs of the mean wall time (s) of one of ``calls`` calls."""
+    times = []
+    for _ in range(repeat):
+        start = time.perf_counter()
+        fn(calls)
+        times.append((time.perf_counter() - start) / calls)
+    return statistics.median(times)
+
+
+def _bench_torque(t: float) -> np.ndarray:
+    """Bench input: ±0.02 N m at 2 Hz, cranks in opposition (keeps the 5-R in its workspace)."""
+    s = 0.02 * np.sin(2.0 * np.pi * 2.0 * t)
+    return np.array([s, -s])
+
+
+@bench_app.command("model")
+def bench_model(
+    repeat: Annotated[
+        str, typer.Option("--repeat", metavar="N", help="Repeated runs per figure (medians).")
+    ] = "5",
+    duration: Annotated[
+        str,
+        typer.Option("--duration", metavar="S", help="Simulated seconds of the open-loop run."),
+    ] = "1.0",
+    as_json: Annotated[bool, typer.Option("--json", help=_JSON_HELP)] = False,
+) -> None:
+    """Time the five-bar model (24 elastic coordinates, 52 states), BLAS pinned to one thread.
+
+    Reports medians of repeated runs, after warm-up (numba compile time excluded): one
+    f(x, τ) called from Python and called inside a compiled loop (µs), one exact linearisation
+    (µs), and simulated seconds per wall second of an open-loop run without energy tracking.
+    """
+    with _errors():
+        n_rep = _integer(repeat, "--repeat")
+        assert n_rep is not None
+        sim_s = _number(duration, "--duration")
+        if sim_s <= 0:
+            fail(f"--duration must be > 0 s, got {sim_s:g}")
+        model = _model("five-bar", None)
+        q = inverse_kinematics(model.linkage, DEFAULT_POINT_M["five-bar"])
+        rng = np.random.default_rng(0)
+        x = model.state(
+            q,
+            u=1e-4 * rng.standard_normal(model.n_u),
+            qd=[0.5, -0.3],
+            ud=1e-2 * rng.standard_normal(model.n_u),
+        )
+        tau = np.array([0.01, -0.02])
+        data = model.data
+        with threadpool_limits(limits=1, user_api="blas"):
+            # warm up: compile (or load from cache) every kernel used below
+            _kernels.rhs(x, tau, data)
+            _kernels.jacobian(x, tau, data)
+            _rhs_loop(x, tau, data, 1)
+            simulate(model, model.state(q), _bench_torque, 0.01, track_energy=False)
+
+            def f_python(n: int) -> None:
+                for _ in range(n):
+                    _kernels.rhs(x, tau, data)
+
+            def jac_python(n: int) -> None:
+                for _ in range(n):
+                    _kernels.jacobian(x, tau, data)
+
+            f_py = _median_per_call(f_python, 2000, n_rep)
+            f_jit = _median_per_call(lambda n: _rhs_loop(x, tau, data, n), 2000, n_rep)
+            jac = _median_per_call(jac_python, 50, n_rep)
+            walls = []
+            run = None
+            for _ in range(n_rep):
+                start = time.perf_counter()
+                run = simulate(model, model.state(q), _bench_torque, sim_s, track_energy=False)
+                walls.append(time.perf_counter() - start)
+        assert run is not None
+        if not run.completed:
+            fail(f"benchmark run did not complete: {run.message}")
+        wall = statistics.median(walls)
+        payload = {
+            "mechanism": "five-bar",
+            "n_elastic": model.n_u,
+            "n_states": model.n_x,
+            "repeat": n_rep,
+            "f_median_us_python_call": 1e6 * f_py,
+            "f_median_us_in_compiled_loop": 1e6 * f_jit,
+            "linearization_median_us_python_call": 1e6 * jac,
+            "simulation_simulated_s": float(run.t[-1]),
+            "simulation_median_wall_s": wall,
+            "simulation_sim_s_per_wall_s": float(run.t[-1]) / wall,
+            "simulation_settings": {
+                "sample_s": 1e-3,
+                "step_s": DEFAULT_STEP_S,
+                "track_energy": False,
+                "torque": "+-0.02 N m sine at 2 Hz, cranks in opposition",
+            },
+            "blas_threads": 1,
+            "machine": {
+                "cpu_count": os.cpu_count(),
+                "python": platform.python_version(),
+                "numba": numba.__version__,
+                "numpy": np.__version__,
+            },
+        }
+
+    def human(p: dict[str, Any]) -> None:
+        _print_pairs(
+            f"five-bar model benchmark ({p['n_states']} states, medians of {p['repeat']} runs)",
+            [
+                ("f(x, τ), call from Python [µs]", f"{p['f_median_us_python_call']:.2f}"),
+                (
+                    "f(x, τ), inside a compiled loop [µs]",
+                    f"{p['f_median_us_in_compiled_loop']:.2f}",
+                ),
+                ("linearisation A, B [µs]", f"{p['linearization_median_us_python_call']:.1f}"),
+                ("open-loop run [simulated s / wall s]", f"{p['simulation_sim_s_per_wall_s']:.2f}"),
+            ],
+        )
+
+    emit(payload, as_json, human)
