@@ -159,3 +159,15 @@ def test_bench_model_runs() -> None:
         "simulation_sim_s_per_wall_s",
     ):
         assert payload[key] > 0.0
+
+
+def test_failed_write_leaves_nothing_behind(tmp_path: Path) -> None:
+    from flexlink.results import write_dataset
+
+    target = tmp_path / "run.nc"
+    target.write_bytes(b"previous")
+    bad = xr.Dataset({"a": ("time", [1.0, 2.0])}, attrs={"unstorable": object()})
+    with pytest.raises((TypeError, ValueError)):
+        write_dataset(bad, target)
+    assert target.read_bytes() == b"previous"
+    assert [p.name for p in tmp_path.iterdir()] == ["run.nc"]

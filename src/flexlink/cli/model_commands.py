@@ -271,7 +271,10 @@ def simulate_command(
         str | None, typer.Option("--elements", metavar="N", help=_ELEMENTS_HELP)
     ] = None,
     no_damping: Annotated[
-        bool, typer.Option("--no-damping", help="Set the Rayleigh constants α [1/s], β [s] to 0.")
+        bool,
+        typer.Option(
+            "--no-damping", help="Set the Rayleigh damping constants α (1/s) and β (s) to 0."
+        ),
     ] = False,
     sample: Annotated[
         str, typer.Option("--sample", metavar="S", help="Output sample period in seconds.")
@@ -295,10 +298,11 @@ def simulate_command(
 ) -> None:
     """Open-loop run from rest, undeformed, under constant torques.
 
-    The start configuration defaults as for ``modes``. Prints the final time (s), crank angles
-    (deg), end-effector position including its elastic displacement (m), the largest elastic
-    nodal translation of the run (m) and the energy-balance error relative to the largest total
-    energy. Exits with code 1 (after writing what was recorded) if the run diverges.
+    The start configuration defaults as for the modes command. Prints the final time (s),
+    crank angles (deg), end-effector position including its elastic displacement (m), the
+    largest elastic nodal translation of the run (m) and the energy-balance error relative to
+    the largest total energy. Exits with code 1 (after writing what was recorded) if the run
+    diverges.
     """
     with _errors():
         t_end = _number(duration, "--duration")
