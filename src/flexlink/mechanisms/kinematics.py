@@ -128,6 +128,18 @@ class Linkage:
         self.loop_w = np.array([o[1] for o in ordered]).reshape(n, self.n_links)
         self.loop_dep = np.array(pairs, dtype=np.int64).reshape(n, 2)
         self.loop_closers = tuple(o[2] for o in ordered)
+        for c, w, closer in ordered:
+            sides = [("ground", float(np.hypot(*c)))] + [
+                (self.link_names[k], abs(w[k])) for k in np.flatnonzero(w)
+            ]
+            name, longest = max(sides, key=lambda item: item[1])
+            rest = sum(v for _, v in sides) - longest
+            if longest > rest:
+                raise KinematicsError(
+                    f"{self.mechanism.name}: the chain cannot be assembled: in the loop closed by "
+                    f"{closer} the {name} side of {longest:.6g} m exceeds the sum of the others "
+                    f"({rest:.6g} m)"
+                )
 
     # ----------------------------------------------------------------- expressions of points
     def joint_expression(self, name: str) -> tuple[np.ndarray, np.ndarray]:

@@ -8,7 +8,14 @@ ROS2 (Verwer, Spee, Blom & Hundsdorfer 1999), with ``γ = 1 + 1/√2`` and ``W =
 
 It is second order for any Jacobian approximation ``J`` (a W-method), so ``J`` is frozen over an
 interval of steps, and L-stable with the exact Jacobian: the kHz axial modes that a torque step
-excites are damped instead of resolved.
+excites are damped instead of resolved. The price is numerical dissipation: a mode of angular
+frequency ``ω`` loses a fraction ≈ 8.5 (ωh)⁴ of its energy per step (|R(iy)|² = (1 + 5.83y²) /
+(1 + 2.91y²)²), about 1 %/s at 40 Hz and 100 %/s at 160 Hz with h = 50 µs — below the paper's
+Rayleigh damping up to ≈ 600 Hz.
+
+The linearly implicit trapezoidal rule ``(I − h/2 J)(x_{n+1} − x_n) = h f(x_n)`` is offered for
+energy studies: A-stable and non-dissipative (|R(iy)| = 1), second order with the exact
+Jacobian, but it does not damp unresolved stiff modes.
 """
 
 from __future__ import annotations
@@ -18,14 +25,16 @@ from numba import njit
 
 from flexlink.dynamics import _kernels
 
-__all__ = ["GAMMA", "ros2_steps", "w_inverse"]
+__all__ = ["GAMMA", "METHODS", "ros2_steps", "trapezoidal_steps", "w_inverse"]
 
 GAMMA = 1.0 + 1.0 / np.sqrt(2.0)
+METHODS = {"ros2": GAMMA, "trapezoidal": 0.5}
+"""Integration methods and the ``γ`` of their iteration matrix ``W = I − γ h J``."""
 
 
-def w_inverse(A: np.ndarray, h: float) -> np.ndarray:
+def w_inverse(A: np.ndarray, h: float, gamma: float = GAMMA) -> np.ndarray:
     """``(I − γ h A)⁻¹`` for the frozen Jacobian ``A`` and step ``h``."""
-    return np.linalg.inv(np.eye(A.shape[0]) - GAMMA * h * A)
+    return np.linalg.inv(np.eye(A.shape[0]) - gamma * h * A)
 
 
 @njit(cache=True)
@@ -43,6 +52,23 @@ def ros2_steps(x, tau, w_inv, h, n_steps, data, track_energy):
         k1 = w_inv @ _kernels.rhs(x, tau, data)
         k2 = w_inv @ (_kernels.rhs(x + h * k1, tau, data) - 2.0 * k1)
         x = x + h * (1.5 * k1 + 0.5 * k2)
+        if track_energy:
+            p_in1, p_d1 = _kernels.power_terms(x, tau, data)
+            work += 0.5 * h * (p_in + p_in1)
+            dissipated += 0.5 * h * (p_d + p_d1)
+            p_in, p_d = p_in1, p_d1
+    return x, work, dissipated
+
+
+@njit(cache=True)
+def trapezoidal_steps(x, tau, w_inv, h, n_steps, data, track_energy):
+    """As :func:`ros2_steps` with the linearly implicit trapezoidal rule (``w_inv`` for γ = 1/2)."""
+    work = 0.0
+    dissipated = 0.0
+    if track_energy:
+        p_in, p_d = _kernels.power_terms(x, tau, data)
+    for _ in range(n_steps):
+        x = x + h * (w_inv @ _kernels.rhs(x, tau, data))
         if track_energy:
             p_in1, p_d1 = _kernels.power_terms(x, tau, data)
             work += 0.5 * h * (p_in + p_in1)

@@ -9,7 +9,7 @@ import numpy as np
 
 from flexlink.dynamics import ERLSModel, _kernels
 from flexlink.errors import ParameterError
-from flexlink.simulation.integrator import ros2_steps, w_inverse
+from flexlink.simulation.integrator import METHODS, ros2_steps, trapezoidal_steps, w_inverse
 from flexlink.validation import finite_array, positive
 
 __all__ = ["OpenLoopResult", "PiecewiseConstant", "PlantSimulator", "simulate"]
@@ -51,14 +51,27 @@ class PlantSimulator:
         Integrator step in seconds.
     track_energy
         Accumulate the work of the torques and the energy dissipated by damping.
+    method
+        ``"ros2"`` (L-stable, default) or ``"trapezoidal"`` (non-dissipative), see
+        :mod:`flexlink.simulation.integrator`.
     """
 
     def __init__(
-        self, model: ERLSModel, step_s: float = DEFAULT_STEP_S, track_energy: bool = False
+        self,
+        model: ERLSModel,
+        step_s: float = DEFAULT_STEP_S,
+        track_energy: bool = False,
+        method: str = "ros2",
     ) -> None:
+        if method not in METHODS:
+            raise ParameterError(
+                f"integrator method must be one of {', '.join(METHODS)}, got {method!r}"
+            )
         self.model = model
         self.step_s = positive(step_s, "integrator step_s")
         self.track_energy = bool(track_energy)
+        self.method = method
+        self._steps = ros2_steps if method == "ros2" else trapezoidal_steps
 
     def advance(
         self, x: np.ndarray, tau: np.ndarray, duration: float
@@ -67,7 +80,8 @@ class PlantSimulator:
         n = max(1, int(round(duration / self.step_s)))
         h = duration / n
         A, _ = _kernels.jacobian(x, tau, self.model.data)
-        return ros2_steps(x, tau, w_inverse(A, h), h, n, self.model.data, self.track_energy)
+        w_inv = w_inverse(A, h, METHODS[self.method])
+        return self._steps(x, tau, w_inv, h, n, self.model.data, self.track_energy)
 
 
 @dataclass(frozen=True)
@@ -114,12 +128,14 @@ def simulate(
     step_s: float = DEFAULT_STEP_S,
     track_energy: bool = True,
     max_elastic_m: float | None = None,
+    method: str = "ros2",
 ) -> OpenLoopResult:
     """Simulate the plant from ``x0`` for ``duration`` s; outputs every ``sample_s`` s.
 
     ``torque`` is a constant (one value per actuator), a function of time, or
     :class:`PiecewiseConstant` samples; it is sampled at the start of each output interval and
-    held over it. The run stops early, marked incomplete, if the state becomes non-finite or an
+    held over it. ``method`` selects the integrator (see :class:`PlantSimulator`). The run
+    stops early, marked incomplete, if the state becomes non-finite or an
     elastic displacement exceeds ``max_elastic_m`` (default: a tenth of the shortest link).
     """
     duration = positive(duration, "duration")
@@ -130,7 +146,7 @@ def simulate(
     if max_elastic_m is None:
         max_elastic_m = 0.1 * min(k.length_m for k in model.mechanism.links)
     n = max(1, int(round(duration / sample_s)))
-    plant = PlantSimulator(model, step_s, track_energy)
+    plant = PlantSimulator(model, step_s, track_energy, method)
     ts, xs, taus, kin, ela, work, diss = [0.0], [x], [], [], [], [0.0], [0.0]
     completed, message = True, ""
     for i in range(n):

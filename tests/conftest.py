@@ -1,0 +1,30 @@
+"""Shared fixtures: models are built once per session (building is cheap, compiling is not)."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+from flexlink.dynamics import ERLSModel
+from flexlink.mechanisms import five_bar, inverse_kinematics
+
+PAPER_CENTRE = np.array([0.150, 0.510])
+PAPER_RADIUS = 0.10
+
+
+@pytest.fixture(scope="session")
+def five_bar_model() -> ERLSModel:
+    """The paper's 5-R with two elements per link."""
+    return ERLSModel(five_bar())
+
+
+@pytest.fixture(scope="session")
+def circle_configurations(five_bar_model: ERLSModel) -> np.ndarray:
+    """Crank angles at 24 points of the paper's circle (default working mode)."""
+    theta = np.linspace(0.0, 2.0 * np.pi, 24, endpoint=False)
+    points = PAPER_CENTRE + PAPER_RADIUS * np.column_stack((np.cos(theta), np.sin(theta)))
+    return np.array([inverse_kinematics(five_bar_model.linkage, p) for p in points])
