@@ -216,6 +216,11 @@ class ERLSModel:
             )
         return self.observables[name]
 
+    def check_output_name(self, name: str) -> None:
+        """Raise :class:`ParameterError` unless ``name`` is an observable or an elastic coordinate."""
+        if name not in self.dofs.free_names and name not in self.dofs.free_labels:
+            self.observable(name)
+
     def output_row(self, name: str, q: np.ndarray | list[float]) -> np.ndarray:
         """Row ``c`` with ``y = c · u`` for an observable or an elastic coordinate (``u18``)."""
         row = np.zeros(self.n_u)

@@ -1,0 +1,326 @@
+"""The one closed-loop runner: plant, sensors, EKF and MPC with reference lookahead.
+
+Step order at every sample ``t_k = k·Ts``:
+
+1. the sensors measure the true plant state (encoders quantised, gauges noisy);
+2. the EKF predicts over the last interval with the torque that was applied, then updates;
+3. every ``relinearize_every`` samples the prediction model is linearised at the estimate and
+   discretised with a zero-order hold (``A_d = e^{A Ts}``, ``B_d = Γ B``, ``Γ = ∫₀^Ts e^{Aτ} dτ``);
+4. the MPC computes the torque from the estimate and the planned joint angles over the horizon
+   (``r(k+1) … r(k+Hp)``; zero for the elastic outputs);
+5. the plant is integrated over ``[t_k, t_k+1]`` with that torque held (or the previous one with a
+   one-sample computation delay).
+
+The EKF's process model is the nonlinear ERLS model integrated over ``Ts`` by ``ekf_substeps``
+ROS2 steps whose iteration matrix comes from the last linearisation (a W-method stays second
+order with a stale Jacobian); its covariance is propagated with ``F = A_d``. A stale exponential
+Euler step ``x + Γ f(x)`` was tried first and mispredicted the elastic states (NIS ≈ 10³).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg
+from threadpoolctl import threadpool_limits
+
+from flexlink.control import MPC, MPCSettings
+from flexlink.dynamics import ERLSModel, _kernels
+from flexlink.errors import ParameterError
+from flexlink.estimation import EKFSettings, ExtendedKalmanFilter
+from flexlink.planning import Trajectory
+from flexlink.simulation.integrator import ros2_steps, w_inverse
+from flexlink.simulation.plant import DEFAULT_STEP_S, PlantSimulator
+from flexlink.simulation.sensors import Sensors, SensorSettings
+from flexlink.validation import non_negative, positive
+
+__all__ = [
+    "ClosedLoopResult",
+    "EstimatorSettings",
+    "LoopSettings",
+    "PredictionModel",
+    "run_closed_loop",
+]
+
+
+@dataclass(frozen=True)
+class LoopSettings:
+    """Timing of the loop: relinearisation period, settling time, delay, integrator step."""
+
+    relinearize_every: int = 10
+    settle_s: float = 0.3
+    delay_steps: int = 0
+    integrator_step_s: float = DEFAULT_STEP_S
+    max_elastic_m: float = 0.02
+    penalised_outputs: tuple[str, ...] = ("L2_mid_transverse", "L3_mid_transverse")
+    ekf_substeps: int = 4
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.relinearize_every, int) or self.relinearize_every < 0:
+            raise ParameterError(
+                "loop.relinearize_every must be an integer >= 0 (0: linearise once), "
+                f"got {self.relinearize_every!r}"
+            )
+        non_negative(self.settle_s, "loop.settle_s")
+        if self.delay_steps not in (0, 1):
+            raise ParameterError(f"loop.delay_steps must be 0 or 1, got {self.delay_steps!r}")
+        positive(self.integrator_step_s, "loop.integrator_step_s")
+        positive(self.max_elastic_m, "loop.max_elastic_m")
+        if not isinstance(self.ekf_substeps, int) or self.ekf_substeps < 1:
+            raise ParameterError(
+                f"loop.ekf_substeps must be an integer >= 1, got {self.ekf_substeps!r}"
+            )
+
+
+@dataclass(frozen=True)
+class EstimatorSettings:
+    """EKF tuning: process-noise standard deviations per sample for each state block, the
+    initial standard deviations, and a factor on the sensors' own noise variances."""
+
+    process_std_u_m: float = 1e-7
+    process_std_q_rad: float = 1e-7
+    process_std_u_dot_m_s: float = 1e-4
+    process_std_q_dot_rad_s: float = 1e-4
+    initial_std_u_m: float = 1e-6
+    initial_std_q_rad: float = 1e-4
+    initial_std_u_dot_m_s: float = 1e-4
+    initial_std_q_dot_rad_s: float = 1e-3
+    measurement_noise_factor: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name in self.__dataclass_fields__:
+            if name == "measurement_noise_factor":
+                positive(getattr(self, name), f"estimator.{name}")
+            else:
+                non_negative(getattr(self, name), f"estimator.{name}")
+
+    def block_vector(self, kind: str, n_u: int, n_q: int) -> np.ndarray:
+        """Variances over ``[u, q, u̇, q̇]`` for ``kind`` ``"process"`` or ``"initial"``."""
+        p = f"{kind}_std_"
+        stds = [getattr(self, p + s) for s in ("u_m", "q_rad", "u_dot_m_s", "q_dot_rad_s")]
+        sizes = (n_u, n_q, n_u, n_q)
+        return np.concatenate([np.full(n, s**2) for s, n in zip(stds, sizes, strict=True)])
+
+
+class PredictionModel:
+    """The controller's model: linearised, ZOH-discretised ERLS dynamics and output rows."""
+
+    def __init__(
+        self,
+        model: ERLSModel,
+        Ts: float,
+        gauges: tuple[str, ...],
+        penalised: tuple[str, ...],
+        substeps: int = 4,
+    ) -> None:
+        self.model = model
+        self.Ts = positive(Ts, "Ts")
+        self.substeps = substeps
+        self.w_inv = None
+        for name in (*gauges, *penalised):
+            model.check_output_name(name)
+        self.gauges, self.penalised = gauges, penalised
+        self.Ad = self.Bd = self.gamma = None
+        self.C_z = self.C_y = None
+
+    def linearize(self, x: np.ndarray, w: np.ndarray) -> None:
+        """Linearise at ``(x, w)`` and discretise; refresh the output matrices at ``q``."""
+        m = self.model
+        A, B = _kernels.jacobian(x, w, m.data)
+        n = m.n_x
+        block = np.zeros((2 * n, 2 * n))
+        block[:n, :n] = A * self.Ts
+        block[:n, n:] = np.eye(n) * self.Ts
+        e = scipy.linalg.expm(block)
+        self.Ad, self.gamma = e[:n, :n], e[:n, n:]
+        self.Bd = self.gamma @ B
+        self.w_inv = w_inverse(A, self.Ts / self.substeps)
+        q = m.split(x)[1]
+        self.C_z = self._rows(self.penalised, q)
+        self.C_y = self._rows(self.gauges, q)
+
+    def _rows(self, names: tuple[str, ...], q: np.ndarray) -> np.ndarray:
+        m = self.model
+        c = np.zeros((m.n_q + len(names), m.n_x))
+        c[: m.n_q, m.n_u : m.n_u + m.n_q] = np.eye(m.n_q)
+        for i, name in enumerate(names):
+            c[m.n_q + i, : m.n_u] = m.output_row(name, q)
+        return c
+
+    def transition(self, x: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The nonlinear model integrated over ``Ts`` (ROS2 sub-steps), and ``F = A_d``."""
+        h = self.Ts / self.substeps
+        x_next, _, _ = ros2_steps(x, w, self.w_inv, h, self.substeps, self.model.data, False)
+        return x_next, self.Ad
+
+    def measure(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Predicted measurement ``[q, gauges]`` and its Jacobian."""
+        return self.C_y @ x, self.C_y
+
+
+@dataclass
+class ClosedLoopResult:
+    """Everything a closed-loop run recorded, one row per sample ``t_k``.
+
+    ``x_true`` is the plant state, ``x_hat`` the EKF estimate (prediction-model coordinates),
+    ``q_ref`` / ``qd_ref`` the planned joint motion, ``y`` the measurements, ``tau`` the applied
+    torques, and per step the QP status, its iterations, the controller time (EKF + linearisation
+    + QP), the normalised innovation squared and the trace of the EKF covariance.
+    """
+
+    t: np.ndarray
+    x_true: np.ndarray
+    x_hat: np.ndarray
+    q_ref: np.ndarray
+    qd_ref: np.ndarray
+    y: np.ndarray
+    innovation: np.ndarray
+    tau: np.ndarray
+    qp_status: np.ndarray
+    qp_iterations: np.ndarray
+    step_time_s: np.ndarray
+    nis: np.ndarray
+    trace_p: np.ndarray
+    y_names: tuple[str, ...]
+    z_names: tuple[str, ...]
+    qp_failures: int
+    completed: bool
+    message: str
+    trajectory_duration_s: float
+    wall_time_s: float
+    metadata: dict = field(default_factory=dict)
+
+
+def run_closed_loop(
+    plant: ERLSModel,
+    prediction: ERLSModel,
+    trajectory: Trajectory,
+    mpc_settings: MPCSettings,
+    sensor_settings: SensorSettings | None = None,
+    estimator_settings: EstimatorSettings | None = None,
+    loop: LoopSettings | None = None,
+    duration_s: float | None = None,
+    progress=None,
+) -> ClosedLoopResult:
+    """Run the paper's control scheme (Fig. 2) on ``plant`` and return everything recorded.
+
+    Parameters
+    ----------
+    plant, prediction
+        The true plant and the controller's (and EKF's) model: they may differ (mesh, parameters).
+    trajectory
+        The planned joint motion; its start is the initial configuration, at rest and undeformed.
+    mpc_settings
+        Controller settings (``Ts`` is the sample time of the loop).
+    sensor_settings, estimator_settings, loop
+        Sensors and noise, EKF tuning, loop timing (defaults when omitted).
+    duration_s
+        Simulated time; default: the trajectory plus ``loop.settle_s``.
+    progress
+        Optional callable ``progress(t, t_end)`` called every 50 samples.
+    """
+    sensor_settings = sensor_settings or SensorSettings()
+    estimator_settings = estimator_settings or EstimatorSettings()
+    loop = loop or LoopSettings()
+    Ts = mpc_settings.Ts
+    t_end = trajectory.duration_s + loop.settle_s if duration_s is None else duration_s
+    positive(t_end, "duration_s")
+    n_steps = int(round(t_end / Ts))
+    sensors = Sensors(plant, sensor_settings)
+    pred = PredictionModel(
+        prediction, Ts, sensor_settings.gauges, loop.penalised_outputs, loop.ekf_substeps
+    )
+    sim = PlantSimulator(plant, loop.integrator_step_s)
+    q0 = trajectory.sample(0.0).q
+    x_true = plant.state(q0)
+    x0_hat = prediction.state(q0)
+    w = np.zeros(plant.n_q)
+    pred.linearize(x0_hat, w)
+    # a floor keeps the innovation covariance invertible for noise-free sensors
+    noise = np.maximum(
+        sensors.noise_variances() * estimator_settings.measurement_noise_factor, 1e-18
+    )
+    ekf = ExtendedKalmanFilter(
+        pred.transition,
+        pred.measure,
+        EKFSettings(
+            process_noise=estimator_settings.block_vector(
+                "process", prediction.n_u, prediction.n_q
+            ),
+            measurement_noise=noise,
+            initial_covariance=estimator_settings.block_vector(
+                "initial", prediction.n_u, prediction.n_q
+            ),
+        ),
+        x0_hat,
+    )
+    mpc = MPC(mpc_settings, pred.Ad, pred.Bd, pred.C_z)
+    mpc.reset(w, x0_hat)
+    n_z = pred.C_z.shape[0]
+    rec = {k: [] for k in ("t", "x_true", "x_hat", "q_ref", "qd_ref", "y", "innovation", "tau",
+                           "status", "iters", "time", "nis", "trace")}  # fmt: skip
+    completed, message = True, ""
+    w_applied = w.copy()
+    wall0 = time.perf_counter()
+    with threadpool_limits(limits=1, user_api="blas"):
+        for k in range(n_steps):
+            t = k * Ts
+            y = sensors.measure(x_true)
+            t0 = time.perf_counter()
+            upd = ekf.update(y) if k == 0 else ekf.step(w_applied, y)
+            x_hat = upd.x
+            if loop.relinearize_every and k > 0 and k % loop.relinearize_every == 0:
+                pred.linearize(x_hat, mpc.previous_input)
+                mpc.set_model(pred.Ad, pred.Bd, pred.C_z)
+            ref = np.zeros((mpc_settings.Hp, n_z))
+            ref[:, : plant.n_q] = trajectory.preview(t, mpc_settings.Hp, Ts).q
+            w, info = mpc.step(x_hat, ref)
+            step_time = time.perf_counter() - t0
+            sample = trajectory.sample(t)
+            w_next = w if loop.delay_steps == 0 else mpc_prev if k > 0 else np.zeros_like(w)
+            mpc_prev = w
+            for key, value in (
+                ("t", t), ("x_true", x_true), ("x_hat", x_hat), ("q_ref", sample.q),
+                ("qd_ref", sample.qd), ("y", y), ("innovation", upd.innovation), ("tau", w_next),
+                ("status", info.status), ("iters", info.iterations), ("time", step_time),
+                ("nis", upd.nis), ("trace", upd.trace_P),
+            ):  # fmt: skip
+                rec[key].append(value)
+            w_applied = w_next
+            x_true, _, _ = sim.advance(x_true, w_applied, Ts)
+            u_max = np.max(np.abs(x_true[: plant.n_u])) if np.all(np.isfinite(x_true)) else np.inf
+            if not u_max <= loop.max_elastic_m:
+                completed = False
+                message = (
+                    f"diverged at t = {t + Ts:.4g} s: elastic displacement {u_max:.3g} m exceeds "
+                    f"the bound {loop.max_elastic_m:g} m (or the state is not finite)"
+                )
+                break
+            if progress is not None and k % 50 == 0:
+                progress(t, t_end)
+    wall = time.perf_counter() - wall0
+    arr = {k: np.array(v) for k, v in rec.items()}
+    return ClosedLoopResult(
+        t=arr["t"],
+        x_true=arr["x_true"],
+        x_hat=arr["x_hat"],
+        q_ref=arr["q_ref"],
+        qd_ref=arr["qd_ref"],
+        y=arr["y"],
+        innovation=arr["innovation"],
+        tau=arr["tau"],
+        qp_status=arr["status"],
+        qp_iterations=arr["iters"],
+        step_time_s=arr["time"],
+        nis=arr["nis"],
+        trace_p=arr["trace"],
+        y_names=sensors.names,
+        z_names=tuple(f"q{j + 1}" for j in range(plant.n_q)) + tuple(loop.penalised_outputs),
+        qp_failures=int(mpc.failures),
+        completed=completed,
+        message=message,
+        trajectory_duration_s=float(trajectory.duration_s),
+        wall_time_s=wall,
+    )
