@@ -227,7 +227,7 @@ def run_closed_loop(
     Ts = mpc_settings.Ts
     t_end = trajectory.duration_s + loop.settle_s if duration_s is None else duration_s
     positive(t_end, "duration_s")
-    n_steps = int(round(t_end / Ts))
+    n_steps = round(t_end / Ts)
     sensors = Sensors(plant, sensor_settings)
     pred = PredictionModel(
         prediction, Ts, sensor_settings.gauges, loop.penalised_outputs, loop.ekf_substeps
@@ -263,6 +263,7 @@ def run_closed_loop(
                            "status", "iters", "time", "nis", "trace")}  # fmt: skip
     completed, message = True, ""
     w_applied = w.copy()
+    w_computed = w.copy()
     wall0 = time.perf_counter()
     with threadpool_limits(limits=1, user_api="blas"):
         for k in range(n_steps):
@@ -279,8 +280,9 @@ def run_closed_loop(
             w, info = mpc.step(x_hat, ref)
             step_time = time.perf_counter() - t0
             sample = trajectory.sample(t)
-            w_next = w if loop.delay_steps == 0 else mpc_prev if k > 0 else np.zeros_like(w)
-            mpc_prev = w
+            # with a one-sample computation delay the torque computed now is applied next sample
+            w_next = w if loop.delay_steps == 0 else w_computed
+            w_computed = w
             for key, value in (
                 ("t", t), ("x_true", x_true), ("x_hat", x_hat), ("q_ref", sample.q),
                 ("qd_ref", sample.qd), ("y", y), ("innovation", upd.innovation), ("tau", w_next),

@@ -76,8 +76,8 @@ class PlantSimulator:
     def advance(
         self, x: np.ndarray, tau: np.ndarray, duration: float
     ) -> tuple[np.ndarray, float, float]:
-        """State after ``duration`` s under the constant torque ``tau``, with work and dissipation."""
-        n = max(1, int(round(duration / self.step_s)))
+        """State after ``duration`` s under the constant torque ``tau``; work and dissipation."""
+        n = max(1, round(duration / self.step_s))
         h = duration / n
         A, _ = _kernels.jacobian(x, tau, self.model.data)
         w_inv = w_inverse(A, h, METHODS[self.method])
@@ -145,7 +145,7 @@ def simulate(
     tau_of = _torque_function(torque, model.n_q)
     if max_elastic_m is None:
         max_elastic_m = 0.1 * min(k.length_m for k in model.mechanism.links)
-    n = max(1, int(round(duration / sample_s)))
+    n = max(1, round(duration / sample_s))
     plant = PlantSimulator(model, step_s, track_energy, method)
     ts, xs, taus, kin, ela, work, diss = [0.0], [x], [], [], [], [0.0], [0.0]
     completed, message = True, ""
