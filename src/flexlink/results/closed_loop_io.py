@@ -59,8 +59,8 @@ from flexlink.results.timeseries import (
 from flexlink.simulation.closed_loop import ClosedLoopResult
 
 __all__ = [
-    "RUN_FILE",
     "METRICS_FILE",
+    "RUN_FILE",
     "closed_loop_dataset",
     "read_closed_loop",
     "read_metrics",

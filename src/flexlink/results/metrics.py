@@ -66,7 +66,7 @@ def end_effector_elastic(result: ClosedLoopResult, plant: ERLSModel) -> np.ndarr
 
 
 def end_effector_true(result: ClosedLoopResult, plant: ERLSModel) -> np.ndarray:
-    """True end-effector position (m): ERLS position at the true ``q`` plus its elastic displacement.
+    """True end-effector position (m): ERLS position at the true ``q`` plus elastic displacement.
 
     Parameters
     ----------
