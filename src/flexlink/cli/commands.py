@@ -1,5 +1,6 @@
 """Imports every command module so that their commands are registered on the app."""
 
+import flexlink.cli.experiment_commands
 import flexlink.cli.plan_commands  # noqa: F401
 from flexlink.cli import model_commands  # noqa: F401
 

@@ -47,7 +47,12 @@ __all__ = [
 
 @dataclass(frozen=True)
 class LoopSettings:
-    """Timing of the loop: relinearisation period, settling time, delay, integrator step."""
+    """Timing of the loop: relinearisation period, settling time, delay, integrator step.
+
+    ``elastic_output_unit_m`` is the unit in which the MPC sees the penalised elastic outputs
+    (default: metres, as the paper's weights are applied here; millimetres, i.e. weights 10⁶× larger
+    on the elastic outputs, destabilised the 5 ms horizon in our runs).
+    """
 
     relinearize_every: int = 10
     settle_s: float = 0.3
@@ -56,6 +61,7 @@ class LoopSettings:
     max_elastic_m: float = 0.02
     penalised_outputs: tuple[str, ...] = ("L2_mid_transverse", "L3_mid_transverse")
     ekf_substeps: int = 4
+    elastic_output_unit_m: float = 1.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.relinearize_every, int) or self.relinearize_every < 0:
@@ -68,6 +74,7 @@ class LoopSettings:
             raise ParameterError(f"loop.delay_steps must be 0 or 1, got {self.delay_steps!r}")
         positive(self.integrator_step_s, "loop.integrator_step_s")
         positive(self.max_elastic_m, "loop.max_elastic_m")
+        positive(self.elastic_output_unit_m, "loop.elastic_output_unit_m")
         if not isinstance(self.ekf_substeps, int) or self.ekf_substeps < 1:
             raise ParameterError(
                 f"loop.ekf_substeps must be an integer >= 1, got {self.ekf_substeps!r}"
@@ -114,10 +121,12 @@ class PredictionModel:
         gauges: tuple[str, ...],
         penalised: tuple[str, ...],
         substeps: int = 4,
+        elastic_unit_m: float = 1.0,
     ) -> None:
         self.model = model
         self.Ts = positive(Ts, "Ts")
         self.substeps = substeps
+        self.elastic_unit_m = elastic_unit_m
         self.w_inv = None
         for name in (*gauges, *penalised):
             model.check_output_name(name)
@@ -138,15 +147,15 @@ class PredictionModel:
         self.Bd = self.gamma @ B
         self.w_inv = w_inverse(A, self.Ts / self.substeps)
         q = m.split(x)[1]
-        self.C_z = self._rows(self.penalised, q)
-        self.C_y = self._rows(self.gauges, q)
+        self.C_z = self._rows(self.penalised, q, self.elastic_unit_m)
+        self.C_y = self._rows(self.gauges, q, 1.0)
 
-    def _rows(self, names: tuple[str, ...], q: np.ndarray) -> np.ndarray:
+    def _rows(self, names: tuple[str, ...], q: np.ndarray, unit_m: float) -> np.ndarray:
         m = self.model
         c = np.zeros((m.n_q + len(names), m.n_x))
         c[: m.n_q, m.n_u : m.n_u + m.n_q] = np.eye(m.n_q)
         for i, name in enumerate(names):
-            c[m.n_q + i, : m.n_u] = m.output_row(name, q)
+            c[m.n_q + i, : m.n_u] = m.output_row(name, q) / unit_m
         return c
 
     def transition(self, x: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -230,8 +239,9 @@ def run_closed_loop(
     n_steps = round(t_end / Ts)
     sensors = Sensors(plant, sensor_settings)
     pred = PredictionModel(
-        prediction, Ts, sensor_settings.gauges, loop.penalised_outputs, loop.ekf_substeps
-    )
+        prediction, Ts, sensor_settings.gauges, loop.penalised_outputs, loop.ekf_substeps,
+        loop.elastic_output_unit_m,
+    )  # fmt: skip
     sim = PlantSimulator(plant, loop.integrator_step_s)
     q0 = trajectory.sample(0.0).q
     x_true = plant.state(q0)

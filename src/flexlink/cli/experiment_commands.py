@@ -1,0 +1,122 @@
+"""Commands that run closed-loop experiments: ``run``, ``paper`` and ``bench control``."""
+
+from __future__ import annotations
+
+import statistics
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import typer
+
+from flexlink.cli import app, bench_app, emit, fail
+from flexlink.experiments import load_experiment, paper_experiment_path, run_experiment
+
+__all__ = ["bench_control", "paper", "run"]
+
+_OUTPUTS = ("metrics.json", "run.nc")
+
+
+def _check_out(out: Path | None, force: bool) -> None:
+    if out is None:
+        return
+    if out.exists() and not out.is_dir():
+        fail(f"--out {str(out)!r} exists and is not a directory")
+    existing = [str(out / name) for name in _OUTPUTS if (out / name).exists()]
+    if existing and not force:
+        fail(f"{', '.join(existing)} already exist(s); pass --force to overwrite")
+
+
+def _run(file: Path, out: Path | None, force: bool, as_json: bool, duration: float | None) -> None:
+    from flexlink.plotting.paper_figures import paper_figures
+    from flexlink.results.closed_loop_io import write_closed_loop
+    from flexlink.results.metrics import compute_metrics
+
+    config = load_experiment(file)
+    _check_out(out, force)
+    exp, result = run_experiment(config, duration_s=duration)
+    c = config.controller
+    metrics = compute_metrics(result, exp.plant, exp.trajectory, c.Ts_s, c.Hp, c.Hc)
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        write_closed_loop(result, exp.plant, exp.prediction, out, config.model_dump(mode="json"),
+                          metrics)  # fmt: skip
+        paper_figures(result, exp.plant, exp.trajectory, out)
+
+    def human(m: dict) -> None:
+        for key, value in m.items():
+            typer.echo(f"{key:28s} {value}")
+        if out is not None:
+            typer.echo(f"results and figures in {out}")
+
+    emit(metrics, as_json, human)
+    if not result.completed:
+        typer.echo(f"error: run incomplete: {result.message}", err=True)
+        raise typer.Exit(code=1)
+
+
+@app.command()
+def run(
+    file: Annotated[Path, typer.Argument(help="Experiment TOML file.")],
+    out: Annotated[Path | None, typer.Option("--out", help="Output directory.")] = None,
+    force: Annotated[bool, typer.Option("--force", help="Overwrite existing results.")] = False,
+    duration: Annotated[
+        float | None, typer.Option("--duration", help="Simulated time in s (default: all).")
+    ] = None,
+    as_json: Annotated[
+        bool, typer.Option("--json", help="Print metrics as one JSON object.")
+    ] = False,
+) -> None:
+    """Run any experiment file; write metrics.json, run.nc and the paper's figures to --out."""
+    if duration is not None and not duration > 0:
+        fail(f"--duration must be > 0 s, got {duration}")
+    _run(file, out, force, as_json, duration)
+
+
+@app.command()
+def paper(
+    out: Annotated[Path | None, typer.Option("--out", help="Output directory.")] = Path(
+        "flexlink-paper"
+    ),
+    force: Annotated[bool, typer.Option("--force", help="Overwrite existing results.")] = False,
+    duration: Annotated[
+        float | None, typer.Option("--duration", help="Simulated time in s (default: all).")
+    ] = None,
+    as_json: Annotated[
+        bool, typer.Option("--json", help="Print metrics as one JSON object.")
+    ] = False,
+) -> None:
+    """Reproduce the paper's Section 5 (the shipped experiment file) into --out."""
+    if duration is not None and not duration > 0:
+        fail(f"--duration must be > 0 s, got {duration}")
+    _run(paper_experiment_path(), out, force, as_json, duration)
+
+
+@bench_app.command("control")
+def bench_control(
+    repeat: Annotated[int, typer.Option("--repeat", help="Number of runs (median).")] = 3,
+    duration: Annotated[float, typer.Option("--duration", help="Simulated s per run.")] = 1.27,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+) -> None:
+    """Controller step (EKF + relinearisation + QP) and whole-run wall time of the paper run."""
+    if repeat < 1 or not duration > 0:
+        fail("--repeat must be >= 1 and --duration > 0")
+    config = load_experiment(paper_experiment_path())
+    run_experiment(config, duration_s=0.02)  # warm up (compilation)
+    medians, p99s, walls = [], [], []
+    for _ in range(repeat):
+        _, result = run_experiment(config, duration_s=duration)
+        medians.append(float(np.median(result.step_time_s)) * 1e3)
+        p99s.append(float(np.percentile(result.step_time_s, 99)) * 1e3)
+        walls.append(result.wall_time_s)
+    payload = {
+        "controller_step_ms_median": statistics.median(medians),
+        "controller_step_ms_p99": statistics.median(p99s),
+        "Ts_ms": config.controller.Ts_s * 1e3,
+        "run_wall_time_s": statistics.median(walls),
+        "simulated_s": duration,
+        "repeat": repeat,
+    }
+    emit(payload, as_json, lambda m: [typer.echo(f"{k:28s} {v}") for k, v in m.items()])
+    sys.stdout.flush()

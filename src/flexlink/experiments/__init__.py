@@ -1,0 +1,13 @@
+"""Experiments as data: TOML files, their validation, and running them."""
+
+from flexlink.experiments.config import ExperimentConfig, load_experiment, paper_experiment_path
+from flexlink.experiments.runner import Experiment, build_experiment, run_experiment
+
+__all__ = [
+    "Experiment",
+    "ExperimentConfig",
+    "build_experiment",
+    "load_experiment",
+    "paper_experiment_path",
+    "run_experiment",
+]

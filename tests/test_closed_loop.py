@@ -1,0 +1,109 @@
+"""Closed loop and experiments: a step in joint space, the paper file, bad experiment files."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+import flexlink.cli.commands  # noqa: F401
+from flexlink.cli import app
+from flexlink.control import MPCSettings
+from flexlink.dynamics import ERLSModel
+from flexlink.errors import ConfigurationError
+from flexlink.experiments import build_experiment, load_experiment, paper_experiment_path
+from flexlink.simulation.closed_loop import LoopSettings, run_closed_loop
+from flexlink.simulation.sensors import SensorSettings
+
+
+class _Step:
+    """A joint-space step of 0.5° on both cranks at t = 0.02 s (a duck-typed trajectory)."""
+
+    duration_s = 0.05
+
+    def __init__(self, q0: np.ndarray) -> None:
+        self.q0 = q0
+
+    def _q(self, t: np.ndarray) -> np.ndarray:
+        t = np.atleast_1d(t)
+        return self.q0 + np.radians(0.5) * (t[:, None] >= 0.02)
+
+    def sample(self, t):
+        q = self._q(t)
+        out = type("S", (), {})()
+        out.q = q[0] if np.ndim(t) == 0 else q
+        out.qd = np.zeros_like(out.q)
+        return out
+
+    def preview(self, t0, n, dt):
+        out = type("S", (), {})()
+        out.q = self._q(t0 + dt * np.arange(1, n + 1))
+        return out
+
+
+def test_short_closed_loop_run_tracks_a_joint_step(five_bar_model: ERLSModel) -> None:
+    q0 = np.radians([161.35, 18.65])
+    settings = MPCSettings(Ts=1e-3, output_weights=(4e4, 4e4, 2e3, 2e3), w_min=-5, w_max=5,
+                           w_rate_max=2000)  # fmt: skip
+    result = run_closed_loop(
+        five_bar_model, five_bar_model, _Step(q0), settings, SensorSettings(),
+        loop=LoopSettings(relinearize_every=5, settle_s=0.1),
+    )  # fmt: skip
+    assert result.completed and result.qp_failures == 0
+    q = result.x_true[:, 24:26]
+    error = np.degrees(result.q_ref - q)
+    assert np.abs(error[:10]).max() < 0.03  # holds still until the step enters the lookahead
+    assert np.abs(error[-20:]).max() < 0.05  # within 10 % of the 0.5° step at the end
+    assert np.abs(error[-20:].mean(axis=0)).max() < 0.02  # and centred on the new angles
+    assert np.abs(result.tau).max() <= 5.0 + 1e-9  # torque bound respected
+
+
+def test_paper_experiment_file_loads_and_validates() -> None:
+    config = load_experiment(paper_experiment_path())
+    assert (config.controller.Hp, config.controller.Hc) == (5, 5)
+    assert config.controller.weight_q == 4e4 and config.controller.weight_elastic == 2e3
+    exp = build_experiment(config)
+    assert 0.5 < exp.trajectory.duration_s < 2.0
+
+
+def test_reduced_length_paper_run_completes(tmp_path: Path) -> None:
+    out = tmp_path / "paper"
+    res = CliRunner().invoke(app, ["paper", "--out", str(out), "--duration", "0.15", "--json"])
+    assert res.exit_code == 0, res.output
+    assert (out / "metrics.json").is_file() and (out / "run.nc").is_file()
+    assert len(list(out.glob("*.png"))) >= 6
+    import json
+
+    metrics = json.loads(res.stdout.strip().splitlines()[-1])
+    assert metrics["qp_failures"] == 0
+    assert max(metrics["joint_error_max_deg"]) < 0.12
+
+
+_PAPER = paper_experiment_path().read_text()
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (("[controller]", "[controller]\nbogus = 1"), "controller.bogus: unknown key"),
+        (("\nHc = 5", "\nHc = 6"), "Hc"),
+        (("Ts_s = 1e-3", "Ts_s = 0.0"), "controller.Ts_s"),
+        (("weight_q = 4e4", "weight_q = -1.0"), "controller.weight_q"),
+        (("torque_min_Nm = -5.0", "torque_min_Nm = 6.0"), "torque_min_Nm"),
+        (("Hp = 5 ", 'Hp = "five" '), "controller.Hp"),
+        (('gauges = ["L2_mid_transverse", "L3_mid_transverse"]', 'gauges = ["L9_mid"]'), "L9_mid"),
+        (("radius_m = 0.10", "radius_m = 0.5"), "outside the workspace"),
+        (('name = "paper"\n', ""), "name: missing required key"),
+    ],
+)
+def test_bad_experiment_files_are_rejected_before_running(tmp_path: Path, edit, message) -> None:
+    path = tmp_path / "bad.toml"
+    path.write_text(_PAPER.replace(*edit, 1))
+    assert _PAPER.replace(*edit, 1) != _PAPER
+    with pytest.raises(ConfigurationError, match=message) as info:
+        load_experiment(path)
+    assert str(path) in str(info.value)
+    res = CliRunner().invoke(app, ["run", str(path)])
+    assert res.exit_code != 0
