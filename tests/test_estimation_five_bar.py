@@ -1,0 +1,51 @@
+"""The EKF on the flexible five-bar: its estimate converges from a wrong initial state."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from flexlink.estimation import EKFSettings, ExtendedKalmanFilter
+from flexlink.simulation import PlantSimulator
+from flexlink.simulation.closed_loop import EstimatorSettings, PredictionModel
+from flexlink.simulation.sensors import DEFAULT_GAUGES, SensorSettings, Sensors
+
+
+def test_ekf_estimate_converges_from_a_wrong_initial_state(five_bar_model) -> None:
+    model, Ts = five_bar_model, 1e-3
+    q0 = np.radians([161.35, 18.65])
+    tau = np.array([0.05, -0.05])
+    x_true = model.state(q0)
+    pred = PredictionModel(model, Ts, DEFAULT_GAUGES, DEFAULT_GAUGES)
+    sensors = Sensors(model, SensorSettings(seed=1))
+    est = EstimatorSettings(initial_std_q_rad=1e-2, initial_std_q_dot_rad_s=0.1)
+    x0 = model.state(q0 + np.radians([0.3, -0.2]), qd=[0.05, -0.05])  # wrong angles and speeds
+    pred.linearize(x0, tau)
+    ekf = ExtendedKalmanFilter(
+        pred.transition,
+        pred.measure,
+        EKFSettings(
+            est.block_vector("process", model.n_u, model.n_q),
+            np.maximum(sensors.noise_variances(), 1e-18),
+            est.block_vector("initial", model.n_u, model.n_q),
+        ),
+        x0,
+    )
+    plant = PlantSimulator(model)
+    n_u, n_q = model.n_u, model.n_q
+    speed = slice(2 * n_u + n_q, model.n_x)
+    errors = [np.abs(x0 - x_true)[speed].max()]
+    for k in range(200):
+        upd = (
+            ekf.update(sensors.measure(x_true))
+            if k == 0
+            else ekf.step(tau, sensors.measure(x_true))
+        )
+        errors.append(np.abs(upd.x - x_true)[speed].max())
+        if k % 5 == 0:
+            pred.linearize(upd.x, tau)
+        x_true, _, _ = plant.advance(x_true, tau, Ts)
+    # the crank speeds are not measured: the filter must infer them from the encoders
+    assert errors[0] == np.float64(0.05)
+    # (to the level that encoder quantisation allows: ≈ 0.01 rad/s at 1 kHz)
+    assert np.mean(errors[-50:]) < 0.2 * errors[0]
+    assert max(errors[-50:]) < 0.35 * errors[0]
