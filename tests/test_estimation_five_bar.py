@@ -7,7 +7,7 @@ import numpy as np
 from flexlink.estimation import EKFSettings, ExtendedKalmanFilter
 from flexlink.simulation import PlantSimulator
 from flexlink.simulation.closed_loop import EstimatorSettings, PredictionModel
-from flexlink.simulation.sensors import DEFAULT_GAUGES, SensorSettings, Sensors
+from flexlink.simulation.sensors import DEFAULT_GAUGES, Sensors, SensorSettings
 
 
 def test_ekf_estimate_converges_from_a_wrong_initial_state(five_bar_model) -> None:

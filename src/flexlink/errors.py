@@ -1,4 +1,4 @@
-"""The project's exception hierarchy: every error raised for bad input derives from FlexlinkError."""
+"""The project's exceptions: every error raised for bad input derives from FlexlinkError."""
 
 from __future__ import annotations
 

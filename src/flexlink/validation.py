@@ -53,7 +53,7 @@ def finite_array(
     length: int | None = None,
     error: type[FlexlinkError] = ParameterError,
 ) -> np.ndarray:
-    """Return ``values`` as a 1-D float array, checking its length and that every entry is finite."""
+    """Return ``values`` as a 1-D float array; check its length and that every entry is finite."""
     try:
         out = np.asarray(values, dtype=float).reshape(-1)
     except (TypeError, ValueError):

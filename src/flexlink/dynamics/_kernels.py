@@ -108,7 +108,7 @@ def _cholesky_solve(A, b):
 
 @njit(cache=True)
 def _assemble(phi, omega, fem, n_full):
-    free, el_link, el_dofs, m_loc, k_loc, x_loc = fem[0], fem[1], fem[2], fem[3], fem[4], fem[5]
+    el_link, el_dofs, m_loc, k_loc, x_loc = fem[1], fem[2], fem[3], fem[4], fem[5]
     hub_diag = fem[9]
     M = np.zeros((n_full, n_full))
     K = np.zeros((n_full, n_full))

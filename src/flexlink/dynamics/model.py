@@ -217,7 +217,7 @@ class ERLSModel:
         return self.observables[name]
 
     def check_output_name(self, name: str) -> None:
-        """Raise :class:`ParameterError` unless ``name`` is an observable or an elastic coordinate."""
+        """Raise :class:`ParameterError` unless ``name`` is an observable or elastic coordinate."""
         if name not in self.dofs.free_names and name not in self.dofs.free_labels:
             self.observable(name)
 
