@@ -1,9 +1,8 @@
-"""Build the objects an experiment names, run it through the one closed-loop runner, save it."""
+"""Build the objects an experiment names and run it through the one closed-loop runner."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -139,7 +138,3 @@ def run_experiment(
     result.metadata["experiment"] = config.model_dump(mode="json")
     return exp, result
 
-
-def output_files(out_dir: Path) -> list[Path]:
-    """The files an experiment run writes into ``out_dir``."""
-    return [out_dir / "metrics.json", out_dir / "run.nc"]
