@@ -137,4 +137,3 @@ def run_experiment(
     )  # fmt: skip
     result.metadata["experiment"] = config.model_dump(mode="json")
     return exp, result
-
