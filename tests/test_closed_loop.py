@@ -107,3 +107,35 @@ def test_bad_experiment_files_are_rejected_before_running(tmp_path: Path, edit, 
     assert str(path) in str(info.value)
     res = CliRunner().invoke(app, ["run", str(path)])
     assert res.exit_code != 0
+
+
+@pytest.mark.parametrize("name", ["paper", "paper-fine-plant"])
+def test_headline_holds_over_the_whole_circle(name: str) -> None:
+    """The paper's headline on the true plant with noise on: joint errors never above 0.12°,
+    also with a plant meshed finer (4 elements per link) than the prediction model (2)."""
+    from flexlink.experiments import run_experiment
+    from flexlink.results.metrics import compute_metrics
+
+    config = load_experiment(name)
+    exp, result = run_experiment(config)
+    assert result.completed
+    assert result.t[-1] > exp.trajectory.duration_s  # the whole circle and the settling
+    metrics = compute_metrics(result, exp.plant, exp.trajectory, 1e-3, 5, 5)
+    assert max(metrics["joint_error_max_deg"]) < 0.12
+    assert metrics["qp_failures"] == 0
+    assert 2.0 < metrics["nis_mean"] < 8.0  # EKF consistent: innovations match their covariance
+
+
+def test_diverging_run_stops_and_writes_what_it_recorded(tmp_path: Path) -> None:
+    text = _PAPER.replace("max_elastic_m = 0.02", "max_elastic_m = 1e-4", 1)
+    path = tmp_path / "diverging.toml"
+    path.write_text(text)
+    out = tmp_path / "out"
+    res = CliRunner().invoke(app, ["run", str(path), "--out", str(out), "--json"])
+    assert res.exit_code == 1
+    assert "incomplete" in res.output
+    import xarray as xr
+
+    with xr.open_dataset(out / "run.nc") as ds:
+        assert int(ds.attrs["completed"]) == 0
+        assert ds.sizes["time"] < 1270

@@ -28,7 +28,14 @@ def _check_out(out: Path | None, force: bool) -> None:
         fail(f"{', '.join(existing)} already exist(s); pass --force to overwrite")
 
 
-def _run(file: Path, out: Path | None, force: bool, as_json: bool, duration: float | None) -> None:
+def _run(
+    file: Path,
+    out: Path | None,
+    force: bool,
+    as_json: bool,
+    duration: float | None,
+    report: bool = True,
+) -> None:
     from flexlink.plotting.paper_figures import paper_figures
     from flexlink.results.closed_loop_io import write_closed_loop
     from flexlink.results.metrics import compute_metrics
@@ -43,6 +50,10 @@ def _run(file: Path, out: Path | None, force: bool, as_json: bool, duration: flo
         write_closed_loop(result, exp.plant, exp.prediction, out, config.model_dump(mode="json"),
                           metrics)  # fmt: skip
         paper_figures(result, exp.plant, exp.trajectory, out)
+        if report:
+            from flexlink.results.report import build_report
+
+            build_report(out)
 
     def human(m: dict) -> None:
         for key, value in m.items():
@@ -58,7 +69,9 @@ def _run(file: Path, out: Path | None, force: bool, as_json: bool, duration: flo
 
 @app.command()
 def run(
-    file: Annotated[Path, typer.Argument(help="Experiment TOML file.")],
+    file: Annotated[
+        Path, typer.Argument(help="Experiment TOML file, or the name of a shipped experiment.")
+    ],
     out: Annotated[Path | None, typer.Option("--out", help="Output directory.")] = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite existing results.")] = False,
     duration: Annotated[
@@ -67,11 +80,14 @@ def run(
     as_json: Annotated[
         bool, typer.Option("--json", help="Print metrics as one JSON object.")
     ] = False,
+    no_report: Annotated[
+        bool, typer.Option("--no-report", help="Do not write report.html to --out.")
+    ] = False,
 ) -> None:
-    """Run any experiment file; write metrics.json, run.nc and the paper's figures to --out."""
+    """Run any experiment file; write metrics.json, run.nc, the figures and report.html to --out."""
     if duration is not None and not duration > 0:
         fail(f"--duration must be > 0 s, got {duration}")
-    _run(file, out, force, as_json, duration)
+    _run(file, out, force, as_json, duration, report=not no_report)
 
 
 @app.command()
@@ -86,11 +102,14 @@ def paper(
     as_json: Annotated[
         bool, typer.Option("--json", help="Print metrics as one JSON object.")
     ] = False,
+    no_report: Annotated[
+        bool, typer.Option("--no-report", help="Do not write report.html to --out.")
+    ] = False,
 ) -> None:
     """Reproduce the paper's Section 5 (the shipped experiment file) into --out."""
     if duration is not None and not duration > 0:
         fail(f"--duration must be > 0 s, got {duration}")
-    _run(paper_experiment_path(), out, force, as_json, duration)
+    _run(paper_experiment_path(), out, force, as_json, duration, report=not no_report)
 
 
 @bench_app.command("control")

@@ -1,6 +1,11 @@
 """Experiments as data: TOML files, their validation, and running them."""
 
-from flexlink.experiments.config import ExperimentConfig, load_experiment, paper_experiment_path
+from flexlink.experiments.config import (
+    ExperimentConfig,
+    load_experiment,
+    paper_experiment_path,
+    shipped_experiments,
+)
 from flexlink.experiments.runner import Experiment, build_experiment, run_experiment
 
 __all__ = [
@@ -10,4 +15,5 @@ __all__ = [
     "load_experiment",
     "paper_experiment_path",
     "run_experiment",
+    "shipped_experiments",
 ]

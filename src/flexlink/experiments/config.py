@@ -17,7 +17,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 from flexlink.errors import ConfigurationError, FlexlinkError
 from flexlink.simulation.sensors import DEFAULT_GAUGES
 
-__all__ = ["ExperimentConfig", "load_experiment", "paper_experiment_path"]
+__all__ = ["ExperimentConfig", "load_experiment", "paper_experiment_path", "shipped_experiments"]
 
 
 class _Section(BaseModel):
@@ -75,7 +75,7 @@ class EstimatorSection(_Section):
 
     process_std_u_m: float = Field(1e-7, ge=0.0)
     process_std_q_rad: float = Field(1e-7, ge=0.0)
-    process_std_u_dot_m_s: float = Field(1e-4, ge=0.0)
+    process_std_u_dot_m_s: float = Field(1e-3, ge=0.0)
     process_std_q_dot_rad_s: float = Field(1e-4, ge=0.0)
     initial_std_u_m: float = Field(1e-6, ge=0.0)
     initial_std_q_rad: float = Field(1e-4, ge=0.0)
@@ -163,11 +163,24 @@ def parse_experiment(data: dict, source: str) -> ExperimentConfig:
         raise ConfigurationError(f"{source}: {_describe(errors[0])}{more}") from None
 
 
+def shipped_experiments() -> list[str]:
+    """Names of the experiment files shipped with flexlink (``paper``, ``paper-fine-plant``, …)."""
+    folder = resources.files("flexlink.experiments") / "data"
+    return sorted(
+        p.name.removesuffix(".toml") for p in folder.iterdir() if p.name.endswith(".toml")
+    )
+
+
 def load_experiment(path: str | Path) -> ExperimentConfig:
-    """Load and validate an experiment TOML file."""
+    """Load and validate an experiment TOML file, given by path or by a shipped name."""
     path = Path(path)
+    if not path.is_file() and str(path) in shipped_experiments():
+        path = Path(str(resources.files("flexlink.experiments") / "data" / f"{path}.toml"))
     if not path.is_file():
-        raise ConfigurationError(f"experiment file {path} does not exist")
+        raise ConfigurationError(
+            f"experiment file {path} does not exist (shipped experiments: "
+            f"{', '.join(shipped_experiments())})"
+        )
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:

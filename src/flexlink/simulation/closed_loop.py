@@ -49,6 +49,10 @@ __all__ = [
 class LoopSettings:
     """Timing of the loop: relinearisation period, settling time, delay, integrator step.
 
+    ``perfect_state`` feeds the controller the true plant state instead of the EKF's estimate (a
+    study of control without estimation; the EKF still runs and is recorded). It needs the plant
+    and the prediction model to have the same coordinates.
+
     ``elastic_output_unit_m`` is the unit in which the MPC sees the penalised elastic outputs
     (default: metres, as the paper's weights are applied here; millimetres, i.e. weights 10⁶× larger
     on the elastic outputs, destabilised the 5 ms horizon in our runs).
@@ -61,6 +65,7 @@ class LoopSettings:
     max_elastic_m: float = 0.02
     penalised_outputs: tuple[str, ...] = ("L2_mid_transverse", "L3_mid_transverse")
     ekf_substeps: int = 4
+    perfect_state: bool = False
     elastic_output_unit_m: float = 1.0
 
     def __post_init__(self) -> None:
@@ -88,7 +93,7 @@ class EstimatorSettings:
 
     process_std_u_m: float = 1e-7
     process_std_q_rad: float = 1e-7
-    process_std_u_dot_m_s: float = 1e-4
+    process_std_u_dot_m_s: float = 1e-3
     process_std_q_dot_rad_s: float = 1e-4
     initial_std_u_m: float = 1e-6
     initial_std_q_rad: float = 1e-4
@@ -268,6 +273,11 @@ def run_closed_loop(
     )
     mpc = MPC(mpc_settings, pred.Ad, pred.Bd, pred.C_z)
     mpc.reset(w, x0_hat)
+    if loop.perfect_state and plant.n_x != prediction.n_x:
+        raise ParameterError(
+            "loop.perfect_state needs the plant and the prediction model to have the same "
+            f"state size, got {plant.n_x} and {prediction.n_x}"
+        )
     n_z = pred.C_z.shape[0]
     rec = {k: [] for k in ("t", "x_true", "x_hat", "q_ref", "qd_ref", "y", "innovation", "tau",
                            "status", "iters", "time", "nis", "trace")}  # fmt: skip
@@ -281,7 +291,7 @@ def run_closed_loop(
             y = sensors.measure(x_true)
             t0 = time.perf_counter()
             upd = ekf.update(y) if k == 0 else ekf.step(w_applied, y)
-            x_hat = upd.x
+            x_hat = x_true.copy() if loop.perfect_state else upd.x
             if loop.relinearize_every and k > 0 and k % loop.relinearize_every == 0:
                 pred.linearize(x_hat, mpc.previous_input)
                 mpc.set_model(pred.Ad, pred.Bd, pred.C_z)
