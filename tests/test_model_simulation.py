@@ -23,9 +23,10 @@ def test_energy_is_conserved_without_damping_and_input() -> None:
     """Released from a static deflection with the cranks held by a heavy rotor (no torque).
 
     The non-dissipative trapezoidal rule is used: ROS2's L-stability removes the energy of the
-    kHz axial content of a point-load deflection. With free, inertia-less cranks the ERLS
-    formulation itself balances energy only to ~0.2-20 % (it neglects terms in ω·u̇ that grow
-    with the crank oscillation this release excites); see the issue notes.
+    kHz axial content of a point-load deflection. With free, inertia-less cranks the release
+    makes the cranks swing with the vibration, and the balance then converges only with the
+    step (Jacobian refreshed every step: 2.5 % at 50 µs, 0.5 % at 25 µs over 1 s) — a numerical
+    effect of the kHz content, measured in the issue notes, too slow for this suite.
     """
     params = load_parameter_set("paper-5r").without_damping()
     model = ERLSModel(five_bar(params.with_changes(rotor_inertia_kg_m2=(1e3, 1e3))))
