@@ -28,6 +28,52 @@ def _check_out(out: Path | None, force: bool) -> None:
         fail(f"{', '.join(existing)} already exist(s); pass --force to overwrite")
 
 
+class _Progress:
+    """Progress bar of the simulated time with an ETA, drawn with rich on stderr.
+
+    Active only when stderr is a terminal and ``quiet`` is false; otherwise calling it does
+    nothing. Use it as a context manager and pass it as the ``progress(t, t_end)`` callback.
+    """
+
+    def __init__(self, quiet: bool) -> None:
+        from rich.console import Console
+        from rich.progress import (
+            BarColumn,
+            Progress,
+            TaskProgressColumn,
+            TextColumn,
+            TimeElapsedColumn,
+            TimeRemainingColumn,
+        )
+
+        console = Console(stderr=True)
+        self._bar = None
+        self._task = None
+        if not quiet and console.is_terminal:
+            self._bar = Progress(
+                TextColumn("{task.description}"), BarColumn(), TaskProgressColumn(),
+                TextColumn("{task.completed:.3f} / {task.total:.3f} s simulated"),
+                TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(),
+                console=console, transient=True,
+            )  # fmt: skip
+
+    def __enter__(self) -> _Progress:
+        if self._bar is not None:
+            self._bar.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._bar is not None:
+            self._bar.stop()
+
+    def __call__(self, t: float, t_end: float) -> None:
+        if self._bar is None:
+            return
+        if self._task is None:
+            self._task = self._bar.add_task("simulating", total=float(t_end))
+        self._bar.update(self._task, completed=min(float(t), float(t_end)))
+
+
 def _run(
     file: Path,
     out: Path | None,
@@ -35,6 +81,7 @@ def _run(
     as_json: bool,
     duration: float | None,
     report: bool = True,
+    quiet: bool = False,
 ) -> None:
     from flexlink.plotting.paper_figures import paper_figures
     from flexlink.results.closed_loop_io import write_closed_loop
@@ -42,7 +89,8 @@ def _run(
 
     config = load_experiment(file)
     _check_out(out, force)
-    exp, result = run_experiment(config, duration_s=duration)
+    with _Progress(quiet) as bar:
+        exp, result = run_experiment(config, duration_s=duration, progress=bar)
     c = config.controller
     metrics = compute_metrics(result, exp.plant, exp.trajectory, c.Ts_s, c.Hp, c.Hc)
     if out is not None:
@@ -83,11 +131,14 @@ def run(
     no_report: Annotated[
         bool, typer.Option("--no-report", help="Do not write report.html to --out.")
     ] = False,
+    quiet: Annotated[
+        bool, typer.Option("--quiet", help="No progress bar (off anyway when not a terminal).")
+    ] = False,
 ) -> None:
     """Run any experiment file; write metrics.json, run.nc, the figures and report.html to --out."""
     if duration is not None and not duration > 0:
         fail(f"--duration must be > 0 s, got {duration}")
-    _run(file, out, force, as_json, duration, report=not no_report)
+    _run(file, out, force, as_json, duration, report=not no_report, quiet=quiet)
 
 
 @app.command()
@@ -105,11 +156,15 @@ def paper(
     no_report: Annotated[
         bool, typer.Option("--no-report", help="Do not write report.html to --out.")
     ] = False,
+    quiet: Annotated[
+        bool, typer.Option("--quiet", help="No progress bar (off anyway when not a terminal).")
+    ] = False,
 ) -> None:
     """Reproduce the paper's Section 5 (the shipped experiment file) into --out."""
     if duration is not None and not duration > 0:
         fail(f"--duration must be > 0 s, got {duration}")
-    _run(paper_experiment_path(), out, force, as_json, duration, report=not no_report)
+    _run(paper_experiment_path(), out, force, as_json, duration, report=not no_report,
+         quiet=quiet)  # fmt: skip
 
 
 @bench_app.command("control")

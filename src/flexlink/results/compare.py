@@ -1,0 +1,239 @@
+"""Several result directories side by side: loading, checking, and their metrics in one table.
+
+A *result directory* is what ``flexlink run`` / ``flexlink paper`` write with ``--out``: at least
+``run.nc`` (the time series, :mod:`flexlink.results.closed_loop_io`) and ``metrics.json``. This
+module loads such directories (:func:`load_run`), rebuilds the plant model a run was simulated
+with from the settings stored in the file (:func:`plant_model`), and lays the metrics of several
+runs out side by side (:func:`compare_metrics`): nested metrics are flattened to dotted names
+(``controller_step_ms.median``) and per-joint lists to indexed ones (``joint_error_max_deg[1]``,
+1-based like the joint names ``q1, q2``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import xarray as xr
+
+from flexlink.dynamics import ERLSModel
+from flexlink.errors import ConfigurationError
+from flexlink.mechanisms import build_mechanism
+from flexlink.params import load_parameter_set
+from flexlink.results.closed_loop_io import METRICS_FILE, RUN_FILE, read_closed_loop, read_metrics
+from flexlink.results.timeseries import erls_end_effector
+
+__all__ = [
+    "ResultRun",
+    "compare_metrics",
+    "flatten_metrics",
+    "load_run",
+    "load_runs",
+    "plant_model",
+    "reference_end_effector",
+    "run_labels",
+]
+
+
+@dataclass(frozen=True)
+class ResultRun:
+    """One loaded result directory.
+
+    Attributes
+    ----------
+    path
+        The directory.
+    dataset
+        The time series (``run.nc``), loaded into memory.
+    metrics
+        The metrics (``metrics.json``).
+    settings
+        The experiment settings stored in the dataset (empty when absent).
+    """
+
+    path: Path
+    dataset: xr.Dataset
+    metrics: dict[str, Any]
+    settings: dict[str, Any]
+
+    @property
+    def name(self) -> str:
+        """The experiment's name from its settings (``""`` when absent)."""
+        return str(self.settings.get("name", ""))
+
+
+def check_result_dir(path: str | os.PathLike[str]) -> Path:
+    """Return ``path`` as a :class:`~pathlib.Path` if it is a result directory.
+
+    Raises
+    ------
+    ConfigurationError
+        If it does not exist, is not a directory, or lacks ``run.nc`` or ``metrics.json``.
+    """
+    p = Path(path)
+    if not p.exists():
+        raise ConfigurationError(f"result directory {str(p)!r} does not exist")
+    if not p.is_dir():
+        raise ConfigurationError(f"{str(p)!r} is not a directory")
+    missing = [name for name in (RUN_FILE, METRICS_FILE) if not (p / name).is_file()]
+    if missing:
+        raise ConfigurationError(
+            f"{str(p)!r} is not a result directory: no {' or '.join(missing)} "
+            "(write one with `flexlink run FILE --out DIR`)"
+        )
+    return p
+
+
+def load_run(path: str | os.PathLike[str]) -> ResultRun:
+    """Load one result directory (time series, metrics and settings).
+
+    Parameters
+    ----------
+    path
+        A directory written by ``flexlink run`` or ``flexlink paper``.
+
+    Returns
+    -------
+    ResultRun
+        The loaded run.
+
+    Raises
+    ------
+    ConfigurationError
+        If ``path`` is not a result directory or its files cannot be read.
+    """
+    p = check_result_dir(path)
+    try:
+        ds = read_closed_loop(p)
+        metrics = read_metrics(p)
+    except (OSError, ValueError) as exc:
+        raise ConfigurationError(f"cannot read the results in {str(p)!r}: {exc}") from None
+    if not isinstance(metrics, dict):
+        raise ConfigurationError(f"{str(p / METRICS_FILE)!r} does not hold a JSON object")
+    if "x_true" not in ds or "q_ref" not in ds:
+        raise ConfigurationError(f"{str(p / RUN_FILE)!r} is not a closed-loop run (no x_true)")
+    try:
+        settings = json.loads(ds.attrs.get("settings", "{}"))
+    except json.JSONDecodeError:
+        settings = {}
+    return ResultRun(p, ds, metrics, settings if isinstance(settings, dict) else {})
+
+
+def load_runs(paths: Sequence[str | os.PathLike[str]]) -> list[ResultRun]:
+    """Load several result directories (see :func:`load_run`), in the order given."""
+    return [load_run(p) for p in paths]
+
+
+def plant_model(run: ResultRun) -> ERLSModel:
+    """Rebuild the plant model a run was simulated with from its stored settings.
+
+    Uses the settings' ``plant`` section (mechanism, parameter set, elements per link, stiffness
+    factor) and checks that the rebuilt model has the recorded state names.
+
+    Raises
+    ------
+    ConfigurationError
+        If the settings lack a plant description or it does not match the recorded states.
+    """
+    section = run.settings.get("plant")
+    if not isinstance(section, Mapping):
+        raise ConfigurationError(f"{str(run.path)!r}: run.nc stores no plant settings")
+    params = load_parameter_set(str(section.get("parameter_set", "paper-5r")))
+    factor = float(section.get("stiffness_factor", 1.0))
+    if factor != 1.0:
+        params = params.stiffened(factor)
+    mechanism = build_mechanism(
+        str(section.get("mechanism", "five-bar")), params, section.get("elements_per_link")
+    )
+    model = ERLSModel(mechanism)
+    recorded = [str(s) for s in run.dataset["state"].values]
+    if recorded != list(model.state_names):
+        raise ConfigurationError(
+            f"{str(run.path)!r}: the plant rebuilt from the stored settings has "
+            f"{model.n_x} states, the file records {len(recorded)} with other names"
+        )
+    return model
+
+
+def reference_end_effector(model: ERLSModel, q_ref: np.ndarray) -> np.ndarray:
+    """Planned end-effector positions (m), ``(N, 2)``: the ERLS at the planned crank angles."""
+    q_ref = np.asarray(q_ref, dtype=float).reshape(-1, model.n_q)
+    return np.array([erls_end_effector(model, qk) for qk in q_ref], dtype=float).reshape(-1, 2)
+
+
+def flatten_metrics(metrics: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Flatten nested metrics: dicts to ``a.b``, lists to ``a[1]``, ``a[2]`` (1-based).
+
+    Parameters
+    ----------
+    metrics
+        A metrics dict as written to ``metrics.json``.
+    prefix
+        Prepended to every name (used for the recursion).
+
+    Returns
+    -------
+    dict
+        Scalar values (numbers, strings, booleans or ``None``) by flat name, in the input order.
+    """
+    flat: dict[str, Any] = {}
+    for key, value in metrics.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, Mapping):
+            flat.update(flatten_metrics(value, f"{name}."))
+        elif isinstance(value, (list, tuple)):
+            for i, item in enumerate(value):
+                if isinstance(item, Mapping):
+                    flat.update(flatten_metrics(item, f"{name}[{i + 1}]."))
+                else:
+                    flat[f"{name}[{i + 1}]"] = item
+        else:
+            flat[name] = value
+    return flat
+
+
+def run_labels(runs: Sequence[ResultRun]) -> list[str]:
+    """Short unique column labels: the directory names, or their full paths where those clash."""
+    names = [r.path.name or str(r.path) for r in runs]
+    if len(set(names)) == len(names):
+        return names
+    return [str(r.path) for r in runs]
+
+
+def compare_metrics(runs: Sequence[ResultRun]) -> dict[str, Any]:
+    """The metrics of several runs side by side.
+
+    Parameters
+    ----------
+    runs
+        The loaded runs (:func:`load_runs`).
+
+    Returns
+    -------
+    dict
+        ``{"runs": [{"label", "path", "name", "completed"}, ...], "metrics": {flat_name: [value
+        per run, ...]}}``; a metric a run does not have is ``None`` in its column. Metric names
+        keep the order in which they first appear.
+    """
+    flats = [flatten_metrics(r.metrics) for r in runs]
+    names: list[str] = []
+    for flat in flats:
+        names.extend(n for n in flat if n not in names)
+    labels = run_labels(runs)
+    return {
+        "runs": [
+            {
+                "label": label,
+                "path": str(r.path),
+                "name": r.name,
+                "completed": bool(int(r.dataset.attrs.get("completed", 1))),
+            }
+            for label, r in zip(labels, runs, strict=True)
+        ],
+        "metrics": {n: [flat.get(n) for flat in flats] for n in names},
+    }
