@@ -1,0 +1,326 @@
+"""The HTML report: ``flexlink report DIR``, the default report of ``paper``/``run``, and a real
+headless Chromium that opens it (no console error, every plot drawn, a screenshot).
+
+One short paper run (0.1 s simulated) is made once for the module through the CLI; it writes the
+report by default. The browser test drives Debian's ``chromium`` through the Chrome DevTools
+protocol over ``--remote-debugging-pipe`` (null-terminated JSON on file descriptors 3 and 4), so it
+needs nothing beyond the standard library; it is skipped when no Chromium is installed.
+"""
+
+from __future__ import annotations
+
+import base64
+import contextlib
+import json
+import os
+import re
+import select
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+import flexlink.cli.commands  # noqa: F401  (registers the commands)
+from flexlink.cli import app
+from flexlink.results.report import REPORT_FILE, build_report, decimate
+
+runner = CliRunner()
+
+PLOT_IDS = [
+    "plot-path",
+    "plot-joints",
+    "plot-elastic",
+    "plot-torques",
+    "plot-sensitivity",
+    "plot-ee-error",
+    "plot-estimation",
+    "plot-ekf",
+    "plot-qp",
+]
+"""One interactive plot per recorded signal group, in display order."""
+
+
+def assert_one_line_error(result: Any, code: int = 2) -> str:
+    """The command failed with ``code`` and printed exactly one ``error:`` line, no traceback."""
+    assert result.exit_code == code, result.output
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    assert lines[0].startswith("error: ")
+    assert "Traceback" not in result.output
+    return lines[0]
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A short paper run written by ``flexlink paper`` (which builds the report by default)."""
+    out = tmp_path_factory.mktemp("paper-run")
+    result = runner.invoke(app, ["paper", "--out", str(out), "--duration", "0.1", "--force"])
+    assert result.exit_code == 0, result.output
+    return out
+
+
+@pytest.fixture(scope="module")
+def report_text(run_dir: Path) -> str:
+    return (run_dir / REPORT_FILE).read_text(encoding="utf-8")
+
+
+# --------------------------------------------------------------------------- the file
+def test_paper_writes_the_report_by_default(run_dir: Path) -> None:
+    path = run_dir / REPORT_FILE
+    assert path.is_file()
+    assert 1e6 < path.stat().st_size < 10e6  # plotly.js inlined (≈ 4.8 MB), data are small
+    assert not list(run_dir.glob(".*.tmp")), "temporary files left behind"
+
+
+def test_report_is_self_contained_and_has_every_signal_group(report_text: str) -> None:
+    assert report_text.startswith("<!DOCTYPE html>")
+    # Nothing is loaded from elsewhere: no external scripts, styles, frames or images.
+    assert not re.search(r"<script[^>]+\bsrc\s*=", report_text, re.IGNORECASE)
+    assert not re.search(r"<link\b", report_text, re.IGNORECASE)
+    assert not re.search(r"<(img|iframe)\b[^>]+\bsrc\s*=\s*[\"']?https?:", report_text, re.I)
+    assert "plotly.js" in report_text.lower() or "Plotly" in report_text
+    ids = re.findall(r'<div id="(plot-[a-z-]+)" class="plotly-graph-div"', report_text)
+    assert ids == PLOT_IDS
+    assert report_text.count("Plotly.newPlot(") == len(PLOT_IDS)
+    # settings and metrics tables
+    for text in ("Settings", "Metrics", "cartesian_error_max_mm", "penalised_outputs", "paper-5r"):
+        assert text in report_text
+
+
+def test_report_command_writes_default_and_given_file(run_dir: Path, tmp_path: Path) -> None:
+    target = tmp_path / "elsewhere.html"
+    result = runner.invoke(app, ["report", str(run_dir), "--out", str(target)])
+    assert result.exit_code == 0, result.output
+    assert target.is_file() and str(target) in result.stdout
+    before = (run_dir / REPORT_FILE).stat().st_mtime_ns
+    result = runner.invoke(app, ["report", str(run_dir)])
+    assert result.exit_code == 0, result.output
+    assert (run_dir / REPORT_FILE).stat().st_mtime_ns >= before
+
+
+def test_report_command_errors_are_one_line(tmp_path: Path) -> None:
+    line = assert_one_line_error(runner.invoke(app, ["report", str(tmp_path / "missing")]))
+    assert "does not exist" in line
+    line = assert_one_line_error(runner.invoke(app, ["report", str(tmp_path)]))
+    assert "run.nc" in line
+    (tmp_path / "run.nc").write_bytes(b"this is not NetCDF")
+    line = assert_one_line_error(runner.invoke(app, ["report", str(tmp_path)]))
+    assert "cannot be read" in line
+    assert not (tmp_path / REPORT_FILE).exists()
+
+
+def test_report_into_missing_directory_fails_cleanly(run_dir: Path, tmp_path: Path) -> None:
+    out = tmp_path / "no" / "such" / "report.html"
+    line = assert_one_line_error(runner.invoke(app, ["report", str(run_dir), "--out", str(out)]))
+    assert "does not exist" in line
+
+
+def test_no_report_flag_skips_the_report(tmp_path: Path) -> None:
+    result = runner.invoke(
+        app, ["paper", "--out", str(tmp_path), "--duration", "0.01", "--no-report", "--json"]
+    )
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / "run.nc").is_file()
+    assert not (tmp_path / REPORT_FILE).exists()
+
+
+def test_long_series_are_decimated_keeping_peaks(run_dir: Path, tmp_path: Path) -> None:
+    t = np.linspace(0.0, 10.0, 100_001)
+    y = np.sin(2 * np.pi * 3 * t) * np.exp(-0.1 * t)
+    y[54_321] = 7.0  # one spike must survive
+    idx = decimate(y, 2000)
+    assert idx.size <= 2000 and idx[0] == 0 and idx[-1] == t.size - 1
+    assert np.all(np.diff(idx) > 0)
+    assert 54_321 in idx
+    assert np.isclose(y[idx].min(), y.min()) and y[idx].max() == 7.0
+    assert np.array_equal(decimate(y[:50], 2000), np.arange(50))
+    small = build_report(run_dir, tmp_path / "small.html", max_points=20)
+    assert small.stat().st_size <= (run_dir / REPORT_FILE).stat().st_size
+
+
+# --------------------------------------------------------------------------- real browser
+def _chromium() -> str | None:
+    for candidate in (os.environ.get("FLEXLINK_CHROMIUM"), "/usr/bin/chromium"):
+        if candidate and Path(candidate).is_file() and os.access(candidate, os.X_OK):
+            return candidate
+    return shutil.which("chromium") or shutil.which("chromium-browser")
+
+
+class DevToolsPipe:
+    """A minimal Chrome DevTools protocol client over ``--remote-debugging-pipe``.
+
+    Chromium reads commands from its file descriptor 3 and writes replies and events to 4, each a
+    JSON object followed by a NUL byte.
+    """
+
+    def __init__(self, exe: str, profile: Path, timeout_s: float = 60.0) -> None:
+        cmd_r, self._cmd_w = os.pipe()
+        self._evt_r, evt_w = os.pipe()
+        flags = [
+            "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+            "--disable-background-networking", "--disable-component-update", "--disable-sync",
+            "--disable-extensions", "--hide-scrollbars", "--remote-debugging-pipe",
+            f"--user-data-dir={profile}", "about:blank",
+        ]  # fmt: skip
+        # A tiny Python trampoline puts the pipe ends on 3 and 4, then becomes Chromium.
+        trampoline = (
+            "import os, sys; r, w = int(sys.argv[1]), int(sys.argv[2]); os.dup2(r, 3); "
+            "os.dup2(w, 4); [os.close(fd) for fd in {r, w} - {3, 4}]; "
+            "os.execv(sys.argv[3], sys.argv[3:])"
+        )
+        self.log = profile / "chromium-stderr.log"
+        with open(self.log, "wb") as err:
+            self.proc = subprocess.Popen(
+                [sys.executable, "-c", trampoline, str(cmd_r), str(evt_w), exe, *flags],
+                stdin=subprocess.DEVNULL, stdout=err, stderr=err, pass_fds=(cmd_r, evt_w),
+            )  # fmt: skip
+        os.close(cmd_r)
+        os.close(evt_w)
+        self.timeout_s = timeout_s
+        self.events: list[dict[str, Any]] = []
+        self._buffer = b""
+        self._id = 0
+
+    def _next_message(self, deadline: float) -> dict[str, Any]:
+        while b"\0" not in self._buffer:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                raise TimeoutError("no message from Chromium in time")
+            ready, _, _ = select.select([self._evt_r], [], [], remaining)
+            if ready:
+                chunk = os.read(self._evt_r, 1 << 20)
+                if not chunk:
+                    raise EOFError(f"Chromium closed the pipe; see {self.log}")
+                self._buffer += chunk
+        message, self._buffer = self._buffer.split(b"\0", 1)
+        return json.loads(message)
+
+    def send(self, method: str, params: dict | None = None, session: str | None = None) -> dict:
+        """Send one command and return its result; events received meanwhile are recorded."""
+        self._id += 1
+        message: dict[str, Any] = {"id": self._id, "method": method, "params": params or {}}
+        if session is not None:
+            message["sessionId"] = session
+        os.write(self._cmd_w, json.dumps(message).encode() + b"\0")
+        deadline = time.monotonic() + self.timeout_s
+        while True:
+            reply = self._next_message(deadline)
+            if reply.get("id") == self._id:
+                if "error" in reply:
+                    raise RuntimeError(f"{method}: {reply['error']}")
+                return reply.get("result", {})
+            self.events.append(reply)
+
+    def wait_event(self, method: str, timeout_s: float) -> None:
+        deadline = time.monotonic() + timeout_s
+        while not any(e.get("method") == method for e in self.events):
+            self.events.append(self._next_message(deadline))
+
+    def close(self) -> None:
+        with contextlib.suppress(OSError, RuntimeError, TimeoutError, EOFError):
+            self.send("Browser.close")
+        try:
+            self.proc.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait(timeout=15)
+        for fd in (self._cmd_w, self._evt_r):
+            with contextlib.suppress(OSError):
+                os.close(fd)
+
+
+_PLOT_STATE_JS = """JSON.stringify([...document.querySelectorAll('.js-plotly-plot')].map(gd => {
+  const box = gd.getBoundingClientRect();
+  const lines = [...gd.querySelectorAll('.scatterlayer path.js-line')]
+      .filter(p => (p.getAttribute('d') || '').length > 10).length;
+  return {id: gd.id, traces: (gd.data || []).length, layout: !!gd._fullLayout,
+          svg: gd.querySelectorAll('svg.main-svg').length,
+          drawn: gd.querySelectorAll('.scatterlayer .trace').length,
+          marks: lines + gd.querySelectorAll('.scatterlayer path.point').length,
+          width: box.width, height: box.height};
+}))"""
+
+
+def test_report_opens_in_headless_chromium(run_dir: Path, tmp_path: Path) -> None:
+    exe = _chromium()
+    if exe is None:
+        pytest.skip("no Chromium installed (/usr/bin/chromium, chromium or chromium-browser)")
+    profile = tmp_path / "profile"
+    profile.mkdir()
+    browser = DevToolsPipe(exe, profile)
+    try:
+        target = browser.send("Target.createTarget", {"url": "about:blank"})["targetId"]
+        session = browser.send("Target.attachToTarget", {"targetId": target, "flatten": True})[
+            "sessionId"
+        ]
+        for domain in ("Runtime", "Log", "Page", "Network"):
+            browser.send(f"{domain}.enable", session=session)
+        metrics = {"width": 1280, "height": 900, "deviceScaleFactor": 1, "mobile": False}
+        browser.send("Emulation.setDeviceMetricsOverride", metrics, session=session)
+        url = (run_dir / REPORT_FILE).resolve().as_uri()
+        browser.send("Page.navigate", {"url": url}, session=session)
+        browser.wait_event("Page.loadEventFired", timeout_s=60)
+
+        def plot_state() -> list[dict[str, Any]]:
+            value = browser.send(
+                "Runtime.evaluate",
+                {"expression": _PLOT_STATE_JS, "returnByValue": True},
+                session=session,
+            )["result"]["value"]
+            return json.loads(value)
+
+        deadline = time.monotonic() + 30
+        state = plot_state()
+        while time.monotonic() < deadline and not all(
+            p["layout"] and p["traces"] and p["drawn"] == p["traces"] for p in state
+        ):
+            time.sleep(0.2)
+            state = plot_state()
+
+        # full-page screenshot
+        size = browser.send("Page.getLayoutMetrics", session=session)["cssContentSize"]
+        metrics["height"] = int(np.ceil(size["height"]))
+        browser.send("Emulation.setDeviceMetricsOverride", metrics, session=session)
+        time.sleep(0.5)  # let the responsive plots settle at the new viewport
+        shot = browser.send(
+            "Page.captureScreenshot", {"format": "png", "captureBeyondViewport": True},
+            session=session,
+        )["data"]  # fmt: skip
+        screenshot = tmp_path / "report.png"
+        screenshot.write_bytes(base64.b64decode(shot))
+        print(f"screenshot of the report: {screenshot}")
+        events = list(browser.events)
+    finally:
+        browser.close()
+
+    errors = [
+        e["params"]
+        for e in events
+        if e.get("method") == "Runtime.exceptionThrown"
+        or (e.get("method") == "Runtime.consoleAPICalled" and e["params"]["type"] in ("error",
+                                                                                     "assert"))
+        or (e.get("method") == "Log.entryAdded" and e["params"]["entry"]["level"] == "error")
+    ]  # fmt: skip
+    assert not errors, f"console errors in the report: {errors}"
+    requests = [
+        e["params"]["request"]["url"]
+        for e in events
+        if e.get("method") == "Network.requestWillBeSent"
+    ]
+    remote = [u for u in requests if not u.startswith(("file:", "data:", "blob:", "about:"))]
+    assert not remote, f"the report loaded from the network: {remote}"
+
+    assert [p["id"] for p in state] == PLOT_IDS, state
+    for p in state:
+        assert p["layout"] and p["svg"] >= 1, f"{p['id']} not rendered: {p}"
+        assert p["traces"] >= 1 and p["drawn"] == p["traces"], f"{p['id']} traces missing: {p}"
+        assert p["marks"] >= 1, f"{p['id']} drew no line or marker: {p}"
+        assert p["width"] > 400 and p["height"] > 200, f"{p['id']} collapsed: {p}"
+    png = screenshot.read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 50_000
