@@ -152,27 +152,66 @@ def _convective(Hr, qd):
 
 @njit(cache=True)
 def _mass_matrix(M, S, free):
-    n_u, m = free.size, S.shape[1]
-    MS = M @ S
+    n_full, m = S.shape
+    n_u = free.size
+    MS = np.zeros((n_full, m))
+    for i in range(n_full):
+        for j in range(n_full):
+            mij = M[i, j]
+            if mij != 0.0:
+                for a in range(m):
+                    MS[i, a] += mij * S[j, a]
     Mm = np.zeros((n_u + m, n_u + m))
     for i in range(n_u):
+        fi = free[i]
         for j in range(n_u):
-            Mm[i, j] = M[free[i], free[j]]
+            Mm[i, j] = M[fi, free[j]]
         for a in range(m):
-            Mm[i, n_u + a] = MS[free[i], a]
-            Mm[n_u + a, i] = MS[free[i], a]
-    Mm[n_u:, n_u:] = S.T @ MS
+            Mm[i, n_u + a] = MS[fi, a]
+            Mm[n_u + a, i] = MS[fi, a]
+    for a in range(m):
+        for b in range(m):
+            acc = 0.0
+            for d in range(n_full):
+                acc += S[d, a] * MS[d, b]
+            Mm[n_u + a, n_u + b] = acc
     return Mm
 
 
 @njit(cache=True)
 def _forces(M, K, MG, S, Sdq, uf, udf, tau, alpha, beta, fem):
+    """Right-hand side of eq. 2 (one fused pass over the sparse full matrices)."""
     free, b_full, g_full = fem[0], fem[10], fem[11]
-    cor = (2.0 * MG + alpha * M) @ udf
-    inertial = M @ (Sdq - g_full)
-    hu = -(cor + beta * (K @ udf) + inertial + K @ uf)[free]
-    hq = -S.T @ (cor + inertial) + S.T @ (b_full @ tau)
-    return np.concatenate((hu, hq))
+    n_full, m = S.shape
+    n_u = free.size
+    q_row = np.zeros(n_full)  # (2 M_G + α M) u̇_f + M (Ṡq̇ − g): the part seen by both rows
+    u_row = np.zeros(n_full)  # β K u̇_f + K u_f: the elastic part of the first row
+    acc_g = Sdq - g_full
+    for i in range(n_full):
+        a_q = 0.0
+        a_u = 0.0
+        for j in range(n_full):
+            mij = M[i, j]
+            kij = K[i, j]
+            gij = MG[i, j]
+            if mij != 0.0 or gij != 0.0:
+                a_q += (2.0 * gij + alpha * mij) * udf[j] + mij * acc_g[j]
+            if kij != 0.0:
+                a_u += kij * (beta * udf[j] + uf[j])
+        q_row[i] = a_q
+        u_row[i] = a_u
+    h = np.empty(n_u + m)
+    for i in range(n_u):
+        h[i] = -(q_row[free[i]] + u_row[free[i]])
+    for a in range(m):
+        acc = 0.0
+        for d in range(n_full):
+            f_d = 0.0
+            for c in range(m):
+                f_d += b_full[d, c] * tau[c]
+            acc += S[d, a] * (f_d - q_row[d])
+        h[n_u + a] = acc
+    return h
 
 
 @njit(cache=True)
