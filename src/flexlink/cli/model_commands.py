@@ -1,4 +1,4 @@
-"""Model commands of the CLI: ``modes``, ``simulate`` and ``bench model``.
+"""Model commands of the CLI: ``modes``, ``simulate``, ``linearize`` and ``bench model``.
 
 Default configurations (when neither ``--q`` nor ``--at`` is given): the five-bar with its
 end-effector at the centre of the paper's circle, (0.15, 0.51) m, in the default working mode
@@ -27,7 +27,7 @@ from rich.text import Text
 from threadpoolctl import threadpool_limits
 
 from flexlink.cli import app, bench_app, emit, fail, parse_floats
-from flexlink.dynamics import ERLSModel, _kernels, modal_analysis
+from flexlink.dynamics import ERLSModel, _kernels, linearize_model, modal_analysis
 from flexlink.dynamics.dofs import KIND_ROT
 from flexlink.errors import FlexlinkError
 from flexlink.mechanisms import (
@@ -47,6 +47,7 @@ __all__ = [
     "NETCDF_NAME",
     "PLOT_NAME",
     "bench_model",
+    "linearize_command",
     "modes",
     "simulate_command",
 ]
@@ -392,6 +393,118 @@ def _write_outputs(
     dataset = open_loop_dataset(model, result, metadata)
     write_dataset(dataset, files["netcdf"])
     save_open_loop_plot(dataset, files["plot"])
+
+
+# ---------------------------------------------------------------------------------- linearize
+@app.command("linearize")
+def linearize_command(
+    mechanism: Annotated[str, typer.Argument(help=_MECH_HELP, show_default=False)],
+    out: Annotated[
+        Path,
+        typer.Option(
+            "--out",
+            metavar="FILE.npz",
+            help="File to write the model to (NumPy .npz with labelled states, inputs and "
+            "outputs; SI units); its directory is created if missing.",
+            show_default=False,
+        ),
+    ],
+    q: Annotated[str | None, typer.Option("--q", metavar="DEG,DEG", help=_Q_HELP)] = None,
+    at: Annotated[
+        str | None,
+        typer.Option(
+            "--at",
+            metavar="X,Y",
+            help="End-effector position in metres, placed by inverse kinematics in the default "
+            "working mode (five-bar only; elbows out).",
+        ),
+    ] = None,
+    elements: Annotated[
+        str | None, typer.Option("--elements", metavar="N", help=_ELEMENTS_HELP)
+    ] = None,
+    ts: Annotated[
+        str | None,
+        typer.Option(
+            "--ts",
+            metavar="S",
+            help="Sample time in seconds (> 0) for a zero-order-hold discrete model; "
+            "default: continuous time.",
+        ),
+    ] = None,
+    outputs: Annotated[
+        str | None,
+        typer.Option(
+            "--outputs",
+            metavar="NAME,NAME",
+            help="Output names, comma-separated: state names (q1, u7, q1_dot), nodal labels "
+            "(C.x) or observables (L2_mid_transverse, end_effector_x; m); default: crank "
+            "angles (rad), every link's mid-span deflection and the end-effector's (m).",
+        ),
+    ] = None,
+    force: Annotated[
+        bool, typer.Option("--force", help="Overwrite FILE.npz if it exists.")
+    ] = False,
+    as_json: Annotated[bool, typer.Option("--json", help=_JSON_HELP)] = False,
+) -> None:
+    """Export the model linearised at rest (zero torque) as a labelled state-space .npz file.
+
+    States x = (u, q, u_dot, q_dot) in m or rad, m/s or rad/s, inputs the motor torques tau1...
+    (N m), outputs as --outputs. Load it with flexlink.dynamics.LinearModel.from_npz (and
+    .to_statespace() for python-control) or numpy.load. The configuration defaults as for the
+    modes command.
+    """
+    with _errors():
+        if out.suffix != ".npz":
+            fail(f"--out must name a .npz file, got {str(out)!r}")
+        if out.is_dir():
+            fail(f"--out {str(out)!r} is a directory; give a file name ending in .npz")
+        if out.exists() and not force:
+            fail(f"{out} already exists; pass --force to overwrite")
+        ts_s = None if ts is None else _number(ts, "--ts")
+        if ts_s is not None and ts_s <= 0:
+            fail(f"--ts must be > 0 s, got {ts_s:g}")
+        names = None
+        if outputs is not None:
+            names = [n.strip() for n in outputs.split(",") if n.strip()]
+            if not names:
+                fail("--outputs needs at least one output name")
+        n_el = _integer(elements, "--elements")
+        model = _model(mechanism, n_el)
+        config = _configuration(model, q, at)
+        lin = linearize_model(model, config, outputs=names, Ts=ts_s)
+        try:
+            out.parent.mkdir(parents=True, exist_ok=True)
+            lin.to_npz(out)
+        except OSError as exc:
+            fail(f"cannot write --out {str(out)!r}: {exc.strerror or exc}")
+        payload = {
+            "mechanism": mechanism,
+            "q_deg": np.round(np.degrees(config), 10),
+            "end_effector_m": model.linkage.end_effector(config),
+            "time": "discrete" if lin.is_discrete else "continuous",
+            "Ts_s": lin.Ts,
+            "n_states": lin.n_states,
+            "inputs": lin.input_names,
+            "outputs": lin.output_names,
+            "file": str(out),
+        }
+
+    def human(p: dict[str, Any]) -> None:
+        time_text = "continuous" if p["Ts_s"] is None else f"discrete (ZOH, Ts = {p['Ts_s']:g} s)"
+        _print_pairs(
+            f"{p['mechanism']} linearised at rest",
+            [
+                ("q [deg]", _fmt(p["q_deg"])),
+                ("end-effector [m]", _fmt(p["end_effector_m"], 4)),
+                ("time", time_text),
+                ("states", str(p["n_states"])),
+                ("inputs", ", ".join(p["inputs"])),
+                ("outputs", ", ".join(p["outputs"])),
+                ("file", p["file"]),
+            ],
+        )
+
+    emit(payload, as_json, human)
 
 
 # ---------------------------------------------------------------------------------- bench

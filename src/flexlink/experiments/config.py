@@ -45,7 +45,7 @@ class TrajectorySection(_Section):
     direction: Literal[1, -1] = 1
     points_m: list[list[float]] = Field(default_factory=list)
     primitive: Literal["quintic", "cubic", "polynomial"] = "quintic"
-    n_via: int = Field(31, ge=2)
+    n_via: int = Field(31, ge=2, le=200)  # beyond ~200 planning takes minutes
     k_time: float = Field(1.0, gt=0.0)
     k_jerk: float = Field(5e-6, gt=0.0)
     duration_s: float = Field(1.0, gt=0.0)
@@ -131,7 +131,7 @@ class ExperimentConfig(_Section):
 
     name: str
     description: str = ""
-    seed: int = 0
+    seed: int = Field(0, ge=0)  # numpy seeds must be non-negative
     plant: ModelSection = ModelSection()
     prediction_model: ModelSection = ModelSection()
     trajectory: TrajectorySection = TrajectorySection()
@@ -141,8 +141,18 @@ class ExperimentConfig(_Section):
     simulation: SimulationSection = SimulationSection()
 
 
+def _one_line(text: str) -> str:
+    """``text`` with line breaks and other unprintable characters escaped (one-line messages)."""
+    return "".join(ch if ch.isprintable() else repr(ch)[1:-1] for ch in text)
+
+
+def _key(part: object) -> str:
+    text = str(part)
+    return text if text and text.isprintable() and "." not in text else repr(text)
+
+
 def _describe(error: dict) -> str:
-    path = ".".join(str(p) for p in error["loc"]) or "(top level)"
+    path = ".".join(_key(p) for p in error["loc"]) or "(top level)"
     message = error["msg"]
     if error["type"] == "extra_forbidden":
         message = "unknown key"
@@ -160,7 +170,7 @@ def parse_experiment(data: dict, source: str) -> ExperimentConfig:
     except ValidationError as exc:
         errors = exc.errors()
         more = f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""
-        raise ConfigurationError(f"{source}: {_describe(errors[0])}{more}") from None
+        raise ConfigurationError(_one_line(f"{source}: {_describe(errors[0])}{more}")) from None
 
 
 def shipped_experiments() -> list[str]:
@@ -184,7 +194,9 @@ def load_experiment(path: str | Path) -> ExperimentConfig:
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ConfigurationError(f"{path}: not valid TOML ({exc})") from None
+        raise ConfigurationError(_one_line(f"{path}: not valid TOML ({exc})")) from None
+    except OSError as exc:
+        raise ConfigurationError(_one_line(f"cannot read {path}: {exc.strerror}")) from None
     config = parse_experiment(data, str(path))
     from flexlink.experiments.runner import build_experiment  # deferred: heavy imports
 
@@ -193,7 +205,7 @@ def load_experiment(path: str | Path) -> ExperimentConfig:
     except FlexlinkError as exc:
         if isinstance(exc, ConfigurationError):
             raise
-        raise ConfigurationError(f"{path}: {exc}") from None
+        raise ConfigurationError(_one_line(f"{path}: {exc}")) from None
     return config
 
 
