@@ -37,7 +37,13 @@ from flexlink.control.qp import DenseQP
 from flexlink.control.settings import MPCSettings
 from flexlink.errors import ConfigurationError, ParameterError, SimulationError
 
-__all__ = ["MPC", "MPCStepInfo", "augment_velocity_form", "prediction_matrices"]
+__all__ = [
+    "MPC",
+    "MPCStepInfo",
+    "PreparedModel",
+    "augment_velocity_form",
+    "prediction_matrices",
+]
 
 
 @dataclass(frozen=True, slots=True)
@@ -66,6 +72,24 @@ class MPCStepInfo:
     iterations: int
     solve_time_s: float
     fallback_used: bool
+
+
+@dataclass(frozen=True)
+class PreparedModel:
+    """QP matrices of one prediction model, built by :meth:`MPC.prepare_model`."""
+
+    C: np.ndarray
+    H: np.ndarray
+    Kx: np.ndarray
+    Kr: np.ndarray
+    Kx0: np.ndarray
+    Kr0: np.ndarray
+    nx: int
+    nu: int
+    nz: int
+    w_min: np.ndarray
+    w_max: np.ndarray
+    dw_max: np.ndarray
 
 
 def augment_velocity_form(
@@ -199,6 +223,8 @@ class MPC:
     def set_model(self, A: np.ndarray, B: np.ndarray, C: np.ndarray) -> None:
         """Set the discrete-time prediction model and rebuild the QP matrices.
 
+        Equivalent to ``set_prepared(prepare_model(A, B, C))``.
+
         Parameters
         ----------
         A : numpy.ndarray
@@ -218,6 +244,13 @@ class MPC:
         SimulationError
             ``terminal="dare"`` and the Riccati equation has no stabilising solution.
         """
+        self.set_prepared(self.prepare_model(A, B, C))
+
+    def prepare_model(self, A: np.ndarray, B: np.ndarray, C: np.ndarray) -> PreparedModel:
+        """Build the QP matrices of a model without changing the controller (thread-safe).
+
+        The result is applied with :meth:`set_prepared`; raises as :meth:`set_model`.
+        """
         A, B, C = (np.array(M, dtype=float, ndmin=2) for M in (A, B, C))
         nx = A.shape[0]
         if A.shape != (nx, nx):
@@ -230,11 +263,7 @@ class MPC:
             if not np.all(np.isfinite(M)):
                 raise ParameterError(f"{name} must be finite")
         nu, nz = B.shape[1], C.shape[0]
-        if self._ready and (nx, nu, nz) != (self.nx, self.nu, self.nz):
-            raise ConfigurationError(
-                f"model dimensions changed from (n_x, n_u, n_z) = {(self.nx, self.nu, self.nz)} "
-                f"to {(nx, nu, nz)}; create a new MPC instead"
-            )
+        self._check_dimensions(nx, nu, nz)
         s = self.settings
         q = s.output_vector(nz)
         r, w_min, w_max, dw_max = s.input_vectors(nu)
@@ -265,6 +294,21 @@ class MPC:
                 "the MPC Hessian is not positive definite for this model: use input_weights > 0"
             ) from None
 
+        return PreparedModel(
+            C=C, H=H, Kx=Kx, Kr=Kr,
+            Kx0=scipy.linalg.cho_solve(cho, Kx)[:nu].copy(),
+            Kr0=scipy.linalg.cho_solve(cho, Kr)[:nu].copy(),
+            nx=nx, nu=nu, nz=nz, w_min=w_min, w_max=w_max, dw_max=dw_max,
+        )  # fmt: skip
+
+    def set_prepared(self, prepared: PreparedModel) -> None:
+        """Apply a model built by :meth:`prepare_model` (cheap: vectors and the QP workspace)."""
+        p = prepared
+        s = self.settings
+        nx, nu, nz, Hc = p.nx, p.nu, p.nz, s.Hc
+        self._check_dimensions(nx, nu, nz)
+        w_min, w_max, dw_max = p.w_min, p.w_max, p.dw_max
+        H, Kx, Kr, C = p.H, p.Kx, p.Kr, p.C
         n = Hc * nu
         finite_w = np.isfinite(w_min).any() or np.isfinite(w_max).any()
         self._constrained = finite_w or bool(np.isfinite(dw_max).any())
@@ -278,8 +322,7 @@ class MPC:
         self._C = C
         self._H, self._Kx, self._Kr = H, Kx, Kr
         # first move of the unconstrained optimum: Δw(k) = −(H⁻¹ f)[:n_u]
-        self._Kx0 = scipy.linalg.cho_solve(cho, Kx)[:nu].copy()
-        self._Kr0 = scipy.linalg.cho_solve(cho, Kr)[:nu].copy()
+        self._Kx0, self._Kr0 = p.Kx0, p.Kr0
         self._w_min, self._w_max, self._dw_max = w_min, w_max, dw_max
         self._lb = np.tile(-dw_max, Hc)
         self._ub = np.tile(dw_max, Hc)
@@ -292,6 +335,13 @@ class MPC:
         if not self._ready:
             self._ready = True
             self.reset()
+
+    def _check_dimensions(self, nx: int, nu: int, nz: int) -> None:
+        if self._ready and (nx, nu, nz) != (self.nx, self.nu, self.nz):
+            raise ConfigurationError(
+                f"model dimensions changed from (n_x, n_u, n_z) = {(self.nx, self.nu, self.nz)} "
+                f"to {(nx, nu, nz)}; create a new MPC instead"
+            )
 
     def _solve_dare(
         self, Aa: np.ndarray, Ba: np.ndarray, Ca: np.ndarray, q: np.ndarray, r: np.ndarray

@@ -29,7 +29,7 @@ from flexlink.mechanisms._kernels import angle_derivatives, point_derivatives
 __all__ = ["energies", "jacobian", "power_terms", "rhs"]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _kinematics(q, kin, order):
     n_links, ind, dep, loop_c, loop_w, loop_dep, loop_sign, kind, point, link, pc, pw = kin
     phi, J, H, T, _ = angle_derivatives(
@@ -53,7 +53,7 @@ def _kinematics(q, kin, order):
     return phi, J, H, S, Hr, Tr
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _add_rotated(target, dofs, a, c, s, scale):
     """``target[dofs, dofs] += scale · Tᵀ a T`` with ``T = blkdiag(Rᵀ, 1, Rᵀ, 1)``, ``R = rot(φ)``.
 
@@ -74,7 +74,7 @@ def _add_rotated(target, dofs, a, c, s, scale):
             target[di, dofs[j]] += scale * (v0[i] * at[r0[i], j] + v1[i] * at[r1[i], j])
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _cholesky_solve(A, b):
     """Solve ``A x = b`` for a symmetric positive definite ``A`` (``b`` of shape (n,) or (n, k))."""
     n = A.shape[0]
@@ -106,7 +106,7 @@ def _cholesky_solve(A, b):
     return x.reshape(b.shape)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _assemble(phi, omega, fem, n_full):
     el_link, el_dofs, m_loc, k_loc, x_loc = fem[1], fem[2], fem[3], fem[4], fem[5]
     hub_diag = fem[9]
@@ -126,7 +126,7 @@ def _assemble(phi, omega, fem, n_full):
     return M, K, MG
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _split(x, n_u, n_q, free, n_full):
     u = x[:n_u]
     q = x[n_u : n_u + n_q].copy()
@@ -139,7 +139,7 @@ def _split(x, n_u, n_q, free, n_full):
     return u, q, ud, qd, uf, udf
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _convective(Hr, qd):
     n, m = Hr.shape[0], Hr.shape[1]
     out = np.zeros(n)
@@ -150,7 +150,7 @@ def _convective(Hr, qd):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _mass_matrix(M, S, free):
     n_full, m = S.shape
     n_u = free.size
@@ -178,7 +178,7 @@ def _mass_matrix(M, S, free):
     return Mm
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _forces(M, K, MG, S, Sdq, uf, udf, tau, alpha, beta, fem):
     """Right-hand side of eq. 2 (one fused pass over the sparse full matrices)."""
     free, b_full, g_full = fem[0], fem[10], fem[11]
@@ -214,7 +214,7 @@ def _forces(M, K, MG, S, Sdq, uf, udf, tau, alpha, beta, fem):
     return h
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def rhs(x, tau, data):
     """State derivative ``ẋ = f(x, τ)`` of the ERLS model."""
     kin, fem, n_u, n_q, alpha, beta = data
@@ -233,7 +233,7 @@ def rhs(x, tau, data):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def jacobian(x, tau, data):
     """Exact ``A = ∂f/∂x`` and ``B = ∂f/∂τ`` of :func:`rhs` (analytic derivatives)."""
     kin, fem, n_u, n_q, alpha, beta = data
@@ -327,7 +327,7 @@ def jacobian(x, tau, data):
     return A, B
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def energies(x, data):
     """``(kinetic, elastic)`` energy (J): ERLS plus elastic motion, and strain energy."""
     kin, fem, n_u, n_q, alpha, beta = data
@@ -340,7 +340,7 @@ def energies(x, data):
     return 0.5 * v @ (M @ v), 0.5 * uf @ (K @ uf)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def power_terms(x, tau, data):
     """``(input power, dissipated power)`` (W): torques and gravity in, Rayleigh damping out."""
     kin, fem, n_u, n_q, alpha, beta = data

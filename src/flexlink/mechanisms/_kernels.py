@@ -14,7 +14,7 @@ from numba import njit
 __all__ = ["angle_derivatives", "dyad", "point_derivatives"]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def dyad(a: float, b: float, px: float, py: float, sign: float) -> tuple[float, float, float]:
     """Solve ``a e(θa) + b e(θb) = p``; returns ``(θa, θb, closure)``.
 
@@ -32,7 +32,7 @@ def dyad(a: float, b: float, px: float, py: float, sign: float) -> tuple[float, 
     return theta_a, theta_b, cos_alpha
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _solve_angles(q, n_links, ind, loop_c, loop_w, loop_dep, loop_sign, worst):
     phi = np.zeros(n_links)
     for a in range(ind.size):
@@ -52,7 +52,7 @@ def _solve_angles(q, n_links, ind, loop_c, loop_w, loop_dep, loop_sign, worst):
     return phi
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _inverse(a):
     """Inverse of a small square matrix by Gauss–Jordan elimination with partial pivoting."""
     n = a.shape[0]
@@ -81,7 +81,7 @@ def _inverse(a):
     return inv
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _matmul(a, b):
     out = np.zeros((a.shape[0], b.shape[1]))
     for i in range(a.shape[0]):
@@ -92,7 +92,7 @@ def _matmul(a, b):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def angle_derivatives(q, n_links, ind, dep, loop_c, loop_w, loop_dep, loop_sign, order):
     """Link angles ``φ`` and their derivatives ``J = ∂φ/∂q``, ``H = ∂²φ/∂q²``, ``T = ∂³φ/∂q³``.
 
@@ -173,7 +173,7 @@ def angle_derivatives(q, n_links, ind, dep, loop_c, loop_w, loop_dep, loop_sign,
     return phi, J, H, T, closure
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def point_derivatives(pc, pw, phi, J, H, T, order):
     """Positions of affine points ``p = c + Σ_k w_k e(φ_k)`` and their derivatives in ``q``.
 

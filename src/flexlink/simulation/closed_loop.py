@@ -4,10 +4,12 @@ Step order at every sample ``t_k = k·Ts``:
 
 1. the sensors measure the true plant state (encoders quantised, gauges noisy);
 2. the EKF predicts over the last interval with the torque that was applied, then updates;
-3. every ``relinearize_every`` samples the prediction model is linearised at the estimate and
-   discretised with a zero-order hold (``A_d = e^{A Ts}``, ``B_d = Γ B``, ``Γ = ∫₀^Ts e^{Aτ} dτ``);
-4. the MPC computes the torque from the estimate and the planned joint angles over the horizon
-   (``r(k+1) … r(k+Hp)``; zero for the elastic outputs);
+3. the MPC computes the torque from the estimate and the planned joint angles over the horizon
+   (``r(k+1) … r(k+Hp)``; zero for the elastic outputs), with the prediction model in force;
+4. every ``relinearize_every`` samples the prediction model is linearised at this estimate and
+   torque, discretised with a zero-order hold (``A_d = e^{A Ts}``, ``B_d = ∫₀^Ts e^{Aτ} dτ B``)
+   and its QP matrices built — in a worker thread while the plant runs (``LoopSettings.
+   background``) — and it is put in force ``model_latency_steps`` samples later;
 5. the plant is integrated over ``[t_k, t_k+1]`` with that torque held (or the previous one with a
    one-sample computation delay).
 
@@ -20,6 +22,8 @@ Euler step ``x + Γ f(x)`` was tried first and mispredicted the elastic states (
 from __future__ import annotations
 
 import time
+from concurrent.futures import ThreadPoolExecutor
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -49,6 +53,11 @@ __all__ = [
 class LoopSettings:
     """Timing of the loop: relinearisation period, settling time, delay, integrator step.
 
+    ``background`` computes each relinearisation (Jacobian, ZOH, QP matrices) in a worker
+    thread while the plant runs, as a controller with a second core would; either way the model
+    linearised at the estimate of sample k is used from sample k + ``model_latency_steps`` on,
+    so both settings give identical runs and only the controller's critical path differs.
+
     ``perfect_state`` feeds the controller the true plant state instead of the EKF's estimate (a
     study of control without estimation; the EKF still runs and is recorded). It needs the plant
     and the prediction model to have the same coordinates.
@@ -66,6 +75,8 @@ class LoopSettings:
     penalised_outputs: tuple[str, ...] = ("L2_mid_transverse", "L3_mid_transverse")
     ekf_substeps: int = 4
     perfect_state: bool = False
+    background: bool = True
+    model_latency_steps: int = 2
     elastic_output_unit_m: float = 1.0
 
     def __post_init__(self) -> None:
@@ -80,6 +91,15 @@ class LoopSettings:
         positive(self.integrator_step_s, "loop.integrator_step_s")
         positive(self.max_elastic_m, "loop.max_elastic_m")
         positive(self.elastic_output_unit_m, "loop.elastic_output_unit_m")
+        if (
+            not isinstance(self.model_latency_steps, int)
+            or self.model_latency_steps < 1
+            or (self.relinearize_every and self.model_latency_steps > self.relinearize_every)
+        ):
+            raise ParameterError(
+                "loop.model_latency_steps must be an integer in [1, relinearize_every], got "
+                f"{self.model_latency_steps!r}"
+            )
         if not isinstance(self.ekf_substeps, int) or self.ekf_substeps < 1:
             raise ParameterError(
                 f"loop.ekf_substeps must be an integer >= 1, got {self.ekf_substeps!r}"
@@ -116,6 +136,17 @@ class EstimatorSettings:
         return np.concatenate([np.full(n, s**2) for s, n in zip(stds, sizes, strict=True)])
 
 
+@dataclass(frozen=True)
+class Linearization:
+    """One discretised prediction model: ``A_d``, ``B_d``, the EKF's W-inverse, output rows."""
+
+    Ad: np.ndarray
+    Bd: np.ndarray
+    w_inv: np.ndarray
+    C_z: np.ndarray
+    C_y: np.ndarray
+
+
 class PredictionModel:
     """The controller's model: linearised, ZOH-discretised ERLS dynamics and output rows."""
 
@@ -136,31 +167,44 @@ class PredictionModel:
         for name in (*gauges, *penalised):
             model.check_output_name(name)
         self.gauges, self.penalised = gauges, penalised
-        self.Ad = self.Bd = self.gamma = None
+        self.Ad = self.Bd = None
         self.C_z = self.C_y = None
 
     def linearize(self, x: np.ndarray, w: np.ndarray) -> None:
         """Linearise at ``(x, w)`` and discretise; refresh the output matrices at ``q``."""
+        self.apply(self.compute(x, w))
+
+    def compute(self, x: np.ndarray, w: np.ndarray) -> Linearization:
+        """The discretised model at ``(x, w)``, without changing this object (thread-safe)."""
         m = self.model
         A, B = _kernels.jacobian(x, w, m.data)
-        n = m.n_x
-        block = np.zeros((2 * n, 2 * n))
+        n, n_in = m.n_x, m.n_q
+        block = np.zeros((n + n_in, n + n_in))  # exp([[A, B], [0, 0]] Ts) = [[A_d, B_d], [0, I]]
         block[:n, :n] = A * self.Ts
-        block[:n, n:] = np.eye(n) * self.Ts
+        block[:n, n:] = B * self.Ts
         e = scipy.linalg.expm(block)
-        self.Ad, self.gamma = e[:n, :n], e[:n, n:]
-        self.Bd = self.gamma @ B
-        self.w_inv = w_inverse(A, self.Ts / self.substeps)
         q = m.split(x)[1]
-        self.C_z = self._rows(self.penalised, q, self.elastic_unit_m)
-        self.C_y = self._rows(self.gauges, q, 1.0)
+        rows = {name: m.output_row(name, q) for name in {*self.penalised, *self.gauges}}
+        return Linearization(
+            Ad=e[:n, :n],
+            Bd=e[:n, n:],
+            w_inv=w_inverse(A, self.Ts / self.substeps),
+            C_z=self._rows(self.penalised, rows, self.elastic_unit_m),
+            C_y=self._rows(self.gauges, rows, 1.0),
+        )
 
-    def _rows(self, names: tuple[str, ...], q: np.ndarray, unit_m: float) -> np.ndarray:
+    def apply(self, lin: Linearization) -> None:
+        """Make ``lin`` the current model of the EKF and of :attr:`C_z`."""
+        self.Ad, self.Bd, self.w_inv, self.C_z, self.C_y = (
+            lin.Ad, lin.Bd, lin.w_inv, lin.C_z, lin.C_y
+        )  # fmt: skip
+
+    def _rows(self, names: tuple[str, ...], rows: dict, unit_m: float) -> np.ndarray:
         m = self.model
         c = np.zeros((m.n_q + len(names), m.n_x))
         c[: m.n_q, m.n_u : m.n_u + m.n_q] = np.eye(m.n_q)
         for i, name in enumerate(names):
-            c[m.n_q + i, : m.n_u] = m.output_row(name, q) / unit_m
+            c[m.n_q + i, : m.n_u] = rows[name] / unit_m
         return c
 
     def transition(self, x: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -284,20 +328,33 @@ def run_closed_loop(
     completed, message = True, ""
     w_applied = w.copy()
     w_computed = w.copy()
+
+    def relinearize(x_lin: np.ndarray, w_lin: np.ndarray) -> tuple[Linearization, object]:
+        lin = pred.compute(x_lin, w_lin)
+        return lin, mpc.prepare_model(lin.Ad, lin.Bd, lin.C_z)
+
+    pending, pending_due = None, -1
+    executor = ThreadPoolExecutor(max_workers=1) if loop.background else None
     wall0 = time.perf_counter()
-    with threadpool_limits(limits=1, user_api="blas"):
+    with threadpool_limits(limits=1, user_api="blas"), executor or nullcontext():
         for k in range(n_steps):
             t = k * Ts
             y = sensors.measure(x_true)
             t0 = time.perf_counter()
             upd = ekf.update(y) if k == 0 else ekf.step(w_applied, y)
             x_hat = x_true.copy() if loop.perfect_state else upd.x
-            if loop.relinearize_every and k > 0 and k % loop.relinearize_every == 0:
-                pred.linearize(x_hat, mpc.previous_input)
-                mpc.set_model(pred.Ad, pred.Bd, pred.C_z)
+            if pending is not None and k == pending_due:  # the model linearised earlier
+                lin, prepared = pending.result() if loop.background else pending
+                pred.apply(lin)
+                mpc.set_prepared(prepared)
+                pending = None
             ref = np.zeros((mpc_settings.Hp, n_z))
             ref[:, : plant.n_q] = trajectory.preview(t, mpc_settings.Hp, Ts).q
             w, info = mpc.step(x_hat, ref)
+            if loop.relinearize_every and (k + 1) % loop.relinearize_every == 0:
+                job = (relinearize, x_hat.copy(), w.copy())
+                pending = executor.submit(*job) if loop.background else job[0](*job[1:])
+                pending_due = k + loop.model_latency_steps
             step_time = time.perf_counter() - t0
             sample = trajectory.sample(t)
             # with a one-sample computation delay the torque computed now is applied next sample

@@ -37,7 +37,7 @@ def w_inverse(A: np.ndarray, h: float, gamma: float = GAMMA) -> np.ndarray:
     return np.linalg.inv(np.eye(A.shape[0]) - gamma * h * A)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def ros2_steps(x, tau, w_inv, h, n_steps, data, track_energy):
     """Advance ``x`` by ``n_steps`` ROS2 steps of size ``h`` with the torque ``tau`` held.
 
@@ -60,7 +60,7 @@ def ros2_steps(x, tau, w_inv, h, n_steps, data, track_energy):
     return x, work, dissipated
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def trapezoidal_steps(x, tau, w_inv, h, n_steps, data, track_energy):
     """As :func:`ros2_steps` with the linearly implicit trapezoidal rule (``w_inv`` for γ = 1/2)."""
     work = 0.0
