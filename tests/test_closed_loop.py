@@ -159,7 +159,7 @@ def test_background_relinearisation_gives_the_same_run(five_bar_model: ERLSModel
             SensorSettings(),
             loop=LoopSettings(relinearize_every=5, background=background),
             duration_s=0.06,
-        )  # fmt: skip
+        )
         for background in (True, False)
     ]
     np.testing.assert_array_equal(runs[0].tau, runs[1].tau)
