@@ -180,26 +180,76 @@ def _mass_matrix(M, S, free):
 
 @njit(cache=True, nogil=True)
 def _forces(M, K, MG, S, Sdq, uf, udf, tau, alpha, beta, fem):
-    """Right-hand side of eq. 2 (one fused pass over the sparse full matrices)."""
-    free, b_full, g_full = fem[0], fem[10], fem[11]
+    """Right-hand side of eq. 2 from the assembled matrices (used by the Jacobian)."""
+    g_full = fem[11]
+    q_row = (2.0 * MG + alpha * M) @ udf + M @ (Sdq - g_full)
+    u_row = beta * (K @ udf) + K @ uf
+    return _generalised_forces(q_row, u_row, S, tau, fem)
+
+
+@njit(cache=True, nogil=True)
+def _mass_only(phi, fem, n_full):
+    el_link, el_dofs, m_loc, hub_diag = fem[1], fem[2], fem[3], fem[9]
+    M = np.zeros((n_full, n_full))
+    for e in range(el_link.size):
+        k = el_link[e]
+        _add_rotated(M, el_dofs[e], m_loc[e], np.cos(phi[k]), np.sin(phi[k]), 1.0)
+    for d in range(n_full):
+        M[d, d] += hub_diag[d]
+    return M
+
+
+@njit(cache=True, nogil=True)
+def _element_forces(phi, omega, uf, udf, acc_g, alpha, beta, fem, n_full):
+    """``(2M_G + αM) u̇_f + M a`` and ``βK u̇_f + K u_f``, element by element in local frames.
+
+    Equal to the products with the assembled matrices of :func:`_assemble` (which the Jacobian
+    uses), at the cost of rotating vectors instead of matrices.
+    """
+    el_link, el_dofs, m_loc, k_loc, x_loc, hub_diag = fem[1], fem[2], fem[3], fem[4], fem[5], fem[9]
+    q_row = np.zeros(n_full)
+    u_row = np.zeros(n_full)
+    va = np.empty(6)
+    vb = np.empty(6)
+    vg = np.empty(6)
+    lq = np.empty(6)
+    lu = np.empty(6)
+    for e in range(el_link.size):
+        k = el_link[e]
+        c, s = np.cos(phi[k]), np.sin(phi[k])
+        dofs = el_dofs[e]
+        for b0 in (0, 3):  # local = T global: (c x + s y, −s x + c y, θ)
+            for vec, src in ((va, udf), (vb, uf), (vg, acc_g)):
+                gx, gy = src[dofs[b0]], src[dofs[b0 + 1]]
+                vec[b0] = c * gx + s * gy
+                vec[b0 + 1] = -s * gx + c * gy
+                vec[b0 + 2] = src[dofs[b0 + 2]]
+        two_w = 2.0 * omega[k]
+        for i in range(6):
+            aq = 0.0
+            au = 0.0
+            for j in range(6):
+                mij = m_loc[e, i, j]
+                aq += (two_w * x_loc[e, i, j] + alpha * mij) * va[j] + mij * vg[j]
+                au += k_loc[e, i, j] * (beta * va[j] + vb[j])
+            lq[i] = aq
+            lu[i] = au
+        for b0 in (0, 3):  # global = Tᵀ local
+            for loc, dst in ((lq, q_row), (lu, u_row)):
+                lx, ly = loc[b0], loc[b0 + 1]
+                dst[dofs[b0]] += c * lx - s * ly
+                dst[dofs[b0 + 1]] += s * lx + c * ly
+                dst[dofs[b0 + 2]] += loc[b0 + 2]
+    for d in range(n_full):
+        q_row[d] += hub_diag[d] * (alpha * udf[d] + acc_g[d])
+    return q_row, u_row
+
+
+@njit(cache=True, nogil=True)
+def _generalised_forces(q_row, u_row, S, tau, fem):
+    free, b_full = fem[0], fem[10]
     n_full, m = S.shape
     n_u = free.size
-    q_row = np.zeros(n_full)  # (2 M_G + α M) u̇_f + M (Ṡq̇ − g): the part seen by both rows
-    u_row = np.zeros(n_full)  # β K u̇_f + K u_f: the elastic part of the first row
-    acc_g = Sdq - g_full
-    for i in range(n_full):
-        a_q = 0.0
-        a_u = 0.0
-        for j in range(n_full):
-            mij = M[i, j]
-            kij = K[i, j]
-            gij = MG[i, j]
-            if mij != 0.0 or gij != 0.0:
-                a_q += (2.0 * gij + alpha * mij) * udf[j] + mij * acc_g[j]
-            if kij != 0.0:
-                a_u += kij * (beta * udf[j] + uf[j])
-        q_row[i] = a_q
-        u_row[i] = a_u
     h = np.empty(n_u + m)
     for i in range(n_u):
         h[i] = -(q_row[free[i]] + u_row[free[i]])
@@ -223,9 +273,10 @@ def rhs(x, tau, data):
     u, q, ud, qd, uf, udf = _split(x, n_u, n_q, free, n_full)
     phi, J, H, S, Hr, Tr = _kinematics(q, kin, 2)
     omega = J @ qd
-    M, K, MG = _assemble(phi, omega, fem, n_full)
-    Sdq = _convective(Hr, qd)
-    h = _forces(M, K, MG, S, Sdq, uf, udf, tau, alpha, beta, fem)
+    M = _mass_only(phi, fem, n_full)
+    acc_g = _convective(Hr, qd) - fem[11]
+    q_row, u_row = _element_forces(phi, omega, uf, udf, acc_g, alpha, beta, fem, n_full)
+    h = _generalised_forces(q_row, u_row, S, tau, fem)
     acc = _cholesky_solve(_mass_matrix(M, S, free), h)
     out = np.empty(x.size)
     out[: n_u + n_q] = x[n_u + n_q :]

@@ -25,7 +25,14 @@ from numba import njit
 
 from flexlink.dynamics import _kernels
 
-__all__ = ["GAMMA", "METHODS", "ros2_steps", "trapezoidal_steps", "w_inverse"]
+__all__ = [
+    "GAMMA",
+    "METHODS",
+    "advance_interval",
+    "ros2_steps",
+    "trapezoidal_steps",
+    "w_inverse",
+]
 
 GAMMA = 1.0 + 1.0 / np.sqrt(2.0)
 METHODS = {"ros2": GAMMA, "trapezoidal": 0.5}
@@ -75,3 +82,20 @@ def trapezoidal_steps(x, tau, w_inv, h, n_steps, data, track_energy):
             dissipated += 0.5 * h * (p_d + p_d1)
             p_in, p_d = p_in1, p_d1
     return x, work, dissipated
+
+
+@njit(cache=True, nogil=True)
+def advance_interval(x, tau, h, n_steps, data, track_energy, trapezoidal):
+    """Exact Jacobian at ``x``, ``W⁻¹``, then ``n_steps`` steps (ROS2, or the trapezoidal rule).
+
+    Returns ``(x, work, dissipated)`` as :func:`ros2_steps`; one compiled call per interval.
+    """
+    A, _ = _kernels.jacobian(x, tau, data)
+    gamma = 0.5 if trapezoidal else GAMMA
+    w = -gamma * h * A
+    for i in range(A.shape[0]):
+        w[i, i] += 1.0
+    w_inv = np.linalg.inv(w)
+    if trapezoidal:
+        return trapezoidal_steps(x, tau, w_inv, h, n_steps, data, track_energy)
+    return ros2_steps(x, tau, w_inv, h, n_steps, data, track_energy)

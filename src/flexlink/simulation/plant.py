@@ -9,7 +9,7 @@ import numpy as np
 
 from flexlink.dynamics import ERLSModel, _kernels
 from flexlink.errors import ParameterError
-from flexlink.simulation.integrator import METHODS, ros2_steps, trapezoidal_steps, w_inverse
+from flexlink.simulation.integrator import METHODS, advance_interval
 from flexlink.validation import finite_array, positive
 
 __all__ = ["OpenLoopResult", "PiecewiseConstant", "PlantSimulator", "simulate"]
@@ -71,7 +71,6 @@ class PlantSimulator:
         self.step_s = positive(step_s, "integrator step_s")
         self.track_energy = bool(track_energy)
         self.method = method
-        self._steps = ros2_steps if method == "ros2" else trapezoidal_steps
 
     def advance(
         self, x: np.ndarray, tau: np.ndarray, duration: float
@@ -79,9 +78,9 @@ class PlantSimulator:
         """State after ``duration`` s under the constant torque ``tau``; work and dissipation."""
         n = max(1, round(duration / self.step_s))
         h = duration / n
-        A, _ = _kernels.jacobian(x, tau, self.model.data)
-        w_inv = w_inverse(A, h, METHODS[self.method])
-        return self._steps(x, tau, w_inv, h, n, self.model.data, self.track_energy)
+        return advance_interval(
+            x, tau, h, n, self.model.data, self.track_energy, self.method == "trapezoidal"
+        )
 
 
 @dataclass(frozen=True)
