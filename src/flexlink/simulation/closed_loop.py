@@ -3,7 +3,8 @@
 Step order at every sample ``t_k = k·Ts``:
 
 1. the sensors measure the true plant state (encoders quantised, gauges noisy);
-2. the EKF predicts over the last interval with the torque that was applied, then updates;
+2. the EKF updates its prediction with the measurement (it predicted over the last interval,
+   with the torque that was applied, after that torque went out — off the critical path);
 3. the MPC computes the torque from the estimate and the planned joint angles over the horizon
    (``r(k+1) … r(k+Hp)``; zero for the elastic outputs), with the prediction model in force;
 4. every ``relinearize_every`` samples the prediction model is linearised at this estimate and
@@ -224,8 +225,10 @@ class ClosedLoopResult:
 
     ``x_true`` is the plant state, ``x_hat`` the EKF estimate (prediction-model coordinates),
     ``q_ref`` / ``qd_ref`` the planned joint motion, ``y`` the measurements, ``tau`` the applied
-    torques, and per step the QP status, its iterations, the controller time (EKF + linearisation
-    + QP), the normalised innovation squared and the trace of the EKF covariance.
+    torques, and per step the QP status, its iterations, the controller time (the critical path
+    from measurement to torque: EKF update, putting a new model in force, QP; the EKF's
+    prediction and the background relinearisation run after the torque is out), the normalised
+    innovation squared and the trace of the EKF covariance.
     """
 
     t: np.ndarray
@@ -341,7 +344,7 @@ def run_closed_loop(
             t = k * Ts
             y = sensors.measure(x_true)
             t0 = time.perf_counter()
-            upd = ekf.update(y) if k == 0 else ekf.step(w_applied, y)
+            upd = ekf.update(y)
             x_hat = x_true.copy() if loop.perfect_state else upd.x
             if pending is not None and k == pending_due:  # the model linearised earlier
                 lin, prepared = pending.result() if loop.background else pending
@@ -369,6 +372,7 @@ def run_closed_loop(
                 rec[key].append(value)
             w_applied = w_next
             x_true, _, _ = sim.advance(x_true, w_applied, Ts)
+            ekf.predict(w_applied)  # for the next sample: off the measurement-to-torque path
             u_max = np.max(np.abs(x_true[: plant.n_u])) if np.all(np.isfinite(x_true)) else np.inf
             if not u_max <= loop.max_elastic_m:
                 completed = False
