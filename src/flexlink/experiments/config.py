@@ -99,6 +99,7 @@ class ControllerSection(_Section):
     torque_max_Nm: float = 5.0
     torque_rate_max_Nm_s: float = Field(2000.0, gt=0.0)
     relinearize_every: int = Field(10, ge=0)
+    model_latency_steps: int = Field(2, ge=0)
     solver: Literal["daqp", "quadprog"] = "daqp"
     terminal: Literal["none", "output", "dare"] = "none"
     terminal_factor: float = Field(1.0, gt=0.0)
@@ -108,6 +109,11 @@ class ControllerSection(_Section):
     def _consistent(self) -> ControllerSection:
         if self.Hc > self.Hp:
             raise ValueError(f"Hc ({self.Hc}) must be <= Hp ({self.Hp})")
+        if self.relinearize_every and self.model_latency_steps > self.relinearize_every:
+            raise ValueError(
+                f"model_latency_steps ({self.model_latency_steps}) must be <= relinearize_every "
+                f"({self.relinearize_every})"
+            )
         if not self.torque_min_Nm < self.torque_max_Nm:
             raise ValueError(
                 f"torque_min_Nm ({self.torque_min_Nm}) must be < torque_max_Nm "

@@ -115,6 +115,7 @@ def build_experiment(config: ExperimentConfig) -> Experiment:
     substeps = e.pop("substeps")
     loop = LoopSettings(
         relinearize_every=c.relinearize_every,
+        model_latency_steps=c.model_latency_steps,
         settle_s=config.simulation.settle_s,
         delay_steps=c.delay_steps,
         integrator_step_s=config.simulation.integrator_step_s,

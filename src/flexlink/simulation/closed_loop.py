@@ -57,7 +57,9 @@ class LoopSettings:
     ``background`` computes each relinearisation (Jacobian, ZOH, QP matrices) in a worker
     thread while the plant runs, as a controller with a second core would; either way the model
     linearised at the estimate of sample k is used from sample k + ``model_latency_steps`` on,
-    so both settings give identical runs and only the controller's critical path differs.
+    so both settings give identical runs and only the controller's critical path differs. With
+    ``model_latency_steps = 0`` the model is linearised at the start of the sample it is used in,
+    on the critical path (no worker thread).
 
     ``perfect_state`` feeds the controller the true plant state instead of the EKF's estimate (a
     study of control without estimation; the EKF still runs and is recorded). It needs the plant
@@ -94,11 +96,11 @@ class LoopSettings:
         positive(self.elastic_output_unit_m, "loop.elastic_output_unit_m")
         if (
             not isinstance(self.model_latency_steps, int)
-            or self.model_latency_steps < 1
+            or self.model_latency_steps < 0
             or (self.relinearize_every and self.model_latency_steps > self.relinearize_every)
         ):
             raise ParameterError(
-                "loop.model_latency_steps must be an integer in [1, relinearize_every], got "
+                "loop.model_latency_steps must be an integer in [0, relinearize_every], got "
                 f"{self.model_latency_steps!r}"
             )
         if not isinstance(self.ekf_substeps, int) or self.ekf_substeps < 1:
@@ -336,8 +338,12 @@ def run_closed_loop(
         lin = pred.compute(x_lin, w_lin)
         return lin, mpc.prepare_model(lin.Ad, lin.Bd, lin.C_z)
 
+    def relinearize_due(j: int) -> bool:
+        return bool(loop.relinearize_every) and j > 0 and j % loop.relinearize_every == 0
+
     pending, pending_due = None, -1
-    executor = ThreadPoolExecutor(max_workers=1) if loop.background else None
+    background = loop.background and loop.model_latency_steps > 0
+    executor = ThreadPoolExecutor(max_workers=1) if background else None
     wall0 = time.perf_counter()
     with threadpool_limits(limits=1, user_api="blas"), executor or nullcontext():
         for k in range(n_steps):
@@ -346,17 +352,19 @@ def run_closed_loop(
             t0 = time.perf_counter()
             upd = ekf.update(y)
             x_hat = x_true.copy() if loop.perfect_state else upd.x
+            if loop.model_latency_steps == 0 and relinearize_due(k):  # in the loop, on the path
+                pending, pending_due = relinearize(x_hat, mpc.previous_input), k
             if pending is not None and k == pending_due:  # the model linearised earlier
-                lin, prepared = pending.result() if loop.background else pending
+                lin, prepared = pending.result() if background else pending
                 pred.apply(lin)
                 mpc.set_prepared(prepared)
                 pending = None
             ref = np.zeros((mpc_settings.Hp, n_z))
             ref[:, : plant.n_q] = trajectory.preview(t, mpc_settings.Hp, Ts).q
             w, info = mpc.step(x_hat, ref)
-            if loop.relinearize_every and (k + 1) % loop.relinearize_every == 0:
+            if loop.model_latency_steps > 0 and relinearize_due(k + 1):
                 job = (relinearize, x_hat.copy(), w.copy())
-                pending = executor.submit(*job) if loop.background else job[0](*job[1:])
+                pending = executor.submit(*job) if background else job[0](*job[1:])
                 pending_due = k + loop.model_latency_steps
             step_time = time.perf_counter() - t0
             sample = trajectory.sample(t)
