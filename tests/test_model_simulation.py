@@ -140,3 +140,27 @@ def test_bad_simulation_input_is_rejected() -> None:
         simulate(
             model, model.state([np.nan, 0.3]) if False else np.full(52, np.nan), np.zeros(2), 0.1
         )
+
+
+def test_energy_balance_error_grows_linearly_with_the_rigid_speed() -> None:
+    """The ERLS formulation neglects terms of order ω·u̇: the balance error scales with the speed.
+
+    Undamped, torque-driven rigid motions of peak crank speed ≈ 0.14 and 0.58 rad/s: the error is
+    ≈ 3·10⁻⁴ per rad/s (a sign or factor error in M_G or Ṡq̇ gives errors of order one).
+    """
+    model = ERLSModel(five_bar(load_parameter_set("paper-5r").without_damping()))
+    drifts, speeds = [], []
+    for amplitude in (0.04, 0.16):
+
+        def torque(t: float, a: float = amplitude) -> np.ndarray:
+            return np.array([a, -a]) * np.sin(2 * np.pi * 4 * t)
+
+        result = simulate(
+            model, model.state(Q0), torque, 0.25, step_s=2.5e-5, sample_s=2.5e-5,
+            method="trapezoidal",
+        )  # fmt: skip
+        drifts.append(result.energy_drift)
+        speeds.append(np.abs(result.x[:, 2 * model.n_u + model.n_q :]).max())
+    assert speeds[1] / speeds[0] == pytest.approx(4.0, rel=0.1)
+    assert 2.5 < drifts[1] / drifts[0] < 8.0  # linear in the speed
+    assert drifts[1] < 1e-3
