@@ -1,6 +1,6 @@
 """Simulation: the stiff plant integrator and open-loop runs."""
 
-from flexlink.simulation.integrator import GAMMA, ros2_steps, w_inverse
+from flexlink.simulation.integrator import GAMMA, integrate_steps, w_inverse
 from flexlink.simulation.plant import (
     DEFAULT_STEP_S,
     OpenLoopResult,
@@ -15,7 +15,7 @@ __all__ = [
     "OpenLoopResult",
     "PiecewiseConstant",
     "PlantSimulator",
-    "ros2_steps",
+    "integrate_steps",
     "simulate",
     "w_inverse",
 ]

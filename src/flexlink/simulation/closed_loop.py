@@ -36,7 +36,7 @@ from flexlink.dynamics import ERLSModel, _kernels
 from flexlink.errors import ParameterError
 from flexlink.estimation import EKFSettings, ExtendedKalmanFilter
 from flexlink.planning import Trajectory
-from flexlink.simulation.integrator import ros2_steps, w_inverse
+from flexlink.simulation.integrator import integrate_steps, w_inverse
 from flexlink.simulation.plant import DEFAULT_STEP_S, PlantSimulator
 from flexlink.simulation.sensors import Sensors, SensorSettings
 from flexlink.validation import non_negative, positive
@@ -213,7 +213,9 @@ class PredictionModel:
     def transition(self, x: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The nonlinear model integrated over ``Ts`` (ROS2 sub-steps), and ``F = A_d``."""
         h = self.Ts / self.substeps
-        x_next, _, _ = ros2_steps(x, w, self.w_inv, h, self.substeps, self.model.data, False)
+        x_next, _, _ = integrate_steps(
+            x, w, self.w_inv, h, self.substeps, self.model.data, False, False
+        )
         return x_next, self.Ad
 
     def measure(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -328,8 +330,9 @@ def run_closed_loop(
             f"state size, got {plant.n_x} and {prediction.n_x}"
         )
     n_z = pred.C_z.shape[0]
-    rec = {k: [] for k in ("t", "x_true", "x_hat", "q_ref", "qd_ref", "y", "innovation", "tau",
-                           "status", "iters", "time", "nis", "trace")}  # fmt: skip
+    signals = ("t", "x_true", "x_hat", "q_ref", "qd_ref", "y", "innovation", "tau", "qp_status",
+               "qp_iterations", "step_time_s", "nis", "trace_p")  # fmt: skip
+    rec: dict[str, list] = {k: [] for k in signals}
     completed, message = True, ""
     w_applied = w.copy()
     w_computed = w.copy()
@@ -371,12 +374,9 @@ def run_closed_loop(
             # with a one-sample computation delay the torque computed now is applied next sample
             w_next = w if loop.delay_steps == 0 else w_computed
             w_computed = w
-            for key, value in (
-                ("t", t), ("x_true", x_true), ("x_hat", x_hat), ("q_ref", sample.q),
-                ("qd_ref", sample.qd), ("y", y), ("innovation", upd.innovation), ("tau", w_next),
-                ("status", info.status), ("iters", info.iterations), ("time", step_time),
-                ("nis", upd.nis), ("trace", upd.trace_P),
-            ):  # fmt: skip
+            values = (t, x_true, x_hat, sample.q, sample.qd, y, upd.innovation, w_next,
+                      info.status, info.iterations, step_time, upd.nis, upd.trace_P)  # fmt: skip
+            for key, value in zip(signals, values, strict=True):
                 rec[key].append(value)
             w_applied = w_next
             x_true, _, _ = sim.advance(x_true, w_applied, Ts)
@@ -392,21 +392,8 @@ def run_closed_loop(
             if progress is not None and k % 50 == 0:
                 progress(t, t_end)
     wall = time.perf_counter() - wall0
-    arr = {k: np.array(v) for k, v in rec.items()}
     return ClosedLoopResult(
-        t=arr["t"],
-        x_true=arr["x_true"],
-        x_hat=arr["x_hat"],
-        q_ref=arr["q_ref"],
-        qd_ref=arr["qd_ref"],
-        y=arr["y"],
-        innovation=arr["innovation"],
-        tau=arr["tau"],
-        qp_status=arr["status"],
-        qp_iterations=arr["iters"],
-        step_time_s=arr["time"],
-        nis=arr["nis"],
-        trace_p=arr["trace"],
+        **{k: np.array(v) for k, v in rec.items()},
         y_names=sensors.names,
         z_names=tuple(f"q{j + 1}" for j in range(plant.n_q)) + tuple(loop.penalised_outputs),
         qp_failures=int(mpc.failures),

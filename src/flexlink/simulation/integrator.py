@@ -25,14 +25,7 @@ from numba import njit
 
 from flexlink.dynamics import _kernels
 
-__all__ = [
-    "GAMMA",
-    "METHODS",
-    "advance_interval",
-    "ros2_steps",
-    "trapezoidal_steps",
-    "w_inverse",
-]
+__all__ = ["GAMMA", "METHODS", "advance_interval", "integrate_steps", "w_inverse"]
 
 GAMMA = 1.0 + 1.0 / np.sqrt(2.0)
 METHODS = {"ros2": GAMMA, "trapezoidal": 0.5}
@@ -45,11 +38,13 @@ def w_inverse(A: np.ndarray, h: float, gamma: float = GAMMA) -> np.ndarray:
 
 
 @njit(cache=True, nogil=True)
-def ros2_steps(x, tau, w_inv, h, n_steps, data, track_energy):
-    """Advance ``x`` by ``n_steps`` ROS2 steps of size ``h`` with the torque ``tau`` held.
+def integrate_steps(x, tau, w_inv, h, n_steps, data, track_energy, trapezoidal):
+    """Advance ``x`` by ``n_steps`` steps of size ``h`` with the torque ``tau`` held.
 
-    Returns ``(x, work, dissipated)``: the new state and, when ``track_energy``, the work of the
-    inputs and the energy dissipated by damping over the steps (trapezoidal rule per step).
+    ROS2 with ``w_inv = (I − γ h J)⁻¹``, or with ``trapezoidal`` the linearly implicit trapezoidal
+    rule (``w_inv`` for γ = 1/2). Returns ``(x, work, dissipated)``: the new state and, when
+    ``track_energy``, the work of the inputs and the energy dissipated by damping over the steps
+    (trapezoidal rule per step).
     """
     work = 0.0
     dissipated = 0.0
@@ -57,25 +52,11 @@ def ros2_steps(x, tau, w_inv, h, n_steps, data, track_energy):
         p_in, p_d = _kernels.power_terms(x, tau, data)
     for _ in range(n_steps):
         k1 = w_inv @ _kernels.rhs(x, tau, data)
-        k2 = w_inv @ (_kernels.rhs(x + h * k1, tau, data) - 2.0 * k1)
-        x = x + h * (1.5 * k1 + 0.5 * k2)
-        if track_energy:
-            p_in1, p_d1 = _kernels.power_terms(x, tau, data)
-            work += 0.5 * h * (p_in + p_in1)
-            dissipated += 0.5 * h * (p_d + p_d1)
-            p_in, p_d = p_in1, p_d1
-    return x, work, dissipated
-
-
-@njit(cache=True, nogil=True)
-def trapezoidal_steps(x, tau, w_inv, h, n_steps, data, track_energy):
-    """As :func:`ros2_steps` with the linearly implicit trapezoidal rule (``w_inv`` for γ = 1/2)."""
-    work = 0.0
-    dissipated = 0.0
-    if track_energy:
-        p_in, p_d = _kernels.power_terms(x, tau, data)
-    for _ in range(n_steps):
-        x = x + h * (w_inv @ _kernels.rhs(x, tau, data))
+        if trapezoidal:
+            x = x + h * k1
+        else:
+            k2 = w_inv @ (_kernels.rhs(x + h * k1, tau, data) - 2.0 * k1)
+            x = x + h * (1.5 * k1 + 0.5 * k2)
         if track_energy:
             p_in1, p_d1 = _kernels.power_terms(x, tau, data)
             work += 0.5 * h * (p_in + p_in1)
@@ -88,7 +69,7 @@ def trapezoidal_steps(x, tau, w_inv, h, n_steps, data, track_energy):
 def advance_interval(x, tau, h, n_steps, data, track_energy, trapezoidal):
     """Exact Jacobian at ``x``, ``W⁻¹``, then ``n_steps`` steps (ROS2, or the trapezoidal rule).
 
-    Returns ``(x, work, dissipated)`` as :func:`ros2_steps`; one compiled call per interval.
+    Returns ``(x, work, dissipated)`` as :func:`integrate_steps`; one compiled call per interval.
     """
     A, _ = _kernels.jacobian(x, tau, data)
     gamma = 0.5 if trapezoidal else GAMMA
@@ -96,6 +77,4 @@ def advance_interval(x, tau, h, n_steps, data, track_energy, trapezoidal):
     for i in range(A.shape[0]):
         w[i, i] += 1.0
     w_inv = np.linalg.inv(w)
-    if trapezoidal:
-        return trapezoidal_steps(x, tau, w_inv, h, n_steps, data, track_energy)
-    return ros2_steps(x, tau, w_inv, h, n_steps, data, track_energy)
+    return integrate_steps(x, tau, w_inv, h, n_steps, data, track_energy, trapezoidal)
