@@ -115,30 +115,38 @@ def _run(
         raise typer.Exit(code=1)
 
 
+_Force = Annotated[bool, typer.Option("--force", help="Overwrite existing results.")]
+_Duration = Annotated[
+    float | None, typer.Option("--duration", help="Simulated time in s (default: all).")
+]
+_Json = Annotated[bool, typer.Option("--json", help="Print metrics as one JSON object.")]
+_NoReport = Annotated[bool, typer.Option("--no-report", help="Do not write report.html to --out.")]
+_Quiet = Annotated[
+    bool, typer.Option("--quiet", help="No progress bar (off anyway when not a terminal).")
+]
+
+
+def _checked_run(file: Path, out: Path | None, force: bool, as_json: bool,
+                 duration: float | None, no_report: bool, quiet: bool) -> None:  # fmt: skip
+    if duration is not None and not duration > 0:
+        fail(f"--duration must be > 0 s, got {duration}")
+    _run(file, out, force, as_json, duration, report=not no_report, quiet=quiet)
+
+
 @app.command()
 def run(
     file: Annotated[
         Path, typer.Argument(help="Experiment TOML file, or the name of a shipped experiment.")
     ],
     out: Annotated[Path | None, typer.Option("--out", help="Output directory.")] = None,
-    force: Annotated[bool, typer.Option("--force", help="Overwrite existing results.")] = False,
-    duration: Annotated[
-        float | None, typer.Option("--duration", help="Simulated time in s (default: all).")
-    ] = None,
-    as_json: Annotated[
-        bool, typer.Option("--json", help="Print metrics as one JSON object.")
-    ] = False,
-    no_report: Annotated[
-        bool, typer.Option("--no-report", help="Do not write report.html to --out.")
-    ] = False,
-    quiet: Annotated[
-        bool, typer.Option("--quiet", help="No progress bar (off anyway when not a terminal).")
-    ] = False,
+    force: _Force = False,
+    duration: _Duration = None,
+    as_json: _Json = False,
+    no_report: _NoReport = False,
+    quiet: _Quiet = False,
 ) -> None:
     """Run any experiment file; write metrics.json, run.nc, the figures and report.html to --out."""
-    if duration is not None and not duration > 0:
-        fail(f"--duration must be > 0 s, got {duration}")
-    _run(file, out, force, as_json, duration, report=not no_report, quiet=quiet)
+    _checked_run(file, out, force, as_json, duration, no_report, quiet)
 
 
 @app.command()
@@ -146,25 +154,14 @@ def paper(
     out: Annotated[Path | None, typer.Option("--out", help="Output directory.")] = Path(
         "flexlink-paper"
     ),
-    force: Annotated[bool, typer.Option("--force", help="Overwrite existing results.")] = False,
-    duration: Annotated[
-        float | None, typer.Option("--duration", help="Simulated time in s (default: all).")
-    ] = None,
-    as_json: Annotated[
-        bool, typer.Option("--json", help="Print metrics as one JSON object.")
-    ] = False,
-    no_report: Annotated[
-        bool, typer.Option("--no-report", help="Do not write report.html to --out.")
-    ] = False,
-    quiet: Annotated[
-        bool, typer.Option("--quiet", help="No progress bar (off anyway when not a terminal).")
-    ] = False,
+    force: _Force = False,
+    duration: _Duration = None,
+    as_json: _Json = False,
+    no_report: _NoReport = False,
+    quiet: _Quiet = False,
 ) -> None:
     """Reproduce the paper's Section 5 (the shipped experiment file) into --out."""
-    if duration is not None and not duration > 0:
-        fail(f"--duration must be > 0 s, got {duration}")
-    _run(paper_experiment_path(), out, force, as_json, duration, report=not no_report,
-         quiet=quiet)  # fmt: skip
+    _checked_run(paper_experiment_path(), out, force, as_json, duration, no_report, quiet)
 
 
 @bench_app.command("control")
