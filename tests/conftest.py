@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from typing import Any
 
 import numpy as np
 import pytest
@@ -14,6 +15,16 @@ from flexlink.mechanisms import five_bar, inverse_kinematics
 
 PAPER_CENTRE = np.array([0.150, 0.510])
 PAPER_RADIUS = 0.10
+
+
+def assert_one_line_error(result: Any, code: int = 2) -> str:
+    """The command failed with ``code`` and printed exactly one ``error:`` line, no traceback."""
+    assert result.exit_code == code, result.output
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    assert lines[0].startswith("error: ")
+    assert "Traceback" not in result.output
+    return lines[0]
 
 
 @pytest.fixture(scope="session")

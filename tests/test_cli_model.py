@@ -14,6 +14,7 @@ import xarray as xr
 from typer.testing import CliRunner
 
 import flexlink.cli.commands  # noqa: F401  (registers the commands)
+from conftest import assert_one_line_error
 from flexlink.cli import app
 
 runner = CliRunner()
@@ -22,16 +23,6 @@ runner = CliRunner()
 def invoke(*args: str):
     """Run the CLI in-process with ``args``."""
     return runner.invoke(app, list(args))
-
-
-def assert_one_line_error(result, code: int = 2) -> str:
-    """The command failed with ``code`` and printed exactly one ``error:`` line, no traceback."""
-    assert result.exit_code == code, result.output
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1, result.stderr
-    assert lines[0].startswith("error: ")
-    assert "Traceback" not in result.output
-    return lines[0]
 
 
 def test_modes_five_bar_json_has_24_elastic_coordinates_and_plausible_first_mode() -> None:

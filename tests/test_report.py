@@ -27,6 +27,7 @@ import pytest
 from typer.testing import CliRunner
 
 import flexlink.cli.commands  # noqa: F401  (registers the commands)
+from conftest import assert_one_line_error
 from flexlink.cli import app
 from flexlink.results.report import REPORT_FILE, build_report, decimate
 
@@ -44,16 +45,6 @@ PLOT_IDS = [
     "plot-qp",
 ]
 """One interactive plot per recorded signal group, in display order."""
-
-
-def assert_one_line_error(result: Any, code: int = 2) -> str:
-    """The command failed with ``code`` and printed exactly one ``error:`` line, no traceback."""
-    assert result.exit_code == code, result.output
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1, result.stderr
-    assert lines[0].startswith("error: ")
-    assert "Traceback" not in result.output
-    return lines[0]
 
 
 @pytest.fixture(scope="module")

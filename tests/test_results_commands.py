@@ -13,6 +13,7 @@ from PIL import Image
 from typer.testing import CliRunner
 
 import flexlink.cli.commands  # noqa: F401  (registers the commands)
+from conftest import assert_one_line_error
 from flexlink.cli import app
 from flexlink.cli.experiment_commands import _Progress
 from flexlink.cli.results_commands import format_value
@@ -29,16 +30,6 @@ DURATION_S = 0.1  # 100 samples at Ts = 1 ms
 def invoke(*args: str):
     """Run the CLI in-process with ``args``."""
     return runner.invoke(app, [str(a) for a in args])
-
-
-def assert_one_line_error(result, code: int = 2) -> str:
-    """The command failed with ``code`` and printed exactly one ``error:`` line, no traceback."""
-    assert result.exit_code == code, result.output
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1, result.stderr
-    assert lines[0].startswith("error: ")
-    assert "Traceback" not in result.output
-    return lines[0]
 
 
 def _write_run(out: Path, seed: int, weight_q: float) -> dict:

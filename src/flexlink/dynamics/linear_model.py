@@ -27,7 +27,6 @@ Layout of the ``.npz`` file (format ``flexlink-linear-model/1``): ``A``, ``B``, 
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -35,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from flexlink.atomic import atomic_path
 from flexlink.dynamics.dofs import KIND_ROT
 from flexlink.dynamics.model import ERLSModel
 from flexlink.errors import ConfigurationError, ParameterError
@@ -53,15 +53,6 @@ _NAMES = (
     "output_names",
     "output_units",
 )
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-_FILE_MODE = 0o666 & ~_umask()
 
 
 @dataclass(frozen=True, eq=False)
@@ -249,18 +240,10 @@ class LinearModel:
             payload[key] = np.array(getattr(self, key), dtype=str).reshape(-1)
         payload["mechanism"] = np.array(self.mechanism)
         payload["format"] = np.array(NPZ_FORMAT)
-        fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-        tmp = Path(tmp_name)
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                np.savez(fh, **payload)
-                fh.flush()
-                os.fsync(fh.fileno())
-            os.chmod(tmp, _FILE_MODE)
-            os.replace(tmp, target)
-        except BaseException:
-            tmp.unlink(missing_ok=True)
-            raise
+        with atomic_path(target) as tmp, open(tmp, "wb") as fh:
+            np.savez(fh, **payload)
+            fh.flush()
+            os.fsync(fh.fileno())
         return target
 
     @classmethod

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from pathlib import Path as FilePath
 
 import numpy as np
 import xarray as xr
 
+from flexlink.atomic import atomic_path
 from flexlink.errors import PlanningError
 from flexlink.planning.trajectory import Trajectory
 from flexlink.validation import positive
@@ -85,14 +85,6 @@ def write_trajectory(
     target = FilePath(path)
     ds = trajectory_dataset(trajectory, dt)
     target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
+    with atomic_path(target, mode=0o644) as tmp:
         ds.to_netcdf(tmp, engine="netcdf4")
-        os.chmod(tmp, 0o644)  # mkstemp creates 0600
-        os.replace(tmp, target)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
     return target

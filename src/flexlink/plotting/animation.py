@@ -22,7 +22,6 @@ file is written to a temporary file in the target directory, then moved into pla
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import matplotlib
@@ -34,6 +33,7 @@ import numpy as np
 import xarray as xr
 from matplotlib import animation
 
+from flexlink.atomic import atomic_path
 from flexlink.dynamics import ERLSModel
 from flexlink.errors import ConfigurationError
 from flexlink.fem import shape_functions
@@ -49,15 +49,6 @@ __all__ = [
 
 ANIMATION_FORMATS = (".gif", ".mp4")
 """File suffixes :func:`animate_run` can write."""
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-_FILE_MODE = 0o666 & ~_umask()
 
 
 def check_animation_target(out: str | os.PathLike[str]) -> str:
@@ -171,16 +162,8 @@ def _save_animation(anim: animation.FuncAnimation, target: Path, fps: int, dpi: 
         writer: animation.AbstractMovieWriter = animation.PillowWriter(fps=fps)
     else:
         writer = animation.FFMpegWriter(fps=fps, extra_args=["-pix_fmt", "yuv420p"])
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=suffix, dir=target.parent)
-    os.close(fd)
-    tmp = Path(tmp_name)
-    try:
+    with atomic_path(target, suffix=suffix) as tmp:
         anim.save(tmp, writer=writer, dpi=dpi)
-        os.chmod(tmp, _FILE_MODE)
-        os.replace(tmp, target)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
     return target
 
 

@@ -12,7 +12,6 @@ The PNG is written atomically (temporary file in the same directory, then :func:
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -24,20 +23,12 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.figure import Figure
 
+from flexlink.plotting._save import save_png
 from flexlink.results.compare import ResultRun, plant_model, reference_end_effector, run_labels
 
 __all__ = ["plot_comparison", "save_comparison"]
 
 _STYLES = ("-", "--", ":", "-.")
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-_FILE_MODE = 0o666 & ~_umask()
 
 
 def plot_comparison(runs: Sequence[ResultRun], labels: Sequence[str] | None = None) -> Figure:
@@ -114,16 +105,4 @@ def save_comparison(
     """
     target = Path(out)
     fig = plot_comparison(runs, labels)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    os.close(fd)
-    tmp = Path(tmp_name)
-    try:
-        fig.savefig(tmp, format="png", dpi=dpi)
-        os.chmod(tmp, _FILE_MODE)
-        os.replace(tmp, target)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    finally:
-        plt.close(fig)
-    return target
+    return save_png(fig, target, dpi=dpi, close=True)

@@ -15,7 +15,6 @@ A vertical dotted line marks the end of the planned motion. PNGs are written ato
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import matplotlib
@@ -30,6 +29,7 @@ from matplotlib.figure import Figure
 from flexlink.dynamics import ERLSModel
 from flexlink.errors import KinematicsError
 from flexlink.planning import Trajectory
+from flexlink.plotting._save import save_png
 from flexlink.results.metrics import end_effector_true, penalised_outputs_true
 from flexlink.simulation.closed_loop import ClosedLoopResult
 
@@ -46,30 +46,9 @@ FIGURE_FILES = {
 """File name of each figure, by the paper's figure number."""
 
 
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-_FILE_MODE = 0o666 & ~_umask()
-
-
 def _save(fig: Figure, target: Path) -> Path:
-    """Write ``fig`` as PNG to a temporary file next to ``target``, then os.replace it; close it."""
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    os.close(fd)
-    tmp = Path(tmp_name)
-    try:
-        os.chmod(tmp, _FILE_MODE)
-        fig.savefig(tmp, format="png", dpi=120)
-        os.replace(tmp, target)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    finally:
-        plt.close(fig)
-    return target
+    """Write ``fig`` as PNG to ``target`` atomically and close it."""
+    return save_png(fig, target, dpi=120, close=True)
 
 
 def _mark_end(ax: Axes, t_end: float, t: np.ndarray) -> None:
@@ -130,6 +109,14 @@ def paper_figures(
     suffix = "" if result.completed else " (incomplete run)"
     written: list[Path] = []
 
+    def _finish(ax: Axes, ylabel: str, title: str) -> None:
+        """Label a single panel against time, mark the end of the motion, legend and title."""
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel(ylabel)
+        _mark_end(ax, t_end, t)
+        ax.legend(loc="best")
+        ax.set_title(title + suffix)
+
     # Fig. 3a: Cartesian path
     fig, ax = plt.subplots(figsize=(6, 6), layout="constrained")
     path = np.asarray(trajectory.end_effector(np.linspace(0.0, t_end, 400)), dtype=float)
@@ -162,22 +149,16 @@ def paper_figures(
     fig, ax = plt.subplots(figsize=(7.5, 4), layout="constrained")
     for name, values in penalised_outputs_true(result, plant).items():
         ax.plot(t, 1e3 * values, label=name)
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel("elastic displacement [mm]")
-    _mark_end(ax, t_end, t)
-    ax.legend(loc="best")
-    ax.set_title("Fig. 4a: penalised elastic displacements (true plant)" + suffix)
+    _finish(
+        ax, "elastic displacement [mm]", "Fig. 4a: penalised elastic displacements (true plant)"
+    )
     written.append(_save(fig, out / FIGURE_FILES["4a"]))
 
     # Fig. 4b: torques
     fig, ax = plt.subplots(figsize=(7.5, 4), layout="constrained")
     for j in range(n_q):
         ax.step(t, tau[:, j], where="post", label=f"τ{j + 1}")
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel("motor torque [N m]")
-    _mark_end(ax, t_end, t)
-    ax.legend(loc="best")
-    ax.set_title("Fig. 4b: input torques" + suffix)
+    _finish(ax, "motor torque [N m]", "Fig. 4b: input torques")
     written.append(_save(fig, out / FIGURE_FILES["4b"]))
 
     # Fig. 5a: S_C coefficients
@@ -186,11 +167,7 @@ def paper_figures(
     for i, axis in enumerate("xy"):
         for j in range(n_q):
             ax.plot(t, s_c[:, i, j], label=f"∂C{axis}/∂q{j + 1}")
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel("S_C coefficient [m/rad]")
-    _mark_end(ax, t_end, t)
-    ax.legend(loc="best")
-    ax.set_title("Fig. 5a: end-effector sensitivity S_C(q)" + suffix)
+    _finish(ax, "S_C coefficient [m/rad]", "Fig. 5a: end-effector sensitivity S_C(q)")
     written.append(_save(fig, out / FIGURE_FILES["5a"]))
 
     # Fig. 5b: end-effector position error
@@ -199,10 +176,6 @@ def paper_figures(
     ax.plot(t, err_mm[:, 0], label="x")
     ax.plot(t, err_mm[:, 1], label="y")
     ax.plot(t, np.linalg.norm(err_mm, axis=1), "k", lw=1.0, label="norm")
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel("planned − true position [mm]")
-    _mark_end(ax, t_end, t)
-    ax.legend(loc="best")
-    ax.set_title("Fig. 5b: end-effector position error" + suffix)
+    _finish(ax, "planned − true position [mm]", "Fig. 5b: end-effector position error")
     written.append(_save(fig, out / FIGURE_FILES["5b"]))
     return written

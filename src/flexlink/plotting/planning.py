@@ -8,11 +8,12 @@ written atomically.
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path as FilePath
 from typing import TYPE_CHECKING
 
 import numpy as np
+
+from flexlink.plotting._save import save_png
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -40,17 +41,7 @@ def _figure(rows: int = 1, cols: int = 1, size: tuple[float, float] = (6.0, 4.5)
 def _save(fig: Figure, path: str | os.PathLike[str]) -> FilePath:
     target = FilePath(path)
     target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        fig.savefig(tmp, format="png", dpi=150)
-        os.chmod(tmp, 0o644)  # mkstemp creates 0600
-        os.replace(tmp, target)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
-    return target
+    return save_png(fig, target, dpi=150, mode=0o644)
 
 
 def plot_cartesian_path(trajectory: Trajectory, path: str | os.PathLike[str]) -> FilePath:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import matplotlib
@@ -15,17 +14,9 @@ import numpy as np
 import xarray as xr
 from matplotlib.figure import Figure
 
+from flexlink.plotting._save import save_png
+
 __all__ = ["plot_open_loop", "save_open_loop_plot"]
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-_FILE_MODE = 0o666 & ~_umask()
-"""Permissions of written files: those of an ordinary new file (``mkstemp`` would give 0600)."""
 
 
 def plot_open_loop(dataset: xr.Dataset) -> Figure:
@@ -75,16 +66,4 @@ def save_open_loop_plot(dataset: xr.Dataset, path: str | os.PathLike[str]) -> Pa
     """
     target = Path(path)
     fig = plot_open_loop(dataset)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    os.close(fd)
-    tmp = Path(tmp_name)
-    try:
-        os.chmod(tmp, _FILE_MODE)
-        fig.savefig(tmp, format="png", dpi=120)
-        os.replace(tmp, target)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    finally:
-        plt.close(fig)
-    return target
+    return save_png(fig, target, dpi=120, close=True)

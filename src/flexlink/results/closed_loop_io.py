@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from collections.abc import Mapping
 from datetime import UTC, datetime
 from pathlib import Path
@@ -42,6 +41,7 @@ import numpy as np
 import xarray as xr
 
 from flexlink import __version__
+from flexlink.atomic import write_text_atomic
 from flexlink.dynamics import ERLSModel
 from flexlink.dynamics.dofs import KIND_ROT
 from flexlink.results.metrics import (
@@ -50,7 +50,6 @@ from flexlink.results.metrics import (
     penalised_outputs_true,
 )
 from flexlink.results.timeseries import (
-    _FILE_MODE,
     _attr_value,
     _state_units,
     read_dataset,
@@ -218,23 +217,6 @@ def closed_loop_dataset(
     return xr.Dataset(data, coords=coords, attrs=attrs)
 
 
-def _write_text_atomic(text: str, target: Path) -> Path:
-    """Write ``text`` to ``target`` via a temporary file in the same directory + os.replace."""
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    tmp = Path(tmp_name)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.chmod(tmp, _FILE_MODE)
-        os.replace(tmp, target)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    return target
-
-
 def write_closed_loop(
     result: ClosedLoopResult,
     plant: ERLSModel,
@@ -268,7 +250,7 @@ def write_closed_loop(
     ds = closed_loop_dataset(result, plant, prediction, settings, metrics)
     nc = write_dataset(ds, out / RUN_FILE)
     text = json.dumps(dict(metrics), indent=2, default=_json_default, allow_nan=False) + "\n"
-    js = _write_text_atomic(text, out / METRICS_FILE)
+    js = write_text_atomic(text, out / METRICS_FILE)
     return nc, js
 
 

@@ -38,11 +38,11 @@ import numpy as np
 import xarray as xr
 
 from flexlink import __version__
+from flexlink.atomic import write_text_atomic
 from flexlink.errors import ConfigurationError, FlexlinkError
 from flexlink.results.closed_loop_io import (
     METRICS_FILE,
     RUN_FILE,
-    _write_text_atomic,
     read_closed_loop,
 )
 
@@ -680,4 +680,4 @@ def build_report(
     if not target.parent.is_dir():
         raise ConfigurationError(f"directory {target.parent} of the report does not exist")
     page = report_html(ds, metrics, source=str(run_dir), max_points=max_points)
-    return _write_text_atomic(page, target)
+    return write_text_atomic(page, target)

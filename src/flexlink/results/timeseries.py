@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from collections.abc import Mapping
 from datetime import UTC, datetime
 from pathlib import Path
@@ -32,22 +31,13 @@ import numpy as np
 import xarray as xr
 
 from flexlink import __version__
+from flexlink.atomic import atomic_path
 from flexlink.dynamics import ERLSModel
 from flexlink.dynamics.dofs import KIND_ROT
 from flexlink.errors import KinematicsError
 from flexlink.simulation import OpenLoopResult
 
 __all__ = ["erls_end_effector", "open_loop_dataset", "read_dataset", "write_dataset"]
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-_FILE_MODE = 0o666 & ~_umask()
-"""Permissions of written files: those of an ordinary new file (``mkstemp`` would give 0600)."""
 
 
 def _attr_value(value: Any) -> Any:
@@ -202,16 +192,8 @@ def write_dataset(dataset: xr.Dataset, path: str | os.PathLike[str]) -> Path:
         The path written.
     """
     target = Path(path)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    os.close(fd)
-    tmp = Path(tmp_name)
-    try:
-        os.chmod(tmp, _FILE_MODE)
+    with atomic_path(target) as tmp:
         dataset.to_netcdf(tmp, engine="netcdf4", format="NETCDF4")
-        os.replace(tmp, target)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
     return target
 
 
