@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from flexlink.dynamics import _kernels
-from flexlink.dynamics.dofs import KIND_ROT, DofMap, build_dof_map
+from flexlink.dynamics.dofs import DofMap, build_dof_map
 from flexlink.errors import ParameterError
 from flexlink.fem import (
     OMEGA6,
@@ -255,7 +255,3 @@ class ERLSModel:
             if label == f"{joint}.x":
                 return i, i + 1
         raise ParameterError(f"no joint {joint!r}")
-
-    def rotation_dof_of(self, full_index: int) -> bool:
-        """Whether a full coordinate is a nodal rotation."""
-        return bool(self.dofs.kind[full_index] == KIND_ROT)
