@@ -150,23 +150,26 @@ def _fmt(values: list[float], digits: int = 6) -> str:
     return ", ".join(f"{v:.{digits}g}" for v in values)
 
 
+_Q = Annotated[str | None, typer.Option("--q", metavar="DEG,DEG", help=_Q_HELP)]
+_At = Annotated[
+    str | None,
+    typer.Option(
+        "--at",
+        metavar="X,Y",
+        help="End-effector position in metres, placed by inverse kinematics in the default "
+        "working mode (five-bar only; elbows out).",
+    ),
+]
+_Elements = Annotated[str | None, typer.Option("--elements", metavar="N", help=_ELEMENTS_HELP)]
+
+
 # ---------------------------------------------------------------------------------- modes
 @app.command()
 def modes(
     mechanism: Annotated[str, typer.Argument(help=_MECH_HELP, show_default=False)],
-    q: Annotated[str | None, typer.Option("--q", metavar="DEG,DEG", help=_Q_HELP)] = None,
-    at: Annotated[
-        str | None,
-        typer.Option(
-            "--at",
-            metavar="X,Y",
-            help="End-effector position in metres, placed by inverse kinematics in the default "
-            "working mode (five-bar only; elbows out).",
-        ),
-    ] = None,
-    elements: Annotated[
-        str | None, typer.Option("--elements", metavar="N", help=_ELEMENTS_HELP)
-    ] = None,
+    q: _Q = None,
+    at: _At = None,
+    elements: _Elements = None,
     free: Annotated[
         bool,
         typer.Option(
@@ -267,10 +270,8 @@ def simulate_command(
         str,
         typer.Option("--duration", metavar="S", help="Simulated time in seconds (> 0)."),
     ],
-    q: Annotated[str | None, typer.Option("--q", metavar="DEG,DEG", help=_Q_HELP)] = None,
-    elements: Annotated[
-        str | None, typer.Option("--elements", metavar="N", help=_ELEMENTS_HELP)
-    ] = None,
+    q: _Q = None,
+    elements: _Elements = None,
     no_damping: Annotated[
         bool,
         typer.Option(
@@ -409,19 +410,9 @@ def linearize_command(
             show_default=False,
         ),
     ],
-    q: Annotated[str | None, typer.Option("--q", metavar="DEG,DEG", help=_Q_HELP)] = None,
-    at: Annotated[
-        str | None,
-        typer.Option(
-            "--at",
-            metavar="X,Y",
-            help="End-effector position in metres, placed by inverse kinematics in the default "
-            "working mode (five-bar only; elbows out).",
-        ),
-    ] = None,
-    elements: Annotated[
-        str | None, typer.Option("--elements", metavar="N", help=_ELEMENTS_HELP)
-    ] = None,
+    q: _Q = None,
+    at: _At = None,
+    elements: _Elements = None,
     ts: Annotated[
         str | None,
         typer.Option(
