@@ -164,3 +164,22 @@ def test_background_relinearisation_gives_the_same_run(five_bar_model: ERLSModel
     ]
     np.testing.assert_array_equal(runs[0].tau, runs[1].tau)
     np.testing.assert_array_equal(runs[0].x_true, runs[1].x_true)
+
+
+def test_other_paths_are_tracked_as_well(tmp_path: Path) -> None:
+    """Not only the paper's circle: a straight line and a polyline with corners."""
+    from flexlink.experiments import run_experiment
+    from flexlink.results.metrics import compute_metrics
+
+    paths = {
+        "line": 'path = "line"\npoints_m = [[0.05, 0.45], [0.25, 0.58]]',
+        "polyline": 'path = "polyline"\npoints_m = [[0.10, 0.45], [0.22, 0.50], [0.15, 0.60]]',
+    }
+    for name, path in paths.items():
+        file = tmp_path / f"{name}.toml"
+        file.write_text(_PAPER.replace('path = "circle"', path, 1))
+        exp, result = run_experiment(load_experiment(file))
+        metrics = compute_metrics(result, exp.plant, exp.trajectory, 1e-3, 5, 5)
+        assert result.completed, name
+        assert max(metrics["joint_error_max_deg"]) < 0.12, name
+        assert metrics["qp_failures"] == 0, name
