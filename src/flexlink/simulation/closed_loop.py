@@ -33,7 +33,7 @@ from threadpoolctl import threadpool_limits
 
 from flexlink.control import MPC, MPCSettings
 from flexlink.dynamics import ERLSModel, _kernels
-from flexlink.errors import ParameterError
+from flexlink.errors import ParameterError, SimulationError
 from flexlink.estimation import EKFSettings, ExtendedKalmanFilter
 from flexlink.planning import Trajectory
 from flexlink.simulation.integrator import integrate_steps, w_inverse
@@ -289,6 +289,11 @@ def run_closed_loop(
     sensor_settings = sensor_settings or SensorSettings()
     estimator_settings = estimator_settings or EstimatorSettings()
     loop = loop or LoopSettings()
+    if loop.perfect_state and plant.n_x != prediction.n_x:
+        raise ParameterError(
+            "loop.perfect_state needs the plant and the prediction model to have the same "
+            f"state size, got {plant.n_x} and {prediction.n_x}"
+        )
     Ts = mpc_settings.Ts
     t_end = trajectory.duration_s + loop.settle_s if duration_s is None else duration_s
     positive(t_end, "duration_s")
@@ -324,17 +329,11 @@ def run_closed_loop(
     )
     mpc = MPC(mpc_settings, pred.Ad, pred.Bd, pred.C_z)
     mpc.reset(w, x0_hat)
-    if loop.perfect_state and plant.n_x != prediction.n_x:
-        raise ParameterError(
-            "loop.perfect_state needs the plant and the prediction model to have the same "
-            f"state size, got {plant.n_x} and {prediction.n_x}"
-        )
     n_z = pred.C_z.shape[0]
     signals = ("t", "x_true", "x_hat", "q_ref", "qd_ref", "y", "innovation", "tau", "qp_status",
                "qp_iterations", "step_time_s", "nis", "trace_p")  # fmt: skip
     rec: dict[str, list] = {k: [] for k in signals}
     completed, message = True, ""
-    w_applied = w.copy()
     w_computed = w.copy()
 
     def relinearize(x_lin: np.ndarray, w_lin: np.ndarray) -> tuple[Linearization, object]:
@@ -378,9 +377,7 @@ def run_closed_loop(
                       info.status, info.iterations, step_time, upd.nis, upd.trace_P)  # fmt: skip
             for key, value in zip(signals, values, strict=True):
                 rec[key].append(value)
-            w_applied = w_next
-            x_true, _, _ = sim.advance(x_true, w_applied, Ts)
-            ekf.predict(w_applied)  # for the next sample: off the measurement-to-torque path
+            x_true, _, _ = sim.advance(x_true, w_next, Ts)
             u_max = np.max(np.abs(x_true[: plant.n_u])) if np.all(np.isfinite(x_true)) else np.inf
             if not u_max <= loop.max_elastic_m:
                 completed = False
@@ -388,6 +385,11 @@ def run_closed_loop(
                     f"diverged at t = {t + Ts:.4g} s: elastic displacement {u_max:.3g} m exceeds "
                     f"the bound {loop.max_elastic_m:g} m (or the state is not finite)"
                 )
+                break
+            try:  # for the next sample: off the measurement-to-torque path
+                ekf.predict(w_next)
+            except SimulationError as exc:
+                completed, message = False, f"stopped at t = {t + Ts:.4g} s: {exc}"
                 break
             if progress is not None and k % 50 == 0:
                 progress(t, t_end)
