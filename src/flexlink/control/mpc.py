@@ -80,6 +80,7 @@ class PreparedModel:
 
     C: np.ndarray
     H: np.ndarray
+    H_chol: np.ndarray
     Kx: np.ndarray
     Kr: np.ndarray
     Kx0: np.ndarray
@@ -288,7 +289,7 @@ class MPC:
             Kr[:, -nz:] += GP[:, nx:]
         H = 0.5 * (H + H.T)
         try:
-            cho = scipy.linalg.cho_factor(H)
+            H_chol = np.linalg.cholesky(H)
         except np.linalg.LinAlgError:
             raise ParameterError(
                 "the MPC Hessian is not positive definite for this model: use input_weights > 0"
@@ -296,8 +297,9 @@ class MPC:
 
         return PreparedModel(
             C=C, H=H, Kx=Kx, Kr=Kr,
-            Kx0=scipy.linalg.cho_solve(cho, Kx)[:nu].copy(),
-            Kr0=scipy.linalg.cho_solve(cho, Kr)[:nu].copy(),
+            H_chol=H_chol,
+            Kx0=scipy.linalg.cho_solve((H_chol, True), Kx)[:nu].copy(),
+            Kr0=scipy.linalg.cho_solve((H_chol, True), Kr)[:nu].copy(),
             nx=nx, nu=nu, nz=nz, w_min=w_min, w_max=w_max, dw_max=dw_max,
         )  # fmt: skip
 
@@ -316,7 +318,7 @@ class MPC:
             m = n if finite_w else 0
             self._qp = DenseQP(n, m, s.solver, max_iterations=s.max_iterations)
         L = np.kron(np.tril(np.ones((Hc, Hc))), np.eye(nu)) if self._qp.m else None
-        self._qp.set_matrices(H, L)
+        self._qp.set_matrices(H, L, cholesky=p.H_chol)
 
         self.nx, self.nu, self.nz = nx, nu, nz
         self._C = C

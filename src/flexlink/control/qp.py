@@ -120,8 +120,13 @@ class DenseQP:
         self._Cqp: np.ndarray | None = None
 
     # ------------------------------------------------------------------ matrices
-    def set_matrices(self, H: np.ndarray, A: np.ndarray | None = None) -> None:
+    def set_matrices(
+        self, H: np.ndarray, A: np.ndarray | None = None, cholesky: np.ndarray | None = None
+    ) -> None:
         """Set the Hessian ``H`` (n × n, SPD) and the general constraint matrix ``A`` (m × n).
+
+        ``cholesky``, the lower Cholesky factor of ``H`` when the caller already has it, saves
+        factorising ``H`` again.
 
         Raises
         ------
@@ -133,7 +138,7 @@ class DenseQP:
             raise ParameterError(f"H must have shape ({self.n}, {self.n}), got {H.shape}")
         H = 0.5 * (H + H.T)
         try:
-            L = np.linalg.cholesky(H)
+            L = np.linalg.cholesky(H) if cholesky is None else np.asarray(cholesky, dtype=float)
         except np.linalg.LinAlgError:
             raise ParameterError(
                 "H must be symmetric positive definite (increase the input-increment weight)"
