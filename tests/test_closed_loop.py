@@ -183,3 +183,24 @@ def test_other_paths_are_tracked_as_well(tmp_path: Path) -> None:
         assert result.completed, name
         assert max(metrics["joint_error_max_deg"]) < 0.12, name
         assert metrics["qp_failures"] == 0, name
+
+
+def test_long_horizon_with_a_delayed_model_tracks_the_circle(five_bar_model: ERLSModel) -> None:
+    """A 30-sample horizon with the model put in force 2 samples late stays on the circle.
+
+    The model must be linearised at the torque that produced the state it is linearised at:
+    linearised at the torque just computed instead, this run diverged at t ≈ 0.26 s.
+    """
+    from flexlink.planning import plan_paper_circle
+
+    traj = plan_paper_circle()
+    settings = MPCSettings(Ts=1e-3, Hp=30, Hc=5, output_weights=(4e4, 4e4, 2e3, 2e3), w_min=-5,
+                           w_max=5, w_rate_max=2000)  # fmt: skip
+    result = run_closed_loop(
+        five_bar_model, five_bar_model, traj, settings, SensorSettings(),
+        loop=LoopSettings(relinearize_every=5, model_latency_steps=2, perfect_state=True),
+        duration_s=0.35,
+    )  # fmt: skip
+    assert result.completed and result.qp_failures == 0
+    error = np.degrees(result.q_ref - result.x_true[:, 24:26])
+    assert np.abs(error).max() < 0.03

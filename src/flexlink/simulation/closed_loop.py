@@ -8,9 +8,13 @@ Step order at every sample ``t_k = k·Ts``:
 3. the MPC computes the torque from the estimate and the planned joint angles over the horizon
    (``r(k+1) … r(k+Hp)``; zero for the elastic outputs), with the prediction model in force;
 4. every ``relinearize_every`` samples the prediction model is linearised at this estimate and
-   torque, discretised with a zero-order hold (``A_d = e^{A Ts}``, ``B_d = ∫₀^Ts e^{Aτ} dτ B``)
-   and its QP matrices built — in a worker thread while the plant runs (``LoopSettings.
-   background``) — and it is put in force ``model_latency_steps`` samples later;
+   the torque held over the last interval (a consistent pair: that torque produced this state.
+   The Jacobian's q-columns carry the elastic accelerations; linearising with the torque just
+   computed instead, a step the stiff elastic modes have not followed yet, made 30-sample
+   predictions 30× worse and a 30-sample horizon diverge), discretised with a zero-order hold
+   (``A_d = e^{A Ts}``, ``B_d = ∫₀^Ts e^{Aτ} dτ B``) and its QP matrices built — in a worker
+   thread while the plant runs (``LoopSettings.background``) — and put in force
+   ``model_latency_steps`` samples later;
 5. the plant is integrated over ``[t_k, t_k+1]`` with that torque held (or the previous one with a
    one-sample computation delay).
 
@@ -335,6 +339,7 @@ def run_closed_loop(
     rec: dict[str, list] = {k: [] for k in signals}
     completed, message = True, ""
     w_computed = w.copy()
+    w_applied = w.copy()  # the torque held over the last interval: x(t_k) is its result
 
     def relinearize(x_lin: np.ndarray, w_lin: np.ndarray) -> tuple[Linearization, object]:
         lin = pred.compute(x_lin, w_lin)
@@ -355,7 +360,7 @@ def run_closed_loop(
             upd = ekf.update(y)
             x_hat = x_true.copy() if loop.perfect_state else upd.x
             if loop.model_latency_steps == 0 and relinearize_due(k):  # in the loop, on the path
-                pending, pending_due = relinearize(x_hat, mpc.previous_input), k
+                pending, pending_due = relinearize(x_hat, w_applied), k
             if pending is not None and k == pending_due:  # the model linearised earlier
                 lin, prepared = pending.result() if background else pending
                 pred.apply(lin)
@@ -365,7 +370,7 @@ def run_closed_loop(
             ref[:, : plant.n_q] = trajectory.preview(t, mpc_settings.Hp, Ts).q
             w, info = mpc.step(x_hat, ref)
             if loop.model_latency_steps > 0 and relinearize_due(k + 1):
-                job = (relinearize, x_hat.copy(), w.copy())
+                job = (relinearize, x_hat.copy(), w_applied.copy())
                 pending = executor.submit(*job) if background else job[0](*job[1:])
                 pending_due = k + loop.model_latency_steps
             step_time = time.perf_counter() - t0
@@ -373,6 +378,7 @@ def run_closed_loop(
             # with a one-sample computation delay the torque computed now is applied next sample
             w_next = w if loop.delay_steps == 0 else w_computed
             w_computed = w
+            w_applied = w_next
             values = (t, x_true, x_hat, sample.q, sample.qd, y, upd.innovation, w_next,
                       info.status, info.iterations, step_time, upd.nis, upd.trace_P)  # fmt: skip
             for key, value in zip(signals, values, strict=True):
