@@ -1,4 +1,4 @@
-"""Commands that run closed-loop experiments: ``run``, ``paper`` and ``bench control``."""
+"""Commands on closed-loop experiments: ``run``, ``paper``, ``poles`` and ``bench control``."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ import typer
 from flexlink.cli import app, bench_app, emit, fail
 from flexlink.experiments import load_experiment, paper_experiment_path, run_experiment
 
-__all__ = ["bench_control", "paper", "run"]
+__all__ = ["bench_control", "paper", "poles", "run"]
 
 _OUTPUTS = ("metrics.json", "run.nc")
 
@@ -162,6 +162,61 @@ def paper(
 ) -> None:
     """Reproduce the paper's Section 5 (the shipped experiment file) into --out."""
     _checked_run(paper_experiment_path(), out, force, as_json, duration, no_report, quiet)
+
+
+@app.command()
+def poles(
+    file: Annotated[
+        Path, typer.Argument(help="Experiment TOML file, or the name of a shipped experiment.")
+    ],
+    at: Annotated[
+        float, typer.Option("--at", help="Time on the trajectory whose configuration is used, s.")
+    ] = 0.0,
+    count: Annotated[int, typer.Option("--count", help="Pole pairs to list.")] = 6,
+    as_json: _Json = False,
+) -> None:
+    """Closed-loop poles of the experiment's MPC on its prediction model, at rest.
+
+    The prediction model is linearised at rest in the planned configuration at --at; the MPC's
+    unconstrained law closes the loop with a perfect state. Lists the least-damped pole pairs.
+    """
+    from flexlink.control import closed_loop_poles
+    from flexlink.experiments import build_experiment
+    from flexlink.simulation.closed_loop import PredictionModel
+
+    if count < 1:
+        fail(f"--count must be >= 1, got {count}")
+    exp = build_experiment(load_experiment(file))
+    duration = exp.trajectory.duration_s
+    if not 0.0 <= at <= duration:
+        fail(f"--at must lie within the trajectory, [0, {duration:.4g}] s, got {at}")
+    model, loop = exp.prediction, exp.loop
+    q = exp.trajectory.sample(at).q
+    pred = PredictionModel(model, exp.mpc.Ts, exp.sensors.gauges, loop.penalised_outputs,
+                           loop.ekf_substeps, loop.elastic_output_unit_m)  # fmt: skip
+    lin = pred.compute(model.state(q), np.zeros(model.n_q))
+    result = closed_loop_poles(exp.mpc, lin.Ad, lin.Bd, lin.C_z)
+    payload = {
+        "experiment": exp.config.name,
+        "at_s": at,
+        "q_deg": np.degrees(q).tolist(),
+        "Hp": exp.mpc.Hp,
+        "Hc": exp.mpc.Hc,
+        "spectral_radius": result.spectral_radius,
+        "stable": result.spectral_radius < 1.0,
+        "poles": result.pairs(count),
+    }
+
+    def human(p: dict) -> None:
+        verdict = "stable" if p["stable"] else "UNSTABLE"
+        typer.echo(f"{p['experiment']}: Hp = {p['Hp']}, Hc = {p['Hc']}, at t = {p['at_s']} s; "
+                   f"spectral radius {p['spectral_radius']:.6f} ({verdict})")  # fmt: skip
+        typer.echo(f"{'|λ|':>10s} {'f (Hz)':>10s} {'ζ':>10s} {'τ (s)':>10s}")
+        for r in p["poles"]:
+            typer.echo(f"{r['modulus']:10.6f} {r['frequency_Hz']:10.2f} "
+                       f"{r['damping_ratio']:10.5f} {r['time_constant_s']:10.4g}")  # fmt: skip
+
+    emit(payload, as_json, human)
 
 
 @bench_app.command("control")

@@ -1,5 +1,7 @@
-"""Controllers: the Controller protocol, velocity-form MPC with a dense QP, ZOH discretisation."""
+"""Controllers: the Controller protocol, velocity-form MPC with a dense QP, ZOH discretisation,
+closed-loop poles."""
 
+from flexlink.control.analysis import ClosedLoopPoles, closed_loop_matrix, closed_loop_poles
 from flexlink.control.discretize import zoh_discretize
 from flexlink.control.mpc import MPC, MPCStepInfo, augment_velocity_form, prediction_matrices
 from flexlink.control.protocol import Controller
@@ -11,12 +13,15 @@ __all__ = [
     "PAPER_OUTPUT_WEIGHTS",
     "QP_SOLVERS",
     "TERMINAL_OPTIONS",
+    "ClosedLoopPoles",
     "Controller",
     "DenseQP",
     "MPCSettings",
     "MPCStepInfo",
     "QPResult",
     "augment_velocity_form",
+    "closed_loop_matrix",
+    "closed_loop_poles",
     "prediction_matrices",
     "zoh_discretize",
 ]

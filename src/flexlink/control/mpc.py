@@ -215,6 +215,21 @@ class MPC:
         return self._w_prev.copy()
 
     @property
+    def first_move_gains(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(K_x, K_r)`` of the unconstrained first move ``Δw(k) = K_r R_s − K_x x_a`` (copies).
+
+        ``x_a = [Δx(k); z(k)]`` and ``R_s`` the stacked reference ``r(k+1..k+Hp)``.
+        """
+        self._require_model()
+        return self._Kx0.copy(), self._Kr0.copy()
+
+    @property
+    def output_matrix(self) -> np.ndarray:
+        """The controlled-output matrix ``C`` of the current model (a copy)."""
+        self._require_model()
+        return self._C.copy()
+
+    @property
     def hessian(self) -> np.ndarray:
         """The QP Hessian ``H`` of the current model (a copy)."""
         self._require_model()
