@@ -73,10 +73,10 @@ def test_the_paper_horizon_leaves_the_lowest_modes_undamped(five_bar_model: ERLS
 def test_poles_command_reports_the_paper_tuning() -> None:
     import json
 
-    from conftest import assert_one_line_error
     from typer.testing import CliRunner
 
     import flexlink.cli.commands  # noqa: F401
+    from conftest import assert_one_line_error
     from flexlink.cli import app
 
     runner = CliRunner()
