@@ -42,7 +42,7 @@ class ClosedLoopPoles:
         return float(np.abs(self.eigenvalues[0]))
 
     def pairs(self, count: int) -> list[dict[str, float]]:
-        """The ``count`` least-damped poles, one row per conjugate pair (upper half plane).
+        """The ``count`` least-damped poles, one row per real pole or conjugate pair.
 
         Each row holds ``modulus`` ``|λ|``, the natural frequency ``frequency_Hz = |s|/2π`` and
         ``damping_ratio = −Re(s)/|s|`` of ``s = ln(λ)/Ts`` (as MATLAB's ``damp``), and
