@@ -33,6 +33,18 @@ def test_closed_loop_matrix_reproduces_the_controller_on_its_plant() -> None:
         np.testing.assert_allclose(xi[2 * nx :], w, rtol=1e-9, atol=1e-9)
 
 
+def test_poles_with_another_plant_are_those_of_its_closed_loop_matrix() -> None:
+    rng = np.random.default_rng(5)
+    A, B, C = np.eye(4) + 0.05 * rng.standard_normal((4, 4)), rng.standard_normal((4, 2)), np.eye(4)
+    settings = MPCSettings(Ts=0.01, Hp=4, Hc=2, output_weights=1.0, input_weights=0.1)
+    A_p = A + 0.02 * rng.standard_normal((4, 4))
+    poles = closed_loop_poles(settings, A, B, C, plant=(A_p, B))
+    expected = np.linalg.eigvals(closed_loop_matrix(MPC(settings, A, B, C), A_p, B))
+    np.testing.assert_allclose(np.sort_complex(poles.eigenvalues), np.sort_complex(expected))
+    nominal = closed_loop_poles(settings, A, B, C)
+    assert not np.allclose(np.sort_complex(nominal.eigenvalues), np.sort_complex(expected))
+
+
 def test_pole_readings_are_those_of_a_known_continuous_pole() -> None:
     """A plant pole left alone (zero output weight) reads back as its frequency and damping."""
     Ts, f, zeta = 1e-3, 15.0, 0.02

@@ -5,7 +5,7 @@ Away from its bounds the velocity-form MPC is the linear law
 with a perfect state on the linear plant ``x(k+1) = A x(k) + B w(k)`` the loop is the linear
 system ``ξ(k+1) = M ξ(k)`` with ``ξ = [x(k); x(k−1); w(k−1)]``. Its eigenvalues say whether a
 tuning damps the structure's modes at all, before any simulation: with the paper's ``Hp = 5`` at
-``Ts = 1 ms`` the 15–17 Hz modes of the 5-R have ``|λ|`` slightly above 1.
+``Ts = 1 ms`` the 15–18 Hz modes of the 5-R have ``|λ|`` slightly above 1.
 """
 
 from __future__ import annotations
