@@ -1,6 +1,6 @@
 """Simulation: the stiff plant integrator and open-loop runs."""
 
-from flexlink.simulation.integrator import GAMMA, integrate_steps, w_inverse
+from flexlink.simulation.integrator import GAMMA, integrate_steps
 from flexlink.simulation.plant import (
     DEFAULT_STEP_S,
     OpenLoopResult,
@@ -17,5 +17,4 @@ __all__ = [
     "PlantSimulator",
     "integrate_steps",
     "simulate",
-    "w_inverse",
 ]

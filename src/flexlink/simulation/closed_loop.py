@@ -19,9 +19,11 @@ Step order at every sample ``t_k = k·Ts``:
    one-sample computation delay).
 
 The EKF's process model is the nonlinear ERLS model integrated over ``Ts`` by ``ekf_substeps``
-ROS2 steps whose iteration matrix comes from the last linearisation (a W-method stays second
-order with a stale Jacobian); its covariance is propagated with ``F = A_d``. A stale exponential
-Euler step ``x + Γ f(x)`` was tried first and mispredicted the elastic states (NIS ≈ 10³).
+ROS2 steps, with the iteration matrix from the exact Jacobian at the estimate, recomputed at every
+prediction as the plant does; its covariance is propagated with ``F = A_d``. Reusing the last
+linearisation's iteration matrix instead (the W-method stays second order with a stale Jacobian)
+mispredicted the fast elastic modes as the mechanism sped up: the NIS rose from 3.5 to 25 and
+the joint errors doubled. A stale exponential Euler step ``x + Γ f(x)`` was worse (NIS ≈ 10³).
 """
 
 from __future__ import annotations
@@ -40,7 +42,7 @@ from flexlink.dynamics import ERLSModel, _kernels
 from flexlink.errors import ParameterError, SimulationError
 from flexlink.estimation import EKFSettings, ExtendedKalmanFilter
 from flexlink.planning import Trajectory
-from flexlink.simulation.integrator import integrate_steps, w_inverse
+from flexlink.simulation.integrator import advance_interval
 from flexlink.simulation.plant import DEFAULT_STEP_S, PlantSimulator
 from flexlink.simulation.sensors import Sensors, SensorSettings
 from flexlink.validation import non_negative, positive
@@ -149,7 +151,6 @@ class Linearization:
 
     Ad: np.ndarray
     Bd: np.ndarray
-    w_inv: np.ndarray
     C_z: np.ndarray
     C_y: np.ndarray
 
@@ -170,7 +171,6 @@ class PredictionModel:
         self.Ts = positive(Ts, "Ts")
         self.substeps = substeps
         self.elastic_unit_m = elastic_unit_m
-        self.w_inv = None
         for name in (*gauges, *penalised):
             model.check_output_name(name)
         self.gauges, self.penalised = gauges, penalised
@@ -195,16 +195,13 @@ class PredictionModel:
         return Linearization(
             Ad=e[:n, :n],
             Bd=e[:n, n:],
-            w_inv=w_inverse(A, self.Ts / self.substeps),
             C_z=self._rows(self.penalised, rows, self.elastic_unit_m),
             C_y=self._rows(self.gauges, rows, 1.0),
         )
 
     def apply(self, lin: Linearization) -> None:
         """Make ``lin`` the current model of the EKF and of :attr:`C_z`."""
-        self.Ad, self.Bd, self.w_inv, self.C_z, self.C_y = (
-            lin.Ad, lin.Bd, lin.w_inv, lin.C_z, lin.C_y
-        )  # fmt: skip
+        self.Ad, self.Bd, self.C_z, self.C_y = lin.Ad, lin.Bd, lin.C_z, lin.C_y
 
     def _rows(self, names: tuple[str, ...], rows: dict, unit_m: float) -> np.ndarray:
         m = self.model
@@ -215,11 +212,10 @@ class PredictionModel:
         return c
 
     def transition(self, x: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The nonlinear model integrated over ``Ts`` (ROS2 sub-steps), and ``F = A_d``."""
+        """The nonlinear model integrated over ``Ts`` (ROS2 sub-steps, Jacobian at ``x``), and
+        ``F = A_d``."""
         h = self.Ts / self.substeps
-        x_next, _, _ = integrate_steps(
-            x, w, self.w_inv, h, self.substeps, self.model.data, False, False
-        )
+        x_next, _, _ = advance_interval(x, w, h, self.substeps, self.model.data, False, False)
         return x_next, self.Ad
 
     def measure(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -25,16 +25,11 @@ from numba import njit
 
 from flexlink.dynamics import _kernels
 
-__all__ = ["GAMMA", "METHODS", "advance_interval", "integrate_steps", "w_inverse"]
+__all__ = ["GAMMA", "METHODS", "advance_interval", "integrate_steps"]
 
 GAMMA = 1.0 + 1.0 / np.sqrt(2.0)
 METHODS = {"ros2": GAMMA, "trapezoidal": 0.5}
 """Integration methods and the ``γ`` of their iteration matrix ``W = I − γ h J``."""
-
-
-def w_inverse(A: np.ndarray, h: float, gamma: float = GAMMA) -> np.ndarray:
-    """``(I − γ h A)⁻¹`` for the frozen Jacobian ``A`` and step ``h``."""
-    return np.linalg.inv(np.eye(A.shape[0]) - gamma * h * A)
 
 
 @njit(cache=True, nogil=True)
