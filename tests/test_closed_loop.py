@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 import numpy as np
@@ -62,10 +63,28 @@ def test_short_closed_loop_run_tracks_a_joint_step(five_bar_model: ERLSModel) ->
 
 def test_paper_experiment_file_loads_and_validates() -> None:
     config = load_experiment(paper_experiment_path())
-    assert (config.controller.Hp, config.controller.Hc) == (5, 5)
-    assert config.controller.weight_q == 4e4 and config.controller.weight_elastic == 2e3
+    assert (config.controller.Hp, config.controller.Hc) == (30, 5)
+    assert config.controller.weight_q == 4e4 and config.controller.weight_elastic == 6.1e5
     exp = build_experiment(config)
     assert 0.5 < exp.trajectory.duration_s < 2.0
+
+
+@pytest.mark.parametrize(
+    ("name", "differences"),
+    [
+        ("paper-fine-plant", {("plant", "elements_per_link"): 4}),
+        ("paper-no-elastic-cost", {("controller", "weight_elastic"): 0.0}),
+        ("paper-hp5", {("controller", "Hp"): 5}),
+    ],
+)
+def test_paper_variants_differ_from_the_paper_in_one_setting(name: str, differences) -> None:
+    paper = load_experiment("paper").model_dump()
+    variant = load_experiment(name).model_dump()
+    for (section, key), value in differences.items():
+        assert variant[section][key] == value != paper[section][key]
+        variant[section][key] = paper[section][key]
+    variant["name"], variant["description"] = paper["name"], paper["description"]
+    assert variant == paper
 
 
 def test_reduced_length_paper_run_completes(tmp_path: Path) -> None:
@@ -88,11 +107,11 @@ _PAPER = paper_experiment_path().read_text()
     ("edit", "message"),
     [
         (("[controller]", "[controller]\nbogus = 1"), "controller.bogus: unknown key"),
-        (("\nHc = 5", "\nHc = 6"), "Hc"),
+        (("\nHc = 5", "\nHc = 31"), "Hc"),
         (("Ts_s = 1e-3", "Ts_s = 0.0"), "controller.Ts_s"),
         (("weight_q = 4e4", "weight_q = -1.0"), "controller.weight_q"),
         (("torque_min_Nm = -5.0", "torque_min_Nm = 6.0"), "torque_min_Nm"),
-        (("Hp = 5 ", 'Hp = "five" '), "controller.Hp"),
+        (("Hp = 30 ", 'Hp = "thirty" '), "controller.Hp"),
         (('gauges = ["L2_mid_transverse", "L3_mid_transverse"]', 'gauges = ["L9_mid"]'), "L9_mid"),
         (("radius_m = 0.10", "radius_m = 0.5"), "outside the workspace"),
         (('name = "paper"\n', ""), "name: missing required key"),
@@ -109,23 +128,39 @@ def test_bad_experiment_files_are_rejected_before_running(tmp_path: Path, edit, 
     assert res.exit_code != 0
 
 
-@pytest.mark.parametrize(("name", "nis_max"), [("paper", 8.0), ("paper-fine-plant", 20.0)])
-def test_headline_holds_over_the_whole_circle(name: str, nis_max: float) -> None:
-    """The paper's headline on the true plant with noise on: joint errors never above 0.12°,
-    also with a plant meshed finer (4 elements per link) than the prediction model (2)."""
+@functools.cache
+def _shipped_run(name: str) -> tuple[object, object, dict]:
+    """Run a shipped experiment once per session: ``(experiment, result, metrics)``."""
     from flexlink.experiments import run_experiment
     from flexlink.results.metrics import compute_metrics
 
-    config = load_experiment(name)
-    exp, result = run_experiment(config)
+    exp, result = run_experiment(load_experiment(name))
+    c = exp.config.controller
+    return exp, result, compute_metrics(result, exp.plant, exp.trajectory, c.Ts_s, c.Hp, c.Hc)
+
+
+@pytest.mark.parametrize("name", ["paper", "paper-fine-plant"])
+def test_headline_holds_over_the_whole_circle(name: str) -> None:
+    """The paper's headline on the true plant with noise on: joint errors never above 0.12°,
+    also with a plant meshed finer (4 elements per link) than the prediction model (2)."""
+    exp, result, metrics = _shipped_run(name)
     assert result.completed
     assert result.t[-1] > exp.trajectory.duration_s  # the whole circle and the settling
-    metrics = compute_metrics(result, exp.plant, exp.trajectory, 1e-3, 5, 5)
     assert max(metrics["joint_error_max_deg"]) < 0.12
     assert metrics["qp_failures"] == 0
-    # EKF consistency: NIS averages the measurement dimension (4) when the models are identical;
-    # the finer plant's unmodelled dynamics enlarge the innovations a little
-    assert 2.0 < metrics["nis_mean"] < nis_max
+    # EKF consistency: the filter is tuned over-confident (NIS mean about 10 for 4
+    # measurements) for a quieter loop; a diverging or badly mismatched filter is far above
+    assert 2.0 < metrics["nis_mean"] < 20.0
+
+
+def test_elastic_terms_suppress_the_vibration() -> None:
+    """The paper's claim: with the elastic terms in the cost the end-effector vibrates less
+    after the motion and deviates less from the path than without them."""
+    with_terms = _shipped_run("paper")[2]
+    without = _shipped_run("paper-no-elastic-cost")[2]
+    assert with_terms["residual_vibration_mm"] < 0.75 * without["residual_vibration_mm"]
+    assert with_terms["cartesian_error_rms_mm"] < 0.9 * without["cartesian_error_rms_mm"]
+    assert max(without["joint_error_max_deg"]) < 0.12
 
 
 def test_diverging_run_stops_and_writes_what_it_recorded(tmp_path: Path) -> None:

@@ -92,10 +92,12 @@ def test_poles_command_reports_the_paper_tuning() -> None:
     from flexlink.cli import app
 
     runner = CliRunner()
-    result = runner.invoke(app, ["poles", "paper", "--count", "2", "--json"])
+    result = runner.invoke(app, ["poles", "paper-hp5", "--count", "2", "--json"])
     assert result.exit_code == 0, result.output
     payload = json.loads(result.stdout)
     assert payload["Hp"] == 5 and len(payload["poles"]) == 2
     assert payload["stable"] is False and payload["poles"][0]["damping_ratio"] < 0.0
+    shipped = json.loads(runner.invoke(app, ["poles", "paper", "--json"]).stdout)
+    assert shipped["Hp"] == 30 and shipped["stable"] is True
     message = assert_one_line_error(runner.invoke(app, ["poles", "paper", "--at", "-1"]))
     assert "--at must lie within the trajectory" in message

@@ -72,8 +72,8 @@ class LoopSettings:
     and the prediction model to have the same coordinates.
 
     ``elastic_output_unit_m`` is the unit in which the MPC sees the penalised elastic outputs
-    (default: metres, as the paper's weights are applied here; millimetres, i.e. weights 10⁶× larger
-    on the elastic outputs, destabilised the 5 ms horizon in our runs).
+    (default: metres, the unit of the experiment files' ``weight_elastic``, per m²). A unit ``d``
+    multiplies the elastic weights by ``1/d²``.
     """
 
     relinearize_every: int = 10
