@@ -159,6 +159,8 @@ def test_elastic_terms_suppress_the_vibration() -> None:
     with_terms = _shipped_run("paper")[2]
     without = _shipped_run("paper-no-elastic-cost")[2]
     assert with_terms["residual_vibration_mm"] < 0.75 * without["residual_vibration_mm"]
+    for name, residual in with_terms["elastic_residual_max_m"].items():
+        assert residual < 0.75 * without["elastic_residual_max_m"][name], name
     assert with_terms["cartesian_error_rms_mm"] < 0.9 * without["cartesian_error_rms_mm"]
     assert max(without["joint_error_max_deg"]) < 0.12
 

@@ -60,7 +60,10 @@ def case(five_bar_model: ERLSModel) -> dict:
     for k in range(N):
         u = np.zeros(m.n_u)
         u[d.free_index("C.x")], u[d.free_index("C.y")] = u_c[k]
-        u[d.free_index("L2.n1.x")], u[d.free_index("L2.n1.y")] = U_L2_MID
+        # L2 vibrates at a quarter of its amplitude after the motion, L3 keeps its deflection
+        u[d.free_index("L2.n1.x")], u[d.free_index("L2.n1.y")] = U_L2_MID * (
+            0.25 if after[k] else 1
+        )
         u[d.free_index("L3.n1.x")], u[d.free_index("L3.n1.y")] = U_L3_MID
         x[k] = m.state(q_true, u=u)
     tau = np.tile(TAU, (N, 1))
@@ -128,6 +131,9 @@ def test_elastic_max_is_the_transverse_mid_span_displacement(case: dict, metrics
 def test_residual_vibration_counts_only_after_the_motion(case: dict, metrics: dict) -> None:
     expected = 1e3 * np.linalg.norm(case["u_c"][case["after"]], axis=1).max()
     assert metrics["residual_vibration_mm"] == pytest.approx(expected, rel=1e-12)
+    residual, peak = metrics["elastic_residual_max_m"], metrics["elastic_max_m"]
+    assert residual["L2_mid_transverse"] == pytest.approx(0.25 * peak["L2_mid_transverse"])
+    assert residual["L3_mid_transverse"] == pytest.approx(peak["L3_mid_transverse"])
     assert metrics["residual_vibration_mm"] < 1e3 * np.linalg.norm(U_C_MOTION)
 
 

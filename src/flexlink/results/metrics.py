@@ -12,6 +12,9 @@ Definitions (sample ``k`` at ``t_k``; ``x_true`` is the plant state ``[u, q, u̇
   angles), ``max_k |c(q_k) · u_k|`` with ``c`` from :meth:`ERLSModel.output_row`;
 * ``residual_vibration_mm``: ``max ‖u_C(k)‖`` over the samples after the motion ends
   (``t_k > trajectory duration``), ``None`` if the run has no such sample;
+* ``elastic_residual_max_m``: ``elastic_max_m`` over the samples after the motion ends (the
+  vibration left in the penalised outputs; during the motion their peak is the quasi-static
+  bending under the inertial loads), ``None`` per output if the run has no such sample;
 * ``controller_step_ms``: median, 99th percentile and maximum of the controller computation time
   per step (EKF update + relinearisation + QP build and solve).
 
@@ -151,10 +154,10 @@ def compute_metrics(
     dict
         JSON-ready: ``joint_error_max_deg`` [n_q], ``joint_error_rms_deg`` [n_q],
         ``cartesian_error_max_mm``, ``cartesian_error_rms_mm``, ``elastic_max_m`` {name: m},
-        ``residual_vibration_mm``, ``torque_max_Nm`` [n_q], ``trajectory_duration_s``, ``Ts_s``,
-        ``Hp``, ``Hc``, ``qp_failures``, ``controller_step_ms`` {median, p99, max},
-        ``wall_time_s``, ``completed``, ``message``, ``nis_mean``, ``n_samples``,
-        ``simulated_s``.
+        ``elastic_residual_max_m`` {name: m}, ``residual_vibration_mm``, ``torque_max_Nm`` [n_q],
+        ``trajectory_duration_s``, ``Ts_s``, ``Hp``, ``Hc``, ``qp_failures``,
+        ``controller_step_ms`` {median, p99, max}, ``wall_time_s``, ``completed``, ``message``,
+        ``nis_mean``, ``n_samples``, ``simulated_s``.
     """
     t = np.asarray(result.t, dtype=float)
     n = t.size
@@ -184,6 +187,10 @@ def compute_metrics(
         "cartesian_error_rms_mm": _finite_or_none(np.sqrt(np.mean(e_c_mm**2)) if n else np.nan),
         "elastic_max_m": {
             name: _finite_or_none(np.max(np.abs(v)) if n else np.nan) for name, v in elastic.items()
+        },
+        "elastic_residual_max_m": {
+            name: _finite_or_none(np.max(np.abs(v[after]))) if np.any(after) else None
+            for name, v in elastic.items()
         },
         "residual_vibration_mm": (
             _finite_or_none(np.max(u_c_mm[after])) if np.any(after) else None
