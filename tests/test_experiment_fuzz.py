@@ -186,7 +186,9 @@ def perturbed_documents(draw: st.DrawFn) -> dict[str, Any]:
         if isinstance(old, bool):
             continue
         if isinstance(old, int):
-            parent[path[-1]] = draw(st.one_of(st.integers(-2, 3 * old + 3), st.just(0)))
+            # a path drawn twice may already hold a negative number: keep the interval valid
+            high = max(-2, 3 * old + 3)
+            parent[path[-1]] = draw(st.one_of(st.integers(-2, high), st.just(0)))
         else:
             factor = draw(st.sampled_from([0.0, -1.0, 1e-6, 0.1, 0.9, 1.1, 10.0, 1e6]))
             parent[path[-1]] = draw(
