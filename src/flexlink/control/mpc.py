@@ -146,14 +146,14 @@ def prediction_matrices(
     for _ in range(Hp - 1):
         powers_B.append(Aa @ powers_B[-1])
     markov = [Ca @ P for P in powers_B]  # C_a A_a^l B_a
-    G = np.eye(na)
+    rows = Ca
     for i in range(Hp):
-        G = Aa @ G
-        F[i * nz : (i + 1) * nz] = Ca @ G
+        rows = rows @ Aa  # C_a A_a^(i+1): n_z rows, cheaper than propagating A_a^i itself
+        F[i * nz : (i + 1) * nz] = rows
         for j in range(min(i + 1, Hc)):
             Phi[i * nz : (i + 1) * nz, j * nu : (j + 1) * nu] = markov[i - j]
     Gamma = np.hstack([powers_B[Hp - 1 - j] for j in range(Hc)])
-    return F, Phi, G, Gamma
+    return F, Phi, np.linalg.matrix_power(Aa, Hp), Gamma
 
 
 class MPC:
