@@ -211,3 +211,27 @@ def test_settings_are_read_only_and_x0_is_checked():
     with pytest.raises(ParameterError, match="x0 must be 2"):
         ExtendedKalmanFilter(lambda x, w: (x, np.eye(2)), lambda x: (x[:1], np.eye(1, 2)), s,
                              np.zeros(3))  # fmt: skip
+
+
+def test_deferred_covariance_update_gives_the_same_filter() -> None:
+    """Deferring the covariance update changes when it is computed, not what is computed."""
+    rng = np.random.default_rng(11)
+    n, m = 5, 2
+    A = np.eye(n) + 0.1 * rng.standard_normal((n, n))
+    C = rng.standard_normal((m, n))
+    settings = EKFSettings(process_noise=np.full(n, 1e-3), measurement_noise=np.full(m, 1e-2),
+                           initial_covariance=np.full(n, 1.0))  # fmt: skip
+    filters = [
+        ExtendedKalmanFilter(lambda x, w: (A @ x, A), lambda x: (C @ x, C), settings, np.zeros(n))
+        for _ in range(2)
+    ]
+    for k in range(10):
+        y = rng.standard_normal(m)
+        immediate = filters[0].update(y)
+        deferred = filters[1].update(y, defer_covariance=True)
+        np.testing.assert_allclose(deferred.x, immediate.x, rtol=1e-12, atol=1e-14)
+        assert deferred.trace_P == pytest.approx(immediate.trace_P, rel=1e-10)
+        if k % 2:  # otherwise the next predict applies the pending update
+            np.testing.assert_allclose(filters[1].covariance, filters[0].covariance, rtol=1e-10)
+        for f in filters:
+            f.predict(np.zeros(1))

@@ -204,6 +204,7 @@ class ExtendedKalmanFilter:
     @property
     def covariance(self) -> np.ndarray:
         """Current estimate covariance (a copy)."""
+        self._finish_update()
         return self._P.copy()
 
     @property
@@ -232,6 +233,7 @@ class ExtendedKalmanFilter:
             if P.shape != (n, n):
                 raise ConfigurationError(f"P0 must be {n} x {n}, got {P.shape}")
         self._x, self._P = x, P
+        self._pending_gain: tuple[np.ndarray, np.ndarray] | None = None
         self._skipped = 0
 
     # ------------------------------------------------------------------ filter
@@ -245,6 +247,7 @@ class ExtendedKalmanFilter:
         SimulationError
             The transition returns non-finite values (the model diverged).
         """
+        self._finish_update()
         x_next, F = self._f(self._x, np.asarray(w, dtype=float))
         x_next = np.asarray(x_next, dtype=float)
         F = np.asarray(F, dtype=float)
@@ -262,8 +265,12 @@ class ExtendedKalmanFilter:
         self._x = x_next
         return x_next.copy()
 
-    def update(self, y: np.ndarray) -> EKFUpdate:
+    def update(self, y: np.ndarray, defer_covariance: bool = False) -> EKFUpdate:
         """Correct the estimate with the measurement ``y`` (Joseph-form covariance update).
+
+        With ``defer_covariance`` the covariance update (the costly part) is postponed to the
+        next :meth:`predict` or :attr:`covariance`, so that a controller gets the estimate
+        sooner; the result is the same. The reported trace is then ``tr P − tr(K S Kᵀ)``.
 
         Returns
         -------
@@ -277,6 +284,7 @@ class ExtendedKalmanFilter:
         ParameterError
             ``y`` or the measurement model's output has the wrong shape.
         """
+        self._finish_update()
         n, m = self.settings.n_x, self.settings.n_y
         y = np.asarray(y, dtype=float).reshape(-1)
         y_hat, H = self._h(self._x)
@@ -300,12 +308,25 @@ class ExtendedKalmanFilter:
             return self._skip(nu, S)
         K = scipy.linalg.cho_solve(cho, PHt.T).T  # P Hᵀ S⁻¹
         self._x = self._x + K @ nu
+        nis = float(nu @ scipy.linalg.cho_solve(cho, nu))
+        self._pending_gain = (K, H)
+        if defer_covariance:
+            trace = float(np.trace(self._P) - np.sum(K * PHt))  # K S Kᵀ = K (P Hᵀ)ᵀ
+        else:
+            self._finish_update()
+            trace = float(np.trace(self._P))
+        return EKFUpdate(self._x.copy(), nu, S, nis, trace)
+
+    def _finish_update(self) -> None:
+        """Apply a pending Joseph-form covariance update ``(I − KH) P (I − KH)ᵀ + K R Kᵀ``."""
+        if self._pending_gain is None:
+            return
+        K, H = self._pending_gain
+        self._pending_gain = None
         IKH = self._I - K @ H
         P = IKH @ self._P @ IKH.T
         P += K @ self._R @ K.T
         self._P = 0.5 * (P + P.T)
-        nis = float(nu @ scipy.linalg.cho_solve(cho, nu))
-        return EKFUpdate(self._x.copy(), nu, S, nis, float(np.trace(self._P)))
 
     def step(self, w: np.ndarray, y: np.ndarray) -> EKFUpdate:
         """``predict(w)`` then ``update(y)``: ``w`` is the input held over the last sample."""

@@ -4,7 +4,8 @@ Step order at every sample ``t_k = k·Ts``:
 
 1. the sensors measure the true plant state (encoders quantised, gauges noisy);
 2. the EKF updates its prediction with the measurement (it predicted over the last interval,
-   with the torque that was applied, after that torque went out — off the critical path);
+   with the torque that was applied, after that torque went out — off the critical path; the
+   covariance half of this update is deferred there too);
 3. the MPC computes the torque from the estimate and the planned joint angles over the horizon
    (``r(k+1) … r(k+Hp)``; zero for the elastic outputs), with the prediction model in force;
 4. every ``relinearize_every`` samples the prediction model is linearised at this estimate and
@@ -353,7 +354,7 @@ def run_closed_loop(
             t = k * Ts
             y = sensors.measure(x_true)
             t0 = time.perf_counter()
-            upd = ekf.update(y)
+            upd = ekf.update(y, defer_covariance=True)  # its covariance: after the torque
             x_hat = x_true.copy() if loop.perfect_state else upd.x
             if loop.model_latency_steps == 0 and relinearize_due(k):  # in the loop, on the path
                 pending, pending_due = relinearize(x_hat, w_applied), k
