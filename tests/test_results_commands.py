@@ -16,11 +16,10 @@ import flexlink.cli.commands  # noqa: F401  (registers the commands)
 from conftest import assert_one_line_error
 from flexlink.cli import app
 from flexlink.cli.experiment_commands import _Progress
-from flexlink.cli.results_commands import format_value
 from flexlink.experiments import load_experiment, paper_experiment_path, run_experiment
 from flexlink.plotting.animation import deformed_links
 from flexlink.results.closed_loop_io import write_closed_loop
-from flexlink.results.compare import flatten_metrics
+from flexlink.results.compare import flatten_metrics, format_value
 from flexlink.results.metrics import compute_metrics
 
 runner = CliRunner()

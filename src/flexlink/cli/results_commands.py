@@ -18,7 +18,7 @@ from rich.table import Table
 from flexlink.cli import app, emit, fail
 from flexlink.errors import FlexlinkError
 
-__all__ = ["animate", "compare", "format_value"]
+__all__ = ["animate", "compare"]
 
 DEFAULT_ANIMATION = "animation.gif"
 """File name of the animation inside the result directory when ``--out`` is not given."""
@@ -36,19 +36,6 @@ def _check_target(out: Path, force: bool, suffixes: tuple[str, ...]) -> None:
         fail(f"the directory of --out {str(out)!r} does not exist")
     if out.exists() and not force:
         fail(f"{str(out)!r} already exists; pass --force to overwrite")
-
-
-def format_value(value: Any) -> str:
-    """A metric value as shown in the ``compare`` table (4 significant digits, ``—`` if absent)."""
-    if value is None:
-        return "—"
-    if isinstance(value, bool):
-        return "yes" if value else "no"
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        return f"{value:.4g}" if math.isfinite(value) else str(value)
-    return str(value)
 
 
 @app.command()
@@ -110,7 +97,7 @@ def compare(
 ) -> None:
     """Metrics of several runs side by side, and an overlay figure of their errors."""
     from flexlink.plotting.compare import save_comparison
-    from flexlink.results.compare import check_result_dir, compare_metrics, load_runs
+    from flexlink.results.compare import check_result_dir, compare_metrics, format_value, load_runs
 
     if len(run_dirs) < 2:
         fail(f"compare needs at least two result directories, got {len(run_dirs)}")

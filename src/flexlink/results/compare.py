@@ -32,6 +32,7 @@ __all__ = [
     "ResultRun",
     "compare_metrics",
     "flatten_metrics",
+    "format_value",
     "load_run",
     "load_runs",
     "plant_model",
@@ -65,6 +66,19 @@ class ResultRun:
     def name(self) -> str:
         """The experiment's name from its settings (``""`` when absent)."""
         return str(self.settings.get("name", ""))
+
+
+def format_value(value: Any, digits: int = 4) -> str:
+    """A metric value as text: ``digits`` significant digits, ``yes``/``no``, ``—`` if absent."""
+    if value is None:
+        return "—"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        return f"{value:.{digits}g}" if np.isfinite(value) else str(value)
+    return str(value)
 
 
 def check_result_dir(path: str | os.PathLike[str]) -> Path:

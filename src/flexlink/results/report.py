@@ -44,7 +44,9 @@ from flexlink.results.closed_loop_io import (
     METRICS_FILE,
     RUN_FILE,
     read_closed_loop,
+    read_metrics,
 )
+from flexlink.results.compare import format_value
 
 __all__ = ["DEFAULT_MAX_POINTS", "REPORT_FILE", "build_report", "decimate", "report_html"]
 
@@ -414,19 +416,11 @@ def _status_indices(status: np.ndarray, max_points: int) -> np.ndarray:
 
 # --------------------------------------------------------------------------- tables
 def _fmt(value: Any) -> str:
-    if value is None or value == "":
+    if isinstance(value, str) and value == "":
         return "—"
-    if isinstance(value, bool):
-        return "yes" if value else "no"
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        if not math.isfinite(value):
-            return str(value)
-        return f"{value:.6g}"
     if isinstance(value, (list, tuple)):
         return ", ".join(_fmt(v) for v in value) if value else "(none)"
-    return str(value)
+    return format_value(value, digits=6)
 
 
 def _flatten(data: Mapping[str, Any], prefix: str = "") -> list[tuple[str, Any]]:
@@ -671,7 +665,7 @@ def build_report(
     metrics_file = run_dir / METRICS_FILE
     if metrics_file.is_file():
         try:
-            metrics = json.loads(metrics_file.read_text(encoding="utf-8"))
+            metrics = read_metrics(run_dir)
         except (OSError, json.JSONDecodeError) as exc:
             raise ConfigurationError(f"{metrics_file}: not valid JSON ({exc})") from None
     target = Path(out) if out is not None else run_dir / REPORT_FILE
