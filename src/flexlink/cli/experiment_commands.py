@@ -115,6 +115,9 @@ def _run(
         raise typer.Exit(code=1)
 
 
+_ExperimentFile = Annotated[
+    Path, typer.Argument(help="Experiment TOML file, or the name of a shipped experiment.")
+]
 _Force = Annotated[bool, typer.Option("--force", help="Overwrite existing results.")]
 _Duration = Annotated[
     float | None, typer.Option("--duration", help="Simulated time in s (default: all).")
@@ -135,9 +138,7 @@ def _checked_run(file: Path, out: Path | None, force: bool, as_json: bool,
 
 @app.command()
 def run(
-    file: Annotated[
-        Path, typer.Argument(help="Experiment TOML file, or the name of a shipped experiment.")
-    ],
+    file: _ExperimentFile,
     out: Annotated[Path | None, typer.Option("--out", help="Output directory.")] = None,
     force: _Force = False,
     duration: _Duration = None,
@@ -166,9 +167,7 @@ def paper(
 
 @app.command()
 def poles(
-    file: Annotated[
-        Path, typer.Argument(help="Experiment TOML file, or the name of a shipped experiment.")
-    ],
+    file: _ExperimentFile,
     at: Annotated[
         float, typer.Option("--at", help="Time on the trajectory whose configuration is used, s.")
     ] = 0.0,
