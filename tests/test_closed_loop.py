@@ -241,3 +241,30 @@ def test_long_horizon_with_a_delayed_model_tracks_the_circle(five_bar_model: ERL
     assert result.completed and result.qp_failures == 0
     error = np.degrees(result.q_ref - result.x_true[:, 24:26])
     assert np.abs(error).max() < 0.03
+
+
+def test_an_experiment_file_can_start_from_another(tmp_path: Path) -> None:
+    """``base`` takes every value of the other file; tables merge key by key."""
+    (tmp_path / "parent.toml").write_text(_PAPER.replace('name = "paper"', 'name = "parent"', 1))
+    child = tmp_path / "child.toml"
+    child.write_text('base = "parent.toml"\nname = "child"\n\n[controller]\nHc = 3\n')
+    loaded = load_experiment(child).model_dump()
+    expected = load_experiment("paper").model_dump()
+    expected["name"], expected["controller"]["Hc"] = "child", 3
+    assert loaded == expected
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ('base = "nowhere"\nname = "x"\n', "base: experiment 'nowhere' does not exist"),
+        ('base = "loop.toml"\nname = "x"\n', "base: 'loop.toml' leads back to this file"),
+        ('base = 3\nname = "x"\n', "base: must be the name or path of an experiment file"),
+    ],
+)
+def test_a_bad_base_is_rejected(tmp_path: Path, text: str, message: str) -> None:
+    path = tmp_path / "loop.toml"
+    path.write_text(text)
+    with pytest.raises(ConfigurationError, match=message) as info:
+        load_experiment(path)
+    assert str(path) in str(info.value)

@@ -2,6 +2,10 @@
 
 Every error names the file, the key path and what would be valid, and is raised before anything
 runs (trajectory and gauge names included, since building the experiment checks them).
+
+A file may start from another one: ``base = "paper"`` (a shipped name, or a path relative to the
+file) takes every value of that file, and the tables and keys of this file replace or extend
+them key by key. The shipped variants of the paper experiment are written this way.
 """
 
 from __future__ import annotations
@@ -187,11 +191,29 @@ def shipped_experiments() -> list[str]:
     )
 
 
-def load_experiment(path: str | Path) -> ExperimentConfig:
-    """Load and validate an experiment TOML file, given by path or by a shipped name."""
-    path = Path(path)
-    if not path.is_file() and str(path) in shipped_experiments():
-        path = Path(str(resources.files("flexlink.experiments") / "data" / f"{path}.toml"))
+def _experiment_path(name: str | Path, relative_to: Path | None = None) -> Path:
+    """The file of an experiment given by path (relative to ``relative_to``) or shipped name."""
+    path = Path(name)
+    if relative_to is not None and not path.is_absolute():
+        path = relative_to / path
+    if not path.is_file() and str(name) in shipped_experiments():
+        path = Path(str(resources.files("flexlink.experiments") / "data" / f"{name}.toml"))
+    return path
+
+
+def _merged(base: dict, override: dict) -> dict:
+    """``base`` with ``override`` applied: tables merge key by key, other values replace."""
+    out = dict(base)
+    for key, value in override.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _merged(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
+def _read_document(path: Path, chain: tuple[Path, ...] = ()) -> dict:
+    """The TOML document of ``path`` with its ``base`` files applied (the validated input)."""
     if not path.is_file():
         raise ConfigurationError(
             f"experiment file {path} does not exist (shipped experiments: "
@@ -203,7 +225,30 @@ def load_experiment(path: str | Path) -> ExperimentConfig:
         raise ConfigurationError(_one_line(f"{path}: not valid TOML ({exc})")) from None
     except OSError as exc:
         raise ConfigurationError(_one_line(f"cannot read {path}: {exc.strerror}")) from None
-    config = parse_experiment(data, str(path))
+    if "base" not in data:
+        return data
+    base = data.pop("base")
+    if not isinstance(base, str) or not base:
+        raise ConfigurationError(
+            _one_line(f"{path}: base: must be the name or path of an experiment file, got {base!r}")
+        )
+    base_path = _experiment_path(base, path.parent)
+    if base_path.resolve() in {p.resolve() for p in (*chain, path)}:
+        raise ConfigurationError(_one_line(f"{path}: base: {base!r} leads back to this file"))
+    if not base_path.is_file():
+        raise ConfigurationError(
+            _one_line(
+                f"{path}: base: experiment {base!r} does not exist (shipped experiments: "
+                f"{', '.join(shipped_experiments())})"
+            )
+        )
+    return _merged(_read_document(base_path, (*chain, path)), data)
+
+
+def load_experiment(path: str | Path) -> ExperimentConfig:
+    """Load and validate an experiment TOML file, given by path or by a shipped name."""
+    path = _experiment_path(path)
+    config = parse_experiment(_read_document(path), str(path))
     from flexlink.experiments.runner import build_experiment  # deferred: heavy imports
 
     try:
