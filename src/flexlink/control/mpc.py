@@ -120,8 +120,8 @@ def augment_velocity_form(
 
 def prediction_matrices(
     Aa: np.ndarray, Ba: np.ndarray, Ca: np.ndarray, Hp: int, Hc: int
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Return ``(F, Φ, A_a^Hp, Γ)`` of the augmented model over the horizons.
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Return ``(F, Φ, Γ)`` of the augmented model over the horizons.
 
     ``Z = F x_a + Φ ΔU`` stacks the outputs ``z(k+1..k+Hp)``, and
     ``x_a(k+Hp) = A_a^Hp x_a + Γ ΔU`` is the augmented state at the end of the horizon.
@@ -136,7 +136,7 @@ def prediction_matrices(
     Returns
     -------
     tuple of numpy.ndarray
-        ``F`` (Hp·n_z × n_a), ``Φ`` (Hp·n_z × Hc·n_u), ``A_a^Hp`` (n_a × n_a), ``Γ`` (n_a × Hc·n_u).
+        ``F`` (Hp·n_z × n_a), ``Φ`` (Hp·n_z × Hc·n_u), ``Γ`` (n_a × Hc·n_u).
     """
     na, nu = Ba.shape
     nz = Ca.shape[0]
@@ -153,7 +153,7 @@ def prediction_matrices(
         for j in range(min(i + 1, Hc)):
             Phi[i * nz : (i + 1) * nz, j * nu : (j + 1) * nu] = markov[i - j]
     Gamma = np.hstack([powers_B[Hp - 1 - j] for j in range(Hc)])
-    return F, Phi, np.linalg.matrix_power(Aa, Hp), Gamma
+    return F, Phi, Gamma
 
 
 class MPC:
@@ -285,7 +285,7 @@ class MPC:
         r, w_min, w_max, dw_max = s.input_vectors(nu)
         Hp, Hc = s.Hp, s.Hc
         Aa, Ba, Ca = augment_velocity_form(A, B, C)
-        F, Phi, AaHp, Gamma = prediction_matrices(Aa, Ba, Ca, Hp, Hc)
+        F, Phi, Gamma = prediction_matrices(Aa, Ba, Ca, Hp, Hc)
 
         qbar = np.tile(q, Hp)
         if s.terminal == "output":
@@ -300,7 +300,7 @@ class MPC:
             P = self._solve_dare(Aa, Ba, Ca, q, r)
             GP = Gamma.T @ P
             H += GP @ Gamma
-            Kx += GP @ AaHp
+            Kx += GP @ np.linalg.matrix_power(Aa, Hp)
             Kr[:, -nz:] += GP[:, nx:]
         H = 0.5 * (H + H.T)
         try:
