@@ -250,14 +250,13 @@ def test_cli_linearize_rejects_a_directory_and_a_wrong_suffix(tmp_path: Path) ->
 # ---------------------------------------------------------------------------------- CLI hygiene
 def _command_paths() -> list[tuple[str, ...]]:
     """Every registered (sub)command of the ``flexlink`` app, as argument paths."""
-    import click
     import typer.main
 
     paths: list[tuple[str, ...]] = []
 
-    def walk(group: click.Group, prefix: tuple[str, ...]) -> None:
+    def walk(group, prefix: tuple[str, ...]) -> None:
         for name, command in group.commands.items():
-            if isinstance(command, click.Group):
+            if hasattr(command, "commands"):  # a group (typer's own click classes)
                 walk(command, (*prefix, name))
             else:
                 paths.append((*prefix, name))
@@ -267,12 +266,12 @@ def _command_paths() -> list[tuple[str, ...]]:
 
 
 def test_every_command_has_help_and_every_option_a_description() -> None:
-    import click
     import typer.main
 
     paths = _command_paths()
     assert ("linearize",) in paths and ("modes",) in paths
     root = typer.main.get_command(app)
+    checked = 0
     for path in paths:
         result = runner.invoke(app, [*path, "--help"])
         assert result.exit_code == 0, (path, result.output)
@@ -281,8 +280,10 @@ def test_every_command_has_help_and_every_option_a_description() -> None:
             command = command.commands[part]
         assert (command.help or "").strip(), f"{' '.join(path)} has no help text"
         for param in command.params:
-            if isinstance(param, click.Option):
+            if param.param_type_name == "option":
+                checked += 1
                 assert (param.help or "").strip(), f"{' '.join(path)} {param.opts} has no help"
+    assert checked > 3 * len(paths)  # the options were found, not skipped
 
 
 def test_version_and_unknown_command() -> None:
