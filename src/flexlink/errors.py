@@ -6,6 +6,7 @@ __all__ = [
     "ConfigurationError",
     "FlexlinkError",
     "KinematicsError",
+    "OutputError",
     "ParameterError",
     "PlanningError",
     "SimulationError",
@@ -34,3 +35,7 @@ class SimulationError(FlexlinkError):
 
 class PlanningError(FlexlinkError):
     """A trajectory cannot be planned: bad path or settings, or the optimiser did not converge."""
+
+
+class OutputError(FlexlinkError):
+    """An output location cannot be written: missing permission, read-only or full file system."""

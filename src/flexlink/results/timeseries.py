@@ -34,7 +34,7 @@ from flexlink import __version__
 from flexlink.atomic import atomic_path
 from flexlink.dynamics import ERLSModel
 from flexlink.dynamics.dofs import KIND_ROT
-from flexlink.errors import KinematicsError
+from flexlink.errors import KinematicsError, OutputError
 from flexlink.simulation import OpenLoopResult
 
 __all__ = ["erls_end_effector", "open_loop_dataset", "read_dataset", "write_dataset"]
@@ -193,7 +193,10 @@ def write_dataset(dataset: xr.Dataset, path: str | os.PathLike[str]) -> Path:
     """
     target = Path(path)
     with atomic_path(target) as tmp:
-        dataset.to_netcdf(tmp, engine="netcdf4", format="NETCDF4")
+        try:
+            dataset.to_netcdf(tmp, engine="netcdf4", format="NETCDF4")
+        except RuntimeError as exc:  # the NetCDF/HDF5 library's word for a write failure
+            raise OutputError(f"cannot write {str(target)!r}: {exc}") from None
     return target
 
 
