@@ -12,20 +12,9 @@ import typer
 
 from flexlink.cli import app, bench_app, emit, fail
 from flexlink.experiments import load_experiment, paper_experiment_path, run_experiment
+from flexlink.interrupts import Interrupted, InterruptGuard
 
 __all__ = ["bench_control", "paper", "poles", "run"]
-
-_OUTPUTS = ("metrics.json", "run.nc")
-
-
-def _check_out(out: Path | None, force: bool) -> None:
-    if out is None:
-        return
-    if out.exists() and not out.is_dir():
-        fail(f"--out {str(out)!r} exists and is not a directory")
-    existing = [str(out / name) for name in _OUTPUTS if (out / name).exists()]
-    if existing and not force:
-        fail(f"{', '.join(existing)} already exist(s); pass --force to overwrite")
 
 
 class _Progress:
@@ -83,25 +72,24 @@ def _run(
     report: bool = True,
     quiet: bool = False,
 ) -> None:
-    from flexlink.plotting.paper_figures import paper_figures
-    from flexlink.results.closed_loop_io import write_closed_loop
-    from flexlink.results.metrics import compute_metrics
+    """Validate, run into ``out`` and report; exit codes as :mod:`flexlink.experiments.output`."""
+    from flexlink.experiments.output import check_run_dir, run_into
 
-    config = load_experiment(file)
-    _check_out(out, force)
-    with _Progress(quiet) as bar:
-        exp, result = run_experiment(config, duration_s=duration, progress=bar)
-    c = config.controller
-    metrics = compute_metrics(result, exp.plant, exp.trajectory, c.Ts_s, c.Hp, c.Hc)
-    if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
-        write_closed_loop(result, exp.plant, exp.prediction, out, config.model_dump(mode="json"),
-                          metrics)  # fmt: skip
-        paper_figures(result, exp.plant, exp.trajectory, out)
-        if report:
-            from flexlink.results.report import build_report
-
-            build_report(out)
+    with InterruptGuard() as guard:
+        try:
+            config = load_experiment(file)
+            if out is not None:
+                check_run_dir(out, force)
+            with _Progress(quiet) as bar:
+                outcome = run_into(config, out, guard, duration, report=report, progress=bar)
+        except Interrupted as exc:
+            where = f"; {out} is incomplete (see its manifest.json)" if out is not None else ""
+            typer.echo(f"error: interrupted by {exc.signal_name}{where}", err=True)
+            raise typer.Exit(code=exc.exit_code) from None
+    if outcome.interrupted is not None:
+        where = f"; what it recorded is in {out}" if out is not None and outcome.files else ""
+        typer.echo(f"error: {outcome.reason or 'interrupted'}{where}", err=True)
+        raise typer.Exit(code=outcome.exit_code)
 
     def human(m: dict) -> None:
         for key, value in m.items():
@@ -109,10 +97,13 @@ def _run(
         if out is not None:
             typer.echo(f"results and figures in {out}")
 
-    emit(metrics, as_json, human)
-    if not result.completed:
-        typer.echo(f"error: run incomplete: {result.message}", err=True)
-        raise typer.Exit(code=1)
+    emit(outcome.metrics, as_json, human)
+    if outcome.status == "incomplete":
+        typer.echo(f"error: run incomplete: {outcome.reason}", err=True)
+    elif outcome.metrics.get("health") == "unhealthy":
+        typer.echo(f"error: run unhealthy: {outcome.reason}", err=True)
+    if outcome.exit_code:
+        raise typer.Exit(code=outcome.exit_code)
 
 
 _ExperimentFile = Annotated[

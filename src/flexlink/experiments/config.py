@@ -5,16 +5,22 @@ runs (trajectory and gauge names included, since building the experiment checks 
 
 A file may start from another one: ``base = "paper"`` (a shipped name, or a path relative to the
 file) takes every value of that file, and the tables and keys of this file replace or extend
-them key by key. The shipped variants of the paper experiment are written this way.
+them key by key. The shipped variants of the paper experiment are written this way. A relative
+``parameter_set`` path resolves against the file that names it.
+
+Every key is honoured or rejected: a key that has no effect with the other settings (a circle's
+radius on a line, ``duration_s`` with the time-jerk planner, ``terminal_factor`` without a
+terminal cost, …) is an error when given, and is dropped when only inherited from a ``base``.
 """
 
 from __future__ import annotations
 
 import math
 import tomllib
+from collections.abc import Callable
 from importlib import resources
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
@@ -25,7 +31,66 @@ __all__ = ["ExperimentConfig", "load_experiment", "paper_experiment_path", "ship
 
 
 class _Section(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
+
+
+_Condition = tuple[str, Callable[[Any], bool], str]
+_CONDITIONAL_KEYS: dict[str, dict[str, _Condition]] = {
+    "trajectory": {
+        **{
+            key: ("path", lambda v: v == "circle", 'path = "circle"')
+            for key in ("center_m", "radius_m", "start_angle_deg", "direction")
+        },
+        "points_m": ("path", lambda v: v in ("line", "polyline"), 'path = "line" or "polyline"'),
+        "duration_s": (
+            "primitive",
+            lambda v: v == "polynomial",
+            'primitive = "polynomial" (the time-jerk planners choose the duration from k_time '
+            "and k_jerk)",
+        ),
+    },
+    "controller": {
+        "terminal_factor": ("terminal", lambda v: v != "none", 'terminal = "output" or "dare"'),
+        "model_latency_steps": (
+            "relinearize_every",
+            lambda v: v != 0,
+            "relinearize_every > 0 (0 linearises once)",
+        ),
+    },
+}
+"""Keys that only act with some value of another key of their table: key -> (that key, test,
+what it must be)."""
+
+
+def _no_ignored_keys(section: BaseModel, table: str) -> None:
+    """Raise if a key given explicitly in ``section`` has no effect with its other values."""
+    for key, (selector, applies, needs) in _CONDITIONAL_KEYS[table].items():
+        if key in section.model_fields_set and not applies(getattr(section, selector)):
+            raise ValueError(f"{key} has no effect unless {needs}; remove it")
+
+
+def _drop_inherited_ignored(merged: dict, own: dict) -> dict:
+    """``merged`` without the keys inherited from a base file that have no effect in it."""
+    out = dict(merged)
+    for table, rules in _CONDITIONAL_KEYS.items():
+        if not isinstance(out.get(table), dict):
+            continue
+        fields = _SECTIONS[table].model_fields
+        values = out[table]
+        mine = own.get(table) if isinstance(own.get(table), dict) else {}
+        kept = {}
+        for key, value in values.items():
+            rule = rules.get(key)
+            if rule is not None and key not in mine:
+                selector, applies, _ = rule
+                try:
+                    if not applies(values.get(selector, fields[selector].default)):
+                        continue
+                except TypeError:  # an invalid selector value: validation reports it
+                    pass
+            kept[key] = value
+        out[table] = kept
+    return out
 
 
 class ModelSection(_Section):
@@ -52,10 +117,11 @@ class TrajectorySection(_Section):
     n_via: int = Field(31, ge=2, le=200)  # beyond ~200 planning takes minutes
     k_time: float = Field(1.0, gt=0.0)
     k_jerk: float = Field(5e-6, gt=0.0)
-    duration_s: float = Field(1.0, gt=0.0)
+    duration_s: float = Field(1.0, gt=0.0, le=600.0)  # of the polynomial time law only
 
     @model_validator(mode="after")
     def _points(self) -> TrajectorySection:
+        _no_ignored_keys(self, "trajectory")
         if self.path == "line" and len(self.points_m) != 2:
             raise ValueError("a line needs points_m with exactly 2 points [[x, y], [x, y]]")
         if self.path == "polyline" and len(self.points_m) < 2:
@@ -92,9 +158,9 @@ class EstimatorSection(_Section):
 class ControllerSection(_Section):
     """MPC settings (paper eq. 1)."""
 
-    Ts_s: float = Field(1e-3, gt=0.0)
-    Hp: int = Field(5, ge=1)
-    Hc: int = Field(5, ge=1)
+    Ts_s: float = Field(1e-3, ge=1e-5, le=0.1)  # 10 µs .. 100 ms: the structure is 15 Hz-kHz
+    Hp: int = Field(5, ge=1, le=500)  # prediction matrices grow as Hp²; 500 samples ~ 0.5 s
+    Hc: int = Field(5, ge=1, le=100)  # QP variables: Hc per motor
     weight_q: float = Field(4e4, ge=0.0)
     weight_elastic: float = Field(2e3, ge=0.0)
     penalised_outputs: list[str] = Field(default_factory=lambda: list(DEFAULT_GAUGES))
@@ -111,6 +177,7 @@ class ControllerSection(_Section):
 
     @model_validator(mode="after")
     def _consistent(self) -> ControllerSection:
+        _no_ignored_keys(self, "controller")
         if self.Hc > self.Hp:
             raise ValueError(f"Hc ({self.Hc}) must be <= Hp ({self.Hp})")
         if self.relinearize_every and self.model_latency_steps > self.relinearize_every:
@@ -133,7 +200,25 @@ class SimulationSection(_Section):
 
     integrator_step_s: float = Field(5e-5, gt=0.0)
     settle_s: float = Field(0.3, ge=0.0)
-    max_elastic_m: float = Field(0.02, gt=0.0)
+    max_elastic_m: float = Field(0.02, gt=0.0)  # a larger elastic translation stops the run
+    max_elastic_rad: float = Field(0.2, gt=0.0)  # a larger elastic rotation stops the run
+
+
+_Positive = Annotated[float, Field(gt=0.0)]
+_Fraction = Annotated[float, Field(ge=0.0, le=1.0)]
+
+
+class LimitsSection(_Section):
+    """What a completed run must achieve to be healthy; ``false`` switches a check off.
+
+    A completed run that breaks one is reported ``unhealthy`` (``flexlink run`` exits with 3).
+    """
+
+    joint_error_max_deg: _Positive | Literal[False] = 0.12  # the paper's bound
+    cartesian_error_max_mm: _Positive | Literal[False] = 1.5
+    saturated_fraction_max: _Fraction | Literal[False] = 0.05
+    nis_band: Literal["sample", "mean", False] = "sample"
+    nis_probability: float = Field(0.99, gt=0.0, lt=1.0)
 
 
 class ExperimentConfig(_Section):
@@ -149,6 +234,13 @@ class ExperimentConfig(_Section):
     estimator: EstimatorSection = EstimatorSection()
     controller: ControllerSection = ControllerSection()
     simulation: SimulationSection = SimulationSection()
+    limits: LimitsSection = LimitsSection()
+
+
+_SECTIONS: dict[str, type[_Section]] = {
+    "trajectory": TrajectorySection,
+    "controller": ControllerSection,
+}
 
 
 def _one_line(text: str) -> str:
@@ -162,8 +254,11 @@ def _key(part: object) -> str:
 
 
 def _describe(error: dict) -> str:
-    path = ".".join(_key(p) for p in error["loc"]) or "(top level)"
-    message = error["msg"]
+    loc = error["loc"]
+    if len(loc) > 1 and isinstance(loc[-1], str) and ("-" in loc[-1] or "[" in loc[-1]):
+        loc = loc[:-1]  # the member of a union ("constrained-float", "literal[False]")
+    path = ".".join(_key(p) for p in loc) or "(top level)"
+    message = error["msg"].removeprefix("Value error, ")
     if error["type"] == "extra_forbidden":
         message = "unknown key"
     elif error["type"] == "missing":
@@ -178,9 +273,13 @@ def parse_experiment(data: dict, source: str) -> ExperimentConfig:
     try:
         return ExperimentConfig.model_validate(data)
     except ValidationError as exc:
-        errors = exc.errors()
-        more = f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""
-        raise ConfigurationError(_one_line(f"{source}: {_describe(errors[0])}{more}")) from None
+        described = [_describe(e) for e in exc.errors()]
+        first_key = described[0].split(": ", 1)[0]
+        same = [d.split(": ", 1)[1] for d in described if d.split(": ", 1)[0] == first_key]
+        rest = len(described) - len(same)  # errors of a union's members share their key
+        more = f" (and {rest} more)" if rest else ""
+        text = f"{source}: {first_key}: {', or '.join(same)}{more}"
+        raise ConfigurationError(_one_line(text)) from None
 
 
 def shipped_experiments() -> list[str]:
@@ -212,6 +311,18 @@ def _merged(base: dict, override: dict) -> dict:
     return out
 
 
+def _resolve_parameter_sets(data: dict, folder: Path) -> dict:
+    """``data`` with relative ``parameter_set`` file paths made relative to ``folder``."""
+    out = dict(data)
+    for table in ("plant", "prediction_model"):
+        section = out.get(table)
+        if isinstance(section, dict) and isinstance(section.get("parameter_set"), str):
+            value = Path(section["parameter_set"])
+            if value.suffix == ".toml" and not value.is_absolute():
+                out[table] = {**section, "parameter_set": str(folder / value)}
+    return out
+
+
 def _read_document(path: Path, chain: tuple[Path, ...] = ()) -> dict:
     """The TOML document of ``path`` with its ``base`` files applied (the validated input)."""
     if not path.is_file():
@@ -225,6 +336,9 @@ def _read_document(path: Path, chain: tuple[Path, ...] = ()) -> dict:
         raise ConfigurationError(_one_line(f"{path}: not valid TOML ({exc})")) from None
     except OSError as exc:
         raise ConfigurationError(_one_line(f"cannot read {path}: {exc.strerror}")) from None
+    except RecursionError:
+        raise ConfigurationError(f"{path}: not valid TOML (nested too deeply)") from None
+    data = _resolve_parameter_sets(data, path.parent)
     if "base" not in data:
         return data
     base = data.pop("base")
@@ -242,7 +356,8 @@ def _read_document(path: Path, chain: tuple[Path, ...] = ()) -> dict:
                 f"{', '.join(shipped_experiments())})"
             )
         )
-    return _merged(_read_document(base_path, (*chain, path)), data)
+    merged = _merged(_read_document(base_path, (*chain, path)), data)
+    return _drop_inherited_ignored(merged, data)
 
 
 def load_experiment(path: str | Path) -> ExperimentConfig:

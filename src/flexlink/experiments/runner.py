@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -16,6 +17,7 @@ from flexlink.simulation.closed_loop import (
     ClosedLoopResult,
     EstimatorSettings,
     LoopSettings,
+    check_run_size,
     run_closed_loop,
 )
 from flexlink.simulation.sensors import SensorSettings
@@ -35,6 +37,20 @@ class Experiment:
     sensors: SensorSettings
     estimator: EstimatorSettings
     loop: LoopSettings
+
+    def run(
+        self,
+        duration_s: float | None = None,
+        progress=None,
+        stop: Callable[[], bool] | None = None,
+    ) -> ClosedLoopResult:
+        """Run the closed loop (arguments as :func:`~flexlink.simulation.run_closed_loop`)."""
+        result = run_closed_loop(
+            self.plant, self.prediction, self.trajectory, self.mpc, self.sensors,
+            self.estimator, self.loop, duration_s=duration_s, progress=progress, stop=stop,
+        )  # fmt: skip
+        result.metadata["experiment"] = self.config.model_dump(mode="json")
+        return result
 
 
 def _model(section: ModelSection) -> ERLSModel:
@@ -76,7 +92,7 @@ def build_experiment(config: ExperimentConfig) -> Experiment:
     )
     trajectory = plan(
         _path(config),
-        PlannerSettings(
+        PlannerSettings(  # each key acts, or validation rejected it
             primitive=config.trajectory.primitive,
             n_via=config.trajectory.n_via,
             k_time=config.trajectory.k_time,
@@ -120,21 +136,24 @@ def build_experiment(config: ExperimentConfig) -> Experiment:
         delay_steps=c.delay_steps,
         integrator_step_s=config.simulation.integrator_step_s,
         max_elastic_m=config.simulation.max_elastic_m,
+        max_elastic_rad=config.simulation.max_elastic_rad,
         penalised_outputs=tuple(c.penalised_outputs),
         ekf_substeps=substeps,
     )
+    check_run_size(trajectory.duration_s + loop.settle_s, c.Ts_s, loop.integrator_step_s)
     return Experiment(config, plant, prediction, trajectory, mpc, sensors,
                       EstimatorSettings(**e), loop)  # fmt: skip
 
 
 def run_experiment(
-    config: ExperimentConfig, duration_s: float | None = None, progress=None
+    config: ExperimentConfig,
+    duration_s: float | None = None,
+    progress=None,
+    stop: Callable[[], bool] | None = None,
 ) -> tuple[Experiment, ClosedLoopResult]:
-    """Build and run an experiment; returns it with the recorded result."""
+    """Build and run an experiment; returns it with the recorded result.
+
+    ``progress`` and ``stop`` are passed to :func:`~flexlink.simulation.run_closed_loop`.
+    """
     exp = build_experiment(config)
-    result = run_closed_loop(
-        exp.plant, exp.prediction, exp.trajectory, exp.mpc, exp.sensors, exp.estimator,
-        exp.loop, duration_s=duration_s, progress=progress,
-    )  # fmt: skip
-    result.metadata["experiment"] = config.model_dump(mode="json")
-    return exp, result
+    return exp, exp.run(duration_s=duration_s, progress=progress, stop=stop)

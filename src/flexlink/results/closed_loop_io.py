@@ -64,6 +64,7 @@ __all__ = [
     "read_closed_loop",
     "read_metrics",
     "write_closed_loop",
+    "write_metrics",
 ]
 
 RUN_FILE = "run.nc"
@@ -246,12 +247,15 @@ def write_closed_loop(
         ``(run.nc, metrics.json)``.
     """
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     ds = closed_loop_dataset(result, plant, prediction, settings, metrics)
     nc = write_dataset(ds, out / RUN_FILE)
+    return nc, write_metrics(metrics, out)
+
+
+def write_metrics(metrics: Mapping[str, Any], out_dir: str | os.PathLike[str]) -> Path:
+    """Write ``DIR/metrics.json`` atomically (missing directories are created)."""
     text = json.dumps(dict(metrics), indent=2, default=_json_default, allow_nan=False) + "\n"
-    js = write_text_atomic(text, out / METRICS_FILE)
-    return nc, js
+    return write_text_atomic(text, Path(out_dir) / METRICS_FILE)
 
 
 def read_closed_loop(run_dir: str | os.PathLike[str]) -> xr.Dataset:

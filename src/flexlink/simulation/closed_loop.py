@@ -30,6 +30,7 @@ the joint errors doubled. A stale exponential Euler step ``x + Γ f(x)`` was wor
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import nullcontext
 from dataclasses import dataclass, field
@@ -43,18 +44,29 @@ from flexlink.dynamics import ERLSModel, _kernels
 from flexlink.errors import ParameterError, SimulationError
 from flexlink.estimation import EKFSettings, ExtendedKalmanFilter
 from flexlink.planning import Trajectory
+from flexlink.simulation.divergence import DEFAULT_MAX_ELASTIC_RAD, DivergenceCheck
 from flexlink.simulation.integrator import advance_interval
 from flexlink.simulation.plant import DEFAULT_STEP_S, PlantSimulator
 from flexlink.simulation.sensors import Sensors, SensorSettings
 from flexlink.validation import non_negative, positive
 
 __all__ = [
+    "MAX_SAMPLES",
+    "MAX_STEPS_PER_SAMPLE",
     "ClosedLoopResult",
     "EstimatorSettings",
     "LoopSettings",
     "PredictionModel",
+    "check_run_size",
     "run_closed_loop",
 ]
+
+
+MAX_SAMPLES = 300_000
+"""Most controller samples of one run (5 min at 1 kHz): every sample records about 1 kB, and a
+longer run would take hours of wall time; split longer studies into runs."""
+MAX_STEPS_PER_SAMPLE = 10_000
+"""Most integrator steps per controller sample (e.g. 0.1 µs steps at Ts = 1 ms)."""
 
 
 @dataclass(frozen=True)
@@ -82,6 +94,7 @@ class LoopSettings:
     delay_steps: int = 0
     integrator_step_s: float = DEFAULT_STEP_S
     max_elastic_m: float = 0.02
+    max_elastic_rad: float = DEFAULT_MAX_ELASTIC_RAD
     penalised_outputs: tuple[str, ...] = ("L2_mid_transverse", "L3_mid_transverse")
     ekf_substeps: int = 4
     perfect_state: bool = False
@@ -100,6 +113,7 @@ class LoopSettings:
             raise ParameterError(f"loop.delay_steps must be 0 or 1, got {self.delay_steps!r}")
         positive(self.integrator_step_s, "loop.integrator_step_s")
         positive(self.max_elastic_m, "loop.max_elastic_m")
+        positive(self.max_elastic_rad, "loop.max_elastic_rad")
         positive(self.elastic_output_unit_m, "loop.elastic_output_unit_m")
         if (
             not isinstance(self.model_latency_steps, int)
@@ -259,6 +273,38 @@ class ClosedLoopResult:
     metadata: dict = field(default_factory=dict)
 
 
+def check_run_size(duration_s: float, Ts: float, step_s: float) -> int:
+    """The number of samples of a run of ``duration_s`` at ``Ts``; raise if it cannot be run.
+
+    Raises
+    ------
+    ParameterError
+        If the run has no sample, more than :data:`MAX_SAMPLES`, or more than
+        :data:`MAX_STEPS_PER_SAMPLE` integrator steps of ``step_s`` per sample.
+    """
+    positive(duration_s, "duration_s")
+    n = round(duration_s / Ts)
+    if n < 1:
+        raise ParameterError(
+            f"the run ({duration_s:g} s) is shorter than one controller sample "
+            f"(controller.Ts_s = {Ts:g} s): lengthen the run or shorten Ts_s"
+        )
+    if n > MAX_SAMPLES:
+        raise ParameterError(
+            f"the run ({duration_s:g} s at controller.Ts_s = {Ts:g} s) has {n} samples, more "
+            f"than the {MAX_SAMPLES} one run may have: shorten --duration, "
+            "simulation.settle_s or the trajectory, or split the study into runs"
+        )
+    steps = Ts / step_s
+    if steps > MAX_STEPS_PER_SAMPLE:
+        raise ParameterError(
+            f"simulation.integrator_step_s = {step_s:g} s gives {steps:.3g} integrator steps per "
+            f"controller sample, more than {MAX_STEPS_PER_SAMPLE}: use a step >= "
+            f"{Ts / MAX_STEPS_PER_SAMPLE:g} s"
+        )
+    return n
+
+
 def run_closed_loop(
     plant: ERLSModel,
     prediction: ERLSModel,
@@ -269,6 +315,7 @@ def run_closed_loop(
     loop: LoopSettings | None = None,
     duration_s: float | None = None,
     progress=None,
+    stop: Callable[[], bool] | None = None,
 ) -> ClosedLoopResult:
     """Run the paper's control scheme (Fig. 2) on ``plant`` and return everything recorded.
 
@@ -286,6 +333,15 @@ def run_closed_loop(
         Simulated time; default: the trajectory plus ``loop.settle_s``.
     progress
         Optional callable ``progress(t, t_end)`` called every 50 samples.
+    stop
+        Optional callable polled before every sample; when it returns true the run ends there,
+        incomplete, with the message ``"interrupted at t = …"`` (a signal handler's request).
+
+    Raises
+    ------
+    ParameterError
+        If the run would have no sample, more than :data:`MAX_SAMPLES` samples, or more than
+        :data:`MAX_STEPS_PER_SAMPLE` integrator steps per sample.
     """
     sensor_settings = sensor_settings or SensorSettings()
     estimator_settings = estimator_settings or EstimatorSettings()
@@ -297,14 +353,17 @@ def run_closed_loop(
         )
     Ts = mpc_settings.Ts
     t_end = trajectory.duration_s + loop.settle_s if duration_s is None else duration_s
-    positive(t_end, "duration_s")
-    n_steps = round(t_end / Ts)
+    n_steps = check_run_size(t_end, Ts, loop.integrator_step_s)
     sensors = Sensors(plant, sensor_settings)
     pred = PredictionModel(
         prediction, Ts, sensor_settings.gauges, loop.penalised_outputs, loop.ekf_substeps,
         loop.elastic_output_unit_m,
     )  # fmt: skip
     sim = PlantSimulator(plant, loop.integrator_step_s)
+    diverged = DivergenceCheck(
+        plant, loop.max_elastic_m, loop.max_elastic_rad, "simulation.max_elastic_m",
+        "simulation.max_elastic_rad",
+    )  # fmt: skip
     q0 = trajectory.sample(0.0).q
     x_true = plant.state(q0)
     x0_hat = prediction.state(q0)
@@ -352,6 +411,9 @@ def run_closed_loop(
     with threadpool_limits(limits=1, user_api="blas"), executor or nullcontext():
         for k in range(n_steps):
             t = k * Ts
+            if stop is not None and stop():
+                completed, message = False, f"interrupted at t = {t:.4g} s"
+                break
             y = sensors.measure(x_true)
             t0 = time.perf_counter()
             upd = ekf.update(y, defer_covariance=True)  # its covariance: after the torque
@@ -381,13 +443,9 @@ def run_closed_loop(
             for key, value in zip(signals, values, strict=True):
                 rec[key].append(value)
             x_true, _, _ = sim.advance(x_true, w_next, Ts)
-            u_max = np.max(np.abs(x_true[: plant.n_u])) if np.all(np.isfinite(x_true)) else np.inf
-            if not u_max <= loop.max_elastic_m:
-                completed = False
-                message = (
-                    f"diverged at t = {t + Ts:.4g} s: elastic displacement {u_max:.3g} m exceeds "
-                    f"the bound {loop.max_elastic_m:g} m (or the state is not finite)"
-                )
+            reason = diverged(x_true)
+            if reason is not None:
+                completed, message = False, f"diverged at t = {t + Ts:.4g} s: {reason}"
                 break
             try:  # for the next sample: off the measurement-to-torque path
                 ekf.predict(w_next)

@@ -9,6 +9,7 @@ import numpy as np
 
 from flexlink.dynamics import ERLSModel, _kernels
 from flexlink.errors import ParameterError
+from flexlink.simulation.divergence import DEFAULT_MAX_ELASTIC_RAD, DivergenceCheck
 from flexlink.simulation.integrator import METHODS, advance_interval
 from flexlink.validation import finite_array, positive
 
@@ -128,14 +129,17 @@ def simulate(
     track_energy: bool = True,
     max_elastic_m: float | None = None,
     method: str = "ros2",
+    max_elastic_rad: float = DEFAULT_MAX_ELASTIC_RAD,
+    stop: Callable[[], bool] | None = None,
 ) -> OpenLoopResult:
     """Simulate the plant from ``x0`` for ``duration`` s; outputs every ``sample_s`` s.
 
     ``torque`` is a constant (one value per actuator), a function of time, or
     :class:`PiecewiseConstant` samples; it is sampled at the start of each output interval and
     held over it. ``method`` selects the integrator (see :class:`PlantSimulator`). The run
-    stops early, marked incomplete, if the state becomes non-finite or an
-    elastic displacement exceeds ``max_elastic_m`` (default: a tenth of the shortest link).
+    stops early, marked incomplete, if the state becomes non-finite, an elastic translation
+    exceeds ``max_elastic_m`` (default: a tenth of the shortest link) or an elastic rotation
+    ``max_elastic_rad``, or when ``stop()`` (polled before every output sample) returns true.
     """
     duration = positive(duration, "duration")
     sample_s = positive(sample_s, "sample_s")
@@ -146,18 +150,19 @@ def simulate(
         max_elastic_m = 0.1 * min(k.length_m for k in model.mechanism.links)
     n = max(1, round(duration / sample_s))
     plant = PlantSimulator(model, step_s, track_energy, method)
+    diverged = DivergenceCheck(model, max_elastic_m, max_elastic_rad)
     ts, xs, taus, kin, ela, work, diss = [0.0], [x], [], [], [], [0.0], [0.0]
     completed, message = True, ""
     for i in range(n):
+        if stop is not None and stop():
+            completed, message = False, f"interrupted at t = {i * sample_s:.6g} s"
+            break
         tau = tau_of(i * sample_s)
         taus.append(tau)
         x, w, d = plant.advance(x, tau, sample_s)
-        if not np.all(np.isfinite(x)) or np.max(np.abs(x[: model.n_u])) > max_elastic_m:
-            completed = False
-            message = (
-                f"diverged at t = {(i + 1) * sample_s:.6g} s: non-finite state or elastic "
-                f"displacement beyond {max_elastic_m:g} m"
-            )
+        reason = diverged(x)
+        if reason is not None:
+            completed, message = False, f"diverged at t = {(i + 1) * sample_s:.6g} s: {reason}"
             break
         ts.append((i + 1) * sample_s)
         xs.append(x)

@@ -1,0 +1,208 @@
+"""Run an experiment into a result directory that never claims more than it holds.
+
+Order of work (:func:`run_into`):
+
+1. the experiment file is validated and the output directory probed before anything runs;
+2. ``manifest.json`` is written with status ``running`` (and the outputs of an earlier run are
+   removed when ``--force`` replaces them);
+3. the closed loop runs; a SIGINT or SIGTERM ends it at the next sample, marked interrupted;
+4. ``run.nc``, the figures and ``report.html`` are written, each atomically, then
+   ``metrics.json``: so a ``metrics.json`` saying ``completed: true`` exists only beside every
+   other file;
+5. the manifest is replaced with the final status, the health verdict and the files written.
+
+A signal or a write failure during step 4 stops the writing; the manifest then says
+``interrupted`` or ``failed`` and lists the files that exist. A SIGKILL leaves the manifest at
+``running``, which every reader takes as a partial directory.
+
+Exit codes of :class:`RunOutcome`: 0 complete and healthy; 1 the run stopped early (diverged);
+3 complete but unhealthy (a ``[limits]`` check failed); 128 + signal number (130 SIGINT, 143
+SIGTERM) interrupted. Bad input and unwritable outputs raise the project's errors (exit 2).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from contextlib import suppress
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from flexlink.atomic import check_writable_directory
+from flexlink.errors import ConfigurationError, OutputError
+from flexlink.experiments.config import ExperimentConfig
+from flexlink.experiments.runner import build_experiment
+from flexlink.interrupts import Interrupted, InterruptGuard
+from flexlink.results.closed_loop_io import (
+    METRICS_FILE,
+    RUN_FILE,
+    closed_loop_dataset,
+    write_metrics,
+)
+from flexlink.results.health import assess_health
+from flexlink.results.manifest import MANIFEST_FILE, read_manifest, write_manifest
+from flexlink.results.metrics import compute_metrics
+
+__all__ = ["EXIT_DIVERGED", "EXIT_UNHEALTHY", "RunOutcome", "check_run_dir", "run_into"]
+
+EXIT_DIVERGED = 1
+"""Exit code of a run that stopped early (diverged or could not go on)."""
+EXIT_UNHEALTHY = 3
+"""Exit code of a run that completed but broke one of its ``[limits]``."""
+
+REPORT_FILE = "report.html"
+
+
+def _figure_files() -> tuple[str, ...]:
+    from flexlink.plotting.paper_figures import FIGURE_FILES
+
+    return tuple(FIGURE_FILES.values())
+
+
+def _outputs() -> tuple[str, ...]:
+    """Every file a run writes into its directory, the manifest last."""
+    return (RUN_FILE, *_figure_files(), REPORT_FILE, METRICS_FILE, MANIFEST_FILE)
+
+
+def check_run_dir(out: Path, force: bool) -> None:
+    """Fail unless ``out`` can receive a run: writable, and no earlier run unless ``force``.
+
+    Raises
+    ------
+    OutputError
+        If the directory cannot be written there.
+    ConfigurationError
+        If it holds an earlier run's files and ``force`` is false.
+    """
+    check_writable_directory(out, "--out")
+    existing = [str(out / name) for name in _outputs() if (out / name).exists()]
+    if existing and not force:
+        raise ConfigurationError(
+            f"{', '.join(existing)} already exist(s); pass --force to overwrite"
+        )
+
+
+@dataclass
+class RunOutcome:
+    """What :func:`run_into` did: metrics, the directory's final status, exit code, files."""
+
+    metrics: dict[str, Any]
+    status: str
+    reason: str
+    exit_code: int
+    files: list[str] = field(default_factory=list)
+    interrupted: Interrupted | None = None
+
+
+def _present(out: Path) -> list[str]:
+    return [name for name in _outputs()[:-1] if (out / name).is_file()]
+
+
+def _clear(out: Path) -> None:
+    """Remove the outputs of an earlier run (its manifest's files and the known names)."""
+    try:
+        old = read_manifest(out) or {}
+    except ConfigurationError:
+        old = {}
+    listed = [n for n in old.get("files", []) if isinstance(n, str) and "/" not in n]
+    for name in {*listed, *_outputs()[:-1]}:
+        try:
+            (out / name).unlink(missing_ok=True)
+        except OSError as exc:
+            raise OutputError(f"cannot remove {str(out / name)!r}: {exc.strerror}") from None
+
+
+def run_into(
+    config: ExperimentConfig,
+    out: Path | None,
+    guard: InterruptGuard,
+    duration_s: float | None = None,
+    report: bool = True,
+    progress: Callable[[float, float], None] | None = None,
+) -> RunOutcome:
+    """Run ``config`` and, with ``out``, write its result directory (order in the module doc).
+
+    Parameters
+    ----------
+    config
+        The validated experiment.
+    out
+        The result directory (checked beforehand with :func:`check_run_dir`), or ``None``.
+    guard
+        The active signal guard of the command.
+    duration_s
+        Simulated time (default: the trajectory plus the settling time).
+    report
+        Write ``report.html`` too.
+    progress
+        ``progress(t, t_end)``, called during the run.
+
+    Returns
+    -------
+    RunOutcome
+        The metrics (with the health verdict), status, exit code and files written.
+    """
+    common = {"experiment": config.name}
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        write_manifest(out, "running", **common)
+        _clear(out)
+    exp = build_experiment(config)  # planning: a signal raises at once
+    with guard.deferred():  # the loop: a signal ends it at the next sample
+        result = exp.run(duration_s=duration_s, progress=progress, stop=lambda: guard.requested)
+    if guard.requested and len(result.t) == 0:
+        exc = guard.interrupted()
+        reason = f"interrupted by {exc.signal_name} before the first sample"
+        if out is not None:
+            write_manifest(out, "interrupted", reason, [], exit_code=exc.exit_code, **common)
+        return RunOutcome({}, "interrupted", reason, exc.exit_code, interrupted=exc)
+    c = config.controller
+    metrics = compute_metrics(result, exp.plant, exp.trajectory, c.Ts_s, c.Hp, c.Hc)
+    bounds = (c.torque_min_Nm, c.torque_max_Nm)
+    metrics.update(assess_health(result, metrics, config.limits.model_dump(), bounds))
+    if guard.requested:
+        status, code = "interrupted", guard.interrupted().exit_code
+        result.message = result.message.replace(
+            "interrupted", f"interrupted by {guard.interrupted().signal_name}", 1
+        )
+        metrics["message"] = result.message
+    elif not result.completed:
+        status, code = "incomplete", EXIT_DIVERGED
+    else:
+        status, code = "complete", EXIT_UNHEALTHY if metrics["health"] == "unhealthy" else 0
+    reason = result.message if status != "complete" else "; ".join(metrics["health_reasons"])
+    metrics["status"] = status
+    outcome = RunOutcome(metrics, status, reason, code,
+                         interrupted=guard.interrupted() if guard.requested else None)  # fmt: skip
+    if out is None:
+        return outcome
+    try:
+        _write_files(result, exp, out, metrics, report)
+    except Interrupted as exc:
+        outcome.status, outcome.exit_code, outcome.interrupted = "interrupted", exc.exit_code, exc
+        outcome.reason = f"interrupted by {exc.signal_name} while writing the results"
+    except OutputError as exc:
+        outcome.files = _present(out)
+        with suppress(OutputError):  # if not, it stays "running": still read as partial
+            write_manifest(out, "failed", str(exc), outcome.files, **common)
+        raise
+    outcome.files = _present(out)
+    with guard.deferred():  # a second signal must not leave the manifest at "running"
+        write_manifest(out, outcome.status, outcome.reason, outcome.files,
+                       health=metrics["health"], exit_code=outcome.exit_code, **common)  # fmt: skip
+    return outcome
+
+
+def _write_files(result, exp, out: Path, metrics: dict[str, Any], report: bool) -> None:
+    """``run.nc``, the figures, the report, and ``metrics.json`` last, each atomically."""
+    from flexlink.plotting.paper_figures import paper_figures
+    from flexlink.results.report import build_report
+    from flexlink.results.timeseries import write_dataset
+
+    settings = exp.config.model_dump(mode="json")
+    write_dataset(closed_loop_dataset(result, exp.plant, exp.prediction, settings, metrics),
+                  out / RUN_FILE)  # fmt: skip
+    paper_figures(result, exp.plant, exp.trajectory, out)
+    if report:
+        build_report(out)
+    write_metrics(metrics, out)
