@@ -214,9 +214,10 @@ def test_other_paths_are_tracked_as_well(tmp_path: Path) -> None:
     }
     for name, path in paths.items():
         file = tmp_path / f"{name}.toml"
-        file.write_text(_PAPER.replace('path = "circle"', path, 1))
+        file.write_text(f'base = "paper"\nname = "{name}"\n[trajectory]\n{path}\n')
         exp, result = run_experiment(load_experiment(file))
-        metrics = compute_metrics(result, exp.plant, exp.trajectory, 1e-3, 5, 5)
+        metrics = compute_metrics(result, exp.plant, exp.trajectory, exp.mpc.Ts, exp.mpc.Hp,
+                                  exp.mpc.Hc)  # fmt: skip
         assert result.completed, name
         assert max(metrics["joint_error_max_deg"]) < 0.12, name
         assert metrics["qp_failures"] == 0, name

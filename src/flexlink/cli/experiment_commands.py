@@ -74,10 +74,14 @@ def _run(
 ) -> None:
     """Validate, run into ``out`` and report; exit codes as :mod:`flexlink.experiments.output`."""
     from flexlink.experiments.output import check_run_dir, run_into
+    from flexlink.simulation.closed_loop import check_run_size
 
     with InterruptGuard() as guard:
         try:
             config = load_experiment(file)
+            if duration is not None:
+                check_run_size(duration, config.controller.Ts_s,
+                               config.simulation.integrator_step_s)  # fmt: skip
             if out is not None:
                 check_run_dir(out, force)
             with _Progress(quiet) as bar:

@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from flexlink.atomic import check_writable_directory
-from flexlink.errors import ConfigurationError, OutputError
+from flexlink.errors import ConfigurationError, FlexlinkError, OutputError
 from flexlink.experiments.config import ExperimentConfig
 from flexlink.experiments.runner import build_experiment
 from flexlink.interrupts import Interrupted, InterruptGuard
@@ -146,6 +146,34 @@ def run_into(
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         write_manifest(out, "running", **common)
+    try:
+        return _run_and_write(config, out, guard, duration_s, report, progress, common)
+    except Interrupted as exc:  # before the loop: planning, compiling, clearing
+        _mark(out, "interrupted", f"interrupted by {exc.signal_name}", common, exc.exit_code)
+        raise
+    except Exception as exc:
+        reason = str(exc) if isinstance(exc, FlexlinkError) else f"{type(exc).__name__}: {exc}"
+        _mark(out, "failed", reason, common)
+        raise
+
+
+def _mark(out: Path | None, status: str, reason: str, common: dict, code: int = 2) -> None:
+    """Best effort: the manifest of a run that ends without its results (else: "running")."""
+    if out is not None:
+        with suppress(FlexlinkError):
+            write_manifest(out, status, reason, _present(out), exit_code=code, **common)
+
+
+def _run_and_write(
+    config: ExperimentConfig,
+    out: Path | None,
+    guard: InterruptGuard,
+    duration_s: float | None,
+    report: bool,
+    progress: Callable[[float, float], None] | None,
+    common: dict[str, Any],
+) -> RunOutcome:
+    if out is not None:
         _clear(out)
     exp = build_experiment(config)  # planning: a signal raises at once
     with guard.deferred():  # the loop: a signal ends it at the next sample
@@ -181,11 +209,6 @@ def run_into(
     except Interrupted as exc:
         outcome.status, outcome.exit_code, outcome.interrupted = "interrupted", exc.exit_code, exc
         outcome.reason = f"interrupted by {exc.signal_name} while writing the results"
-    except OutputError as exc:
-        outcome.files = _present(out)
-        with suppress(OutputError):  # if not, it stays "running": still read as partial
-            write_manifest(out, "failed", str(exc), outcome.files, **common)
-        raise
     outcome.files = _present(out)
     with guard.deferred():  # a second signal must not leave the manifest at "running"
         write_manifest(out, outcome.status, outcome.reason, outcome.files,
