@@ -11,6 +11,7 @@ import numpy as np
 import typer
 
 from flexlink.cli import app, bench_app, emit, fail
+from flexlink.errors import FlexlinkError
 from flexlink.experiments import load_experiment, paper_experiment_path, run_experiment
 from flexlink.interrupts import Interrupted, InterruptGuard
 
@@ -86,6 +87,8 @@ def _run(
                 check_run_dir(out, force)
             with _Progress(quiet) as bar:
                 outcome = run_into(config, out, guard, duration, report=report, progress=bar)
+        except FlexlinkError as exc:
+            fail(str(exc))
         except Interrupted as exc:
             where = f"; {out} is incomplete (see its manifest.json)" if out is not None else ""
             typer.echo(f"error: interrupted by {exc.signal_name}{where}", err=True)

@@ -1,0 +1,321 @@
+"""A run directory never claims more than it holds: signals, kills, write failures, health.
+
+The interruption tests run the installed command in a subprocess and send it real signals.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+import flexlink.cli.commands  # noqa: F401
+from conftest import assert_one_line_error
+from flexlink.cli import app
+from flexlink.errors import ConfigurationError
+from flexlink.experiments import load_experiment
+from flexlink.results.health import assess_health, nis_interval
+from flexlink.results.manifest import read_manifest
+
+runner = CliRunner()
+FLEXLINK = [sys.executable, "-c", "from flexlink.cli import main; main()"]
+
+
+def _hidden(folder: Path) -> list[str]:
+    """Temporary files left in ``folder`` (atomic writes use hidden names)."""
+    return [p.name for p in folder.iterdir() if p.name.startswith(".")]
+
+
+def _wait_for(predicate, timeout_s: float = 120.0) -> None:
+    end = time.monotonic() + timeout_s
+    while not predicate():
+        if time.monotonic() > end:
+            raise AssertionError("timed out waiting for the subprocess")
+        time.sleep(0.05)
+
+
+def _status(folder: Path) -> str | None:
+    try:
+        manifest = read_manifest(folder)
+    except ConfigurationError:  # being replaced right now
+        return None
+    return None if manifest is None else manifest["status"]
+
+
+def _experiment(tmp_path: Path, name: str, tables: str) -> Path:
+    path = tmp_path / f"{name}.toml"
+    path.write_text(f'base = "paper"\nname = "{name}"\n{tables}\n', encoding="utf-8")
+    return path
+
+
+# ---------------------------------------------------------------------------------- signals
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_during_the_simulation_ends_the_run_and_writes_what_it_recorded(
+    tmp_path: Path, sig: signal.Signals
+) -> None:
+    out = tmp_path / "run"
+    proc = subprocess.Popen(
+        [*FLEXLINK, "run", "paper", "--out", str(out), "--no-report", "--duration", "20"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    _wait_for(lambda: _status(out) == "running")
+    time.sleep(1.5)  # into the loop of a 20 s run
+    sent = time.monotonic()
+    proc.send_signal(sig)
+    _, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 128 + sig
+    lines = stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: interrupted by "), stderr
+    assert signal.Signals(sig).name in lines[0] and "Traceback" not in stderr
+    manifest = read_manifest(out)
+    assert manifest["status"] == "interrupted" and manifest["exit_code"] == 128 + sig
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["completed"] is False and metrics["status"] == "interrupted"
+    assert 0 < metrics["n_samples"] < 20_000
+    assert sorted(manifest["files"]) == sorted(p.name for p in out.iterdir()
+                                               if p.name != "manifest.json")  # fmt: skip
+    assert _hidden(out) == []
+    assert time.monotonic() - sent < 60  # the loop stopped; writing took the rest
+
+
+_SLOW_WRITE = """
+import sys, time
+import flexlink.results.timeseries as ts
+from flexlink.atomic import atomic_path
+
+def slow_write(dataset, path):
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(b"partial")
+        print("WRITING", flush=True)
+        time.sleep(60)
+
+ts.write_dataset = slow_write
+from flexlink.cli import main
+sys.argv = ["flexlink", "run", "paper", "--duration", "0.02", "--out", sys.argv[1]]
+main()
+"""
+
+
+def test_a_signal_while_writing_leaves_no_temporary_file_and_no_false_success(
+    tmp_path: Path,
+) -> None:
+    out = tmp_path / "run"
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _SLOW_WRITE, str(out)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    assert proc.stdout is not None
+    assert proc.stdout.readline().strip() == "WRITING"
+    assert _hidden(out)  # the temporary file of run.nc is there while it is written
+    proc.send_signal(signal.SIGTERM)
+    _, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 143, stderr
+    assert stderr.strip().splitlines() == [
+        "error: interrupted by SIGTERM while writing the results"
+    ]
+    assert _hidden(out) == []
+    assert not (out / "metrics.json").exists() and not (out / "run.nc").exists()
+    manifest = read_manifest(out)
+    assert manifest["status"] == "interrupted" and manifest["files"] == []
+
+
+def test_a_killed_run_reads_as_partial(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    proc = subprocess.Popen(
+        [*FLEXLINK, "run", "paper", "--out", str(out), "--no-report", "--duration", "20"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    _wait_for(lambda: _status(out) == "running")
+    time.sleep(0.5)
+    proc.kill()
+    proc.wait(timeout=30)
+    assert _status(out) == "running"
+    assert not (out / "metrics.json").exists()
+    # and a new run replaces it only with --force
+    again = runner.invoke(app, ["run", "paper", "--out", str(out), "--duration", "0.01"])
+    assert "already exist" in assert_one_line_error(again)
+
+
+def test_a_write_failure_marks_the_directory_failed_and_says_why(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    script = """
+import errno, sys
+import matplotlib.figure
+def full(*args, **kwargs):
+    raise OSError(errno.ENOSPC, "No space left on device")
+matplotlib.figure.Figure.savefig = full
+from flexlink.cli import main
+sys.argv = ["flexlink", "run", "paper", "--duration", "0.02", "--out", sys.argv[1]]
+main()
+"""
+    done = subprocess.run([sys.executable, "-c", script, str(out)], capture_output=True,
+                          text=True, timeout=300)  # fmt: skip
+    assert done.returncode == 2, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and "No space left on device" in lines[0], done.stderr
+    assert lines[0].startswith("error: cannot write ") and ".png" in lines[0]
+    manifest = read_manifest(out)
+    assert manifest["status"] == "failed" and "No space left" in manifest["reason"]
+    assert manifest["files"] == ["run.nc"]  # what was written before the failure
+    assert not (out / "metrics.json").exists()
+    assert _hidden(out) == []
+
+
+# ---------------------------------------------------------------------------------- health
+def test_a_run_that_completes_without_doing_its_job_is_unhealthy(tmp_path: Path) -> None:
+    weak = _experiment(tmp_path, "weak", "[controller]\ntorque_min_Nm = -1e-4\n"
+                                         "torque_max_Nm = 1e-4")  # fmt: skip
+    out = tmp_path / "weak-run"
+    result = runner.invoke(app, ["run", str(weak), "--out", str(out), "--duration", "0.4",
+                                 "--json", "--no-report"])  # fmt: skip
+    assert result.exit_code == 3, result.output
+    metrics = json.loads(result.stdout)
+    assert metrics["completed"] is True and metrics["health"] == "unhealthy"
+    reasons = " | ".join(metrics["health_reasons"])
+    assert "limits.joint_error_max_deg" in reasons and "limits.saturated_fraction_max" in reasons
+    assert metrics["torque_saturated_fraction"] > 0.9
+    assert read_manifest(out)["health"] == "unhealthy"
+    assert "unhealthy" in result.stderr
+
+
+def _fake_run(nis: np.ndarray, tau: np.ndarray, m: int = 4) -> SimpleNamespace:
+    return SimpleNamespace(nis=nis, tau=tau, y_names=tuple(f"y{i}" for i in range(m)),
+                           completed=True)  # fmt: skip
+
+
+def test_health_reads_the_nis_against_chi_square_intervals() -> None:
+    rng = np.random.default_rng(0)
+    tau = np.zeros((2000, 2))
+    good = {"joint_error_max_deg": [0.01, 0.01], "cartesian_error_max_mm": 0.1}
+    limits = load_experiment("paper").limits.model_dump()
+    consistent = rng.chisquare(4, size=2000)
+    verdict = assess_health(_fake_run(consistent, tau), good, limits, (-5.0, 5.0))
+    assert verdict["health"] == "healthy", verdict
+    for factor in (1e-4, 100.0):  # an estimator that ignores or over-trusts its sensors
+        verdict = assess_health(_fake_run(factor * consistent, tau), good, limits, (-5.0, 5.0))
+        assert verdict["health"] == "unhealthy" and "NIS" in verdict["health_reasons"][0]
+    strict = {**limits, "nis_band": "mean"}
+    assert assess_health(_fake_run(consistent, tau), good, strict, (-5, 5))["health"] == "healthy"
+    inflated = assess_health(_fake_run(1.2 * consistent, tau), good, strict, (-5, 5))
+    assert inflated["health"] == "unhealthy"  # 20 % over-confident is caught by the strict test
+    low, high = nis_interval("mean", 0.99, 4, 2000)
+    assert low < 4.0 < high and high - low < 0.5
+    switched_off = {**limits, "nis_band": False}
+    assert assess_health(_fake_run(100 * consistent, tau), good, switched_off,
+                         (-5, 5))["health"] == "healthy"  # fmt: skip
+
+
+def test_health_counts_saturated_samples() -> None:
+    tau = np.zeros((100, 2))
+    tau[:10, 1] = 5.0
+    good = {"joint_error_max_deg": [0.01, 0.01], "cartesian_error_max_mm": 0.1}
+    limits = {**load_experiment("paper").limits.model_dump(), "nis_band": False}
+    verdict = assess_health(_fake_run(np.ones(100), tau), good, limits, (-5.0, 5.0))
+    assert verdict["torque_saturated_fraction"] == pytest.approx(0.1)
+    assert verdict["health"] == "unhealthy"
+    loose = {**limits, "saturated_fraction_max": 0.2}
+    assert assess_health(_fake_run(np.ones(100), tau), good, loose, (-5, 5))["health"] == "healthy"
+
+
+# ---------------------------------------------------------------------------------- divergence
+@pytest.mark.parametrize(
+    ("key", "value", "kind", "unit"),
+    [("max_elastic_m", "1e-4", "translation", " m "), ("max_elastic_rad", "1e-4", "rotation",
+                                                        " rad ")],
+)  # fmt: skip
+def test_divergence_names_the_kind_that_tripped_in_its_own_unit(
+    tmp_path: Path, key: str, value: str, kind: str, unit: str
+) -> None:
+    file = _experiment(tmp_path, key, f"[simulation]\n{key} = {value}")
+    out = tmp_path / "out"
+    result = runner.invoke(app, ["run", str(file), "--out", str(out), "--no-report"])
+    assert result.exit_code == 1, result.output
+    line = result.stderr.strip().splitlines()[-1]
+    assert f"elastic {kind}" in line and unit in line and f"simulation.{key}" in line, line
+    assert read_manifest(out)["status"] == "incomplete"
+    assert json.loads((out / "metrics.json").read_text())["health"] is None
+
+
+# ---------------------------------------------------------------------------------- validation
+@pytest.mark.parametrize(
+    ("tables", "names"),
+    [
+        ("[simulation]\nsettle_s = 1e9", "settle_s"),
+        ("[simulation]\nintegrator_step_s = 1e-12", "integrator_step_s"),
+        ("[controller]\nTs_s = 10.0", "controller.Ts_s"),
+        ("[controller]\nHp = 100000", "controller.Hp"),
+        ("[controller]\nweight_elastic = inf", "controller.weight_elastic"),
+        ("[trajectory]\nduration_s = 0.6", "duration_s"),
+        ("[controller]\nterminal_factor = 2.0", "terminal_factor"),
+        ('[trajectory]\npath = "line"\npoints_m = [[0.1, 0.5], [0.2, 0.5]]\nradius_m = 0.1',
+         "radius_m"),
+    ],
+)  # fmt: skip
+def test_bad_experiment_values_fail_fast_naming_file_and_key(
+    tmp_path: Path, tables: str, names: str
+) -> None:
+    file = _experiment(tmp_path, "bad", tables)
+    out = tmp_path / "out"
+    start = time.monotonic()
+    line = assert_one_line_error(runner.invoke(app, ["run", str(file), "--out", str(out)]))
+    assert time.monotonic() - start < 30
+    assert str(file) in line and names in line, line
+    assert not out.exists()
+
+
+def test_run_length_is_checked_before_anything_is_written(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    for duration, words in (("1e9", "more than"), ("1e-9", "shorter than one")):
+        result = runner.invoke(app, ["run", "paper", "--out", str(out), "--duration", duration])
+        assert words in assert_one_line_error(result)
+        assert not out.exists()
+
+
+def test_unwritable_output_is_refused_before_the_run() -> None:
+    for target in ("/proc/flexlink-run", "/sys/flexlink-run"):
+        start = time.monotonic()
+        line = assert_one_line_error(runner.invoke(app, ["run", "paper", "--out", target]))
+        assert "--out" in line and target in line
+        assert time.monotonic() - start < 30  # refused before the simulation
+
+
+def test_deeply_nested_toml_is_a_one_line_error(tmp_path: Path) -> None:
+    file = tmp_path / "deep.toml"
+    file.write_text("name = 'x'\nseed = " + "[" * 100_000 + "]" * 100_000 + "\n")
+    assert "nested too deeply" in assert_one_line_error(runner.invoke(app, ["run", str(file)]))
+
+
+def test_inherited_keys_that_no_longer_apply_are_dropped(tmp_path: Path) -> None:
+    line = _experiment(tmp_path, "line", '[trajectory]\npath = "line"\n'
+                                         "points_m = [[0.1, 0.5], [0.2, 0.5]]")  # fmt: skip
+    config = load_experiment(line)
+    assert config.trajectory.path == "line"
+    assert "radius_m" not in config.trajectory.model_fields_set  # the circle's, from paper
+
+
+def test_a_relative_parameter_set_resolves_against_its_experiment_file(tmp_path: Path) -> None:
+    from importlib import resources
+
+    folder = tmp_path / "study"
+    folder.mkdir()
+    text = (resources.files("flexlink.params") / "data" / "paper-5r.toml").read_text()
+    (folder / "steel.toml").write_text(text.replace("200e9", "180e9", 1))
+    file = _experiment(folder, "soft", '[plant]\nparameter_set = "steel.toml"')
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    cwd = Path.cwd()
+    os.chdir(elsewhere)
+    try:
+        config = load_experiment(file)
+    finally:
+        os.chdir(cwd)
+    assert Path(config.plant.parameter_set) == folder / "steel.toml"
