@@ -5,6 +5,7 @@ from flexlink.experiments.config import (
     load_experiment,
     paper_experiment_path,
     shipped_experiments,
+    with_overrides,
 )
 from flexlink.experiments.runner import Experiment, build_experiment, run_experiment
 
@@ -16,4 +17,5 @@ __all__ = [
     "paper_experiment_path",
     "run_experiment",
     "shipped_experiments",
+    "with_overrides",
 ]

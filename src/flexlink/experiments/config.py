@@ -27,7 +27,13 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 from flexlink.errors import ConfigurationError, FlexlinkError
 from flexlink.simulation.sensors import DEFAULT_GAUGES
 
-__all__ = ["ExperimentConfig", "load_experiment", "paper_experiment_path", "shipped_experiments"]
+__all__ = [
+    "ExperimentConfig",
+    "load_experiment",
+    "paper_experiment_path",
+    "shipped_experiments",
+    "with_overrides",
+]
 
 
 class _Section(BaseModel):
@@ -360,10 +366,8 @@ def _read_document(path: Path, chain: tuple[Path, ...] = ()) -> dict:
     return _drop_inherited_ignored(merged, data)
 
 
-def load_experiment(path: str | Path) -> ExperimentConfig:
-    """Load and validate an experiment TOML file, given by path or by a shipped name."""
-    path = _experiment_path(path)
-    config = parse_experiment(_read_document(path), str(path))
+def _check_buildable(config: ExperimentConfig, source: str) -> ExperimentConfig:
+    """Build ``config`` once (models, plan, names) and name ``source`` in any error."""
     from flexlink.experiments.runner import build_experiment  # deferred: heavy imports
 
     try:
@@ -371,8 +375,53 @@ def load_experiment(path: str | Path) -> ExperimentConfig:
     except FlexlinkError as exc:
         if isinstance(exc, ConfigurationError):
             raise
-        raise ConfigurationError(_one_line(f"{path}: {exc}")) from None
+        raise ConfigurationError(_one_line(f"{source}: {exc}")) from None
     return config
+
+
+def load_experiment(path: str | Path) -> ExperimentConfig:
+    """Load and validate an experiment TOML file, given by path or by a shipped name."""
+    path = _experiment_path(path)
+    return _check_buildable(parse_experiment(_read_document(path), str(path)), str(path))
+
+
+def with_overrides(
+    config: ExperimentConfig, overrides: dict[str, Any], source: str = "overrides"
+) -> ExperimentConfig:
+    """``config`` with keys replaced, validated as a file would be.
+
+    Parameters
+    ----------
+    config
+        A validated experiment.
+    overrides
+        Dotted key paths and values, e.g. ``{"plant.stiffness_factor": 0.9}``.
+    source
+        What to name in error messages (a sweep file, ``--set``).
+
+    Returns
+    -------
+    ExperimentConfig
+        The changed experiment (its trajectory planned once to check it).
+
+    Raises
+    ------
+    ConfigurationError
+        Naming ``source`` and the key, if a key does not exist or a value is invalid.
+    """
+    data = config.model_dump(exclude_unset=True)
+    for path, value in overrides.items():
+        keys = path.split(".")
+        if not all(keys):
+            raise ConfigurationError(_one_line(f"{source}: {path!r} is not a dotted key path"))
+        table = data
+        for depth, key in enumerate(keys[:-1]):
+            table = table.setdefault(key, {})
+            if not isinstance(table, dict):
+                where = ".".join(keys[: depth + 1])
+                raise ConfigurationError(_one_line(f"{source}: {path}: {where} is not a table"))
+        table[keys[-1]] = value
+    return _check_buildable(parse_experiment(data, source), source)
 
 
 def paper_experiment_path() -> Path:
