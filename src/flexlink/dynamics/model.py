@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -17,7 +18,7 @@ from flexlink.fem import (
     shape_functions,
 )
 from flexlink.mechanisms import Linkage, Mechanism
-from flexlink.validation import finite_array
+from flexlink.validation import finite_array, non_negative
 
 __all__ = ["ERLSModel", "Observable"]
 
@@ -45,6 +46,10 @@ class ERLSModel:
     ----------
     mechanism
         The mechanism (links, joints, actuators, damping, gravity).
+    point_masses
+        Lumped masses (kg) at nodes, by node name: a moving joint (a payload at the
+        end-effector: ``{"C": 0.05}``) or an inner node of a link (``"L2.n1"``); each adds to
+        the translational inertia of its node.
 
     Notes
     -----
@@ -53,10 +58,13 @@ class ERLSModel:
     ``B = ∂f/∂τ``; both call compiled kernels.
     """
 
-    def __init__(self, mechanism: Mechanism) -> None:
+    def __init__(
+        self, mechanism: Mechanism, point_masses: Mapping[str, float] | None = None
+    ) -> None:
         self.mechanism = mechanism
         self.linkage = Linkage(mechanism)
         self.dofs: DofMap = build_dof_map(self.linkage)
+        self.point_masses = self._check_point_masses(point_masses or {})
         self.n_u = self.dofs.n_free
         self.n_q = mechanism.n_q
         self.n_x = 2 * (self.n_u + self.n_q)
@@ -86,6 +94,8 @@ class ERLSModel:
         for j, act in enumerate(mech.actuators):
             hub[d.root_rotation[j]] += act.rotor_inertia_kg_m2
             b_full[d.root_rotation[j], j] = 1.0
+        for node, mass in self.point_masses.items():
+            hub[list(self._joint_translation(node))] += mass
         g_full = np.zeros(d.n_full)
         gvec = mech.gravity.vector
         g_full[d.kind == 0] = gvec[0]
@@ -248,6 +258,18 @@ class ERLSModel:
             dofs = np.concatenate((nodes[e], nodes[e + 1]))
             np.add.at(full, dofs, n @ t)
         return full[d.free]
+
+    def _check_point_masses(self, masses: Mapping[str, float]) -> dict[str, float]:
+        ground = {j.name for j in self.mechanism.joints if j.ground is not None}
+        nodes = [n[:-2] for n in self.dofs.labels if n.endswith(".x") and n[:-2] not in ground]
+        out = {}
+        for node, mass in masses.items():
+            if node not in nodes:
+                raise ParameterError(
+                    f"point mass at {node!r}: not a moving node; valid: {', '.join(nodes)}"
+                )
+            out[node] = non_negative(mass, f"point mass at {node}")
+        return out
 
     def _joint_translation(self, joint: str) -> tuple[int, int]:
         d = self.dofs

@@ -55,6 +55,13 @@ _CONDITIONAL_KEYS: dict[str, dict[str, _Condition]] = {
             "and k_jerk)",
         ),
     },
+    "disturbance": {
+        **{
+            key: ("kind", lambda v: v != "none", 'kind = "constant", "step" or "sine"')
+            for key in ("torque_Nm", "start_s")
+        },
+        "frequency_Hz": ("kind", lambda v: v == "sine", 'kind = "sine"'),
+    },
     "controller": {
         "terminal_factor": ("terminal", lambda v: v != "none", 'terminal = "output" or "dare"'),
         "model_latency_steps": (
@@ -100,12 +107,55 @@ def _drop_inherited_ignored(merged: dict, own: dict) -> dict:
 
 
 class ModelSection(_Section):
-    """A mechanism model: builder name, parameter set, mesh."""
+    """A mechanism model: builder name, parameter set, mesh, and changes to the parameter set.
+
+    The factors and errors model what a real rig differs by from its drawing; each applies to
+    the model of its own table only (``[plant]`` or ``[prediction_model]``).
+    """
 
     mechanism: Literal["five-bar"] = "five-bar"
     parameter_set: str = "paper-5r"
     elements_per_link: int = Field(2, ge=1, le=16)
-    stiffness_factor: float = Field(1.0, gt=0.0)
+    stiffness_factor: float = Field(1.0, gt=0.0)  # × Young's modulus
+    mass_factor: float = Field(1.0, gt=0.0)  # × mass per unit length of the links
+    rayleigh_alpha_factor: float = Field(1.0, ge=0.0)  # × Rayleigh α (mass-proportional)
+    rayleigh_beta_factor: float = Field(1.0, ge=0.0)  # × Rayleigh β (stiffness-proportional)
+    link_length_errors_m: list[float] = Field(default_factory=list)  # + each link length, m
+    rotor_inertia_kg_m2: list[Annotated[float, Field(ge=0.0)]] | None = None  # per motor
+    payload_kg: float = Field(0.0, ge=0.0)  # a point mass at payload_node
+    payload_node: str = ""  # a moving joint or inner node ("L2.n1"); default: the end-effector
+
+    @model_validator(mode="after")
+    def _payload(self) -> ModelSection:
+        if self.payload_node and "payload_node" in self.model_fields_set and not self.payload_kg:
+            raise ValueError("payload_node has no effect unless payload_kg > 0; remove it")
+        return self
+
+
+class PlantSection(ModelSection):
+    """The simulated plant: a model, and how the motors turn commands into torques."""
+
+    torque_constant_factor: float = Field(1.0, gt=0.0)  # applied = factor × commanded torque
+
+
+class DisturbanceSection(_Section):
+    """A torque added to the motors' torques on the plant (the controller does not know it)."""
+
+    kind: Literal["none", "constant", "step", "sine"] = "none"
+    torque_Nm: list[float] = Field(default_factory=lambda: [0.0, 0.0])  # amplitude per motor
+    start_s: float = Field(0.0, ge=0.0)  # onset (the step's time)
+    frequency_Hz: float = Field(1.0, gt=0.0, le=500.0)  # of the sine (held at Ts: keep << 1/Ts)
+
+    @model_validator(mode="after")
+    def _relevant(self) -> DisturbanceSection:
+        _no_ignored_keys(self, "disturbance")
+        return self
+
+
+class InitialSection(_Section):
+    """The plant's initial state, relative to the start of the plan (the EKF is not told)."""
+
+    q_offset_deg: list[float] = Field(default_factory=lambda: [0.0, 0.0])  # per crank, degrees
 
 
 class TrajectorySection(_Section):
@@ -138,12 +188,15 @@ class TrajectorySection(_Section):
 
 
 class SensorSection(_Section):
-    """Encoders and elastic-displacement gauges."""
+    """Encoders and elastic-displacement gauges, with the errors of real ones."""
 
-    encoder_counts: int = Field(2**16, ge=1)
+    encoder_counts: int = Field(2**16, ge=2)  # counts per revolution (14 bit: 16384)
     encoder_noise_rad: float = Field(0.0, ge=0.0)
     gauges: list[str] = Field(default_factory=lambda: list(DEFAULT_GAUGES), min_length=1)
-    gauge_noise_m: float = Field(1e-6, ge=0.0)
+    gauge_noise_m: float = Field(1e-6, ge=0.0)  # standard deviation of white noise
+    gauge_bias_m: float = Field(0.0)  # constant offset of every gauge reading
+    gauge_drift_m_s: float = Field(0.0)  # offset growing linearly with time
+    dropout_probability: float = Field(0.0, ge=0.0, lt=1.0)  # a reading repeats the last one
 
 
 class EstimatorSection(_Section):
@@ -158,7 +211,8 @@ class EstimatorSection(_Section):
     initial_std_u_dot_m_s: float = Field(1e-4, ge=0.0)
     initial_std_q_dot_rad_s: float = Field(1e-3, ge=0.0)
     measurement_noise_factor: float = Field(1.0, gt=0.0)
-    substeps: int = Field(4, ge=1)
+    substeps: int = Field(4, ge=1, le=1000)
+    perfect_state: bool = False  # the controller sees the true state (the EKF still runs)
 
 
 class ControllerSection(_Section):
@@ -233,12 +287,14 @@ class ExperimentConfig(_Section):
     name: str
     description: str = ""
     seed: int = Field(0, ge=0)  # numpy seeds must be non-negative
-    plant: ModelSection = ModelSection()
+    plant: PlantSection = PlantSection()
     prediction_model: ModelSection = ModelSection()
     trajectory: TrajectorySection = TrajectorySection()
     sensors: SensorSection = SensorSection()
     estimator: EstimatorSection = EstimatorSection()
     controller: ControllerSection = ControllerSection()
+    disturbance: DisturbanceSection = DisturbanceSection()
+    initial: InitialSection = InitialSection()
     simulation: SimulationSection = SimulationSection()
     limits: LimitsSection = LimitsSection()
 
@@ -246,6 +302,7 @@ class ExperimentConfig(_Section):
 _SECTIONS: dict[str, type[_Section]] = {
     "trajectory": TrajectorySection,
     "controller": ControllerSection,
+    "disturbance": DisturbanceSection,
 }
 
 

@@ -9,9 +9,9 @@ import numpy as np
 
 from flexlink.control import MPCSettings
 from flexlink.dynamics import ERLSModel
-from flexlink.experiments.config import ExperimentConfig, ModelSection
-from flexlink.mechanisms import Linkage, build_mechanism
-from flexlink.params import load_parameter_set
+from flexlink.errors import ParameterError
+from flexlink.experiments.config import ExperimentConfig
+from flexlink.experiments.models import build_model
 from flexlink.planning import Circle, PlannerSettings, Polyline, Segment, Trajectory, plan
 from flexlink.simulation.closed_loop import (
     ClosedLoopResult,
@@ -20,6 +20,7 @@ from flexlink.simulation.closed_loop import (
     check_run_size,
     run_closed_loop,
 )
+from flexlink.simulation.conditions import PlantConditions
 from flexlink.simulation.sensors import SensorSettings
 
 __all__ = ["Experiment", "build_experiment", "run_experiment"]
@@ -37,6 +38,7 @@ class Experiment:
     sensors: SensorSettings
     estimator: EstimatorSettings
     loop: LoopSettings
+    conditions: PlantConditions
 
     def run(
         self,
@@ -48,16 +50,10 @@ class Experiment:
         result = run_closed_loop(
             self.plant, self.prediction, self.trajectory, self.mpc, self.sensors,
             self.estimator, self.loop, duration_s=duration_s, progress=progress, stop=stop,
+            conditions=self.conditions,
         )  # fmt: skip
         result.metadata["experiment"] = self.config.model_dump(mode="json")
         return result
-
-
-def _model(section: ModelSection) -> ERLSModel:
-    params = load_parameter_set(section.parameter_set)
-    if section.stiffness_factor != 1.0:
-        params = params.stiffened(section.stiffness_factor)
-    return ERLSModel(build_mechanism(section.mechanism, params, section.elements_per_link))
 
 
 def _path(cfg: ExperimentConfig):
@@ -80,16 +76,7 @@ def build_experiment(config: ExperimentConfig) -> Experiment:
     Raises the project's errors for names or a trajectory that the models cannot accept.
     """
     c = config.controller
-    pred_mech = build_mechanism(
-        config.prediction_model.mechanism,
-        load_parameter_set(config.prediction_model.parameter_set),
-        config.prediction_model.elements_per_link,
-    )
-    build_mechanism(
-        config.plant.mechanism,
-        load_parameter_set(config.plant.parameter_set),
-        config.plant.elements_per_link,
-    )
+    plant, prediction = build_model(config.plant), build_model(config.prediction_model)
     trajectory = plan(
         _path(config),
         PlannerSettings(  # each key acts, or validation rejected it
@@ -99,9 +86,8 @@ def build_experiment(config: ExperimentConfig) -> Experiment:
             k_jerk=config.trajectory.k_jerk,
             duration_s=config.trajectory.duration_s,
         ),
-        Linkage(pred_mech),
+        prediction.linkage,  # the controller plans with its own model of the geometry
     )
-    plant, prediction = _model(config.plant), _model(config.prediction_model)
     for name in (*config.sensors.gauges, *c.penalised_outputs):
         prediction.check_output_name(name)
         plant.check_output_name(name)
@@ -110,7 +96,7 @@ def build_experiment(config: ExperimentConfig) -> Experiment:
         Ts=c.Ts_s,
         Hp=c.Hp,
         Hc=c.Hc,
-        output_weights=(c.weight_q,) * pred_mech.n_q + (c.weight_elastic,) * n_el,
+        output_weights=(c.weight_q,) * prediction.n_q + (c.weight_elastic,) * n_el,
         input_weights=c.input_weight,
         w_min=c.torque_min_Nm,
         w_max=c.torque_max_Nm,
@@ -126,9 +112,27 @@ def build_experiment(config: ExperimentConfig) -> Experiment:
         gauges=tuple(s.gauges),
         gauge_noise_m=s.gauge_noise_m,
         seed=config.seed,
+        gauge_bias_m=s.gauge_bias_m,
+        gauge_drift_m_s=s.gauge_drift_m_s,
+        dropout_probability=s.dropout_probability,
     )
     e = config.estimator.model_dump()
-    substeps = e.pop("substeps")
+    substeps, perfect_state = e.pop("substeps"), e.pop("perfect_state")
+    d = config.disturbance
+    conditions = PlantConditions(
+        torque_constant_factor=config.plant.torque_constant_factor,
+        disturbance=d.kind,
+        disturbance_torque_Nm=tuple(d.torque_Nm),
+        disturbance_start_s=d.start_s,
+        disturbance_frequency_Hz=d.frequency_Hz,
+        initial_q_offset_rad=tuple(np.radians(config.initial.q_offset_deg)),
+    )
+    conditions.check_motors(plant.n_q)
+    if perfect_state and plant.n_x != prediction.n_x:
+        raise ParameterError(
+            "estimator.perfect_state needs the plant and the prediction model to have the same "
+            f"state (same mesh), got {plant.n_x} and {prediction.n_x} states"
+        )
     loop = LoopSettings(
         relinearize_every=c.relinearize_every,
         model_latency_steps=c.model_latency_steps,
@@ -139,10 +143,11 @@ def build_experiment(config: ExperimentConfig) -> Experiment:
         max_elastic_rad=config.simulation.max_elastic_rad,
         penalised_outputs=tuple(c.penalised_outputs),
         ekf_substeps=substeps,
+        perfect_state=perfect_state,
     )
     check_run_size(trajectory.duration_s + loop.settle_s, c.Ts_s, loop.integrator_step_s)
     return Experiment(config, plant, prediction, trajectory, mpc, sensors,
-                      EstimatorSettings(**e), loop)  # fmt: skip
+                      EstimatorSettings(**e), loop, conditions)  # fmt: skip
 
 
 def run_experiment(

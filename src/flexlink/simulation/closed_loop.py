@@ -44,6 +44,7 @@ from flexlink.dynamics import ERLSModel, _kernels
 from flexlink.errors import ParameterError, SimulationError
 from flexlink.estimation import EKFSettings, ExtendedKalmanFilter
 from flexlink.planning import Trajectory
+from flexlink.simulation.conditions import PlantConditions
 from flexlink.simulation.divergence import DEFAULT_MAX_ELASTIC_RAD, DivergenceCheck
 from flexlink.simulation.integrator import advance_interval
 from flexlink.simulation.plant import DEFAULT_STEP_S, PlantSimulator
@@ -316,6 +317,7 @@ def run_closed_loop(
     duration_s: float | None = None,
     progress=None,
     stop: Callable[[], bool] | None = None,
+    conditions: PlantConditions | None = None,
 ) -> ClosedLoopResult:
     """Run the paper's control scheme (Fig. 2) on ``plant`` and return everything recorded.
 
@@ -333,6 +335,9 @@ def run_closed_loop(
         Simulated time; default: the trajectory plus ``loop.settle_s``.
     progress
         Optional callable ``progress(t, t_end)`` called every 50 samples.
+    conditions
+        What the plant meets that the controller is not told: torque-constant error,
+        disturbance torque, initial offset (default: none).
     stop
         Optional callable polled before every sample; when it returns true the run ends there,
         incomplete, with the message ``"interrupted at t = …"`` (a signal handler's request).
@@ -346,6 +351,8 @@ def run_closed_loop(
     sensor_settings = sensor_settings or SensorSettings()
     estimator_settings = estimator_settings or EstimatorSettings()
     loop = loop or LoopSettings()
+    conditions = conditions or PlantConditions()
+    conditions.check_motors(plant.n_q)
     if loop.perfect_state and plant.n_x != prediction.n_x:
         raise ParameterError(
             "loop.perfect_state needs the plant and the prediction model to have the same "
@@ -365,7 +372,7 @@ def run_closed_loop(
         "simulation.max_elastic_rad",
     )  # fmt: skip
     q0 = trajectory.sample(0.0).q
-    x_true = plant.state(q0)
+    x_true = plant.state(conditions.initial_q(q0))
     x0_hat = prediction.state(q0)
     w = np.zeros(plant.n_q)
     pred.linearize(x0_hat, w)
@@ -414,7 +421,7 @@ def run_closed_loop(
             if stop is not None and stop():
                 completed, message = False, f"interrupted at t = {t:.4g} s"
                 break
-            y = sensors.measure(x_true)
+            y = sensors.measure(x_true, t)
             t0 = time.perf_counter()
             upd = ekf.update(y, defer_covariance=True)  # its covariance: after the torque
             x_hat = x_true.copy() if loop.perfect_state else upd.x
@@ -442,7 +449,7 @@ def run_closed_loop(
                       info.status, info.iterations, step_time, upd.nis, upd.trace_P)  # fmt: skip
             for key, value in zip(signals, values, strict=True):
                 rec[key].append(value)
-            x_true, _, _ = sim.advance(x_true, w_next, Ts)
+            x_true, _, _ = sim.advance(x_true, conditions.applied_torque(w_next, t), Ts)
             reason = diverged(x_true)
             if reason is not None:
                 completed, message = False, f"diverged at t = {t + Ts:.4g} s: {reason}"
