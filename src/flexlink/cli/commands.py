@@ -1,5 +1,6 @@
 """Imports every command module so that their commands are registered on the app."""
 
+import flexlink.cli.catalog_commands
 import flexlink.cli.experiment_commands
 import flexlink.cli.plan_commands  # noqa: F401
 import flexlink.cli.report_commands as _report_commands  # noqa: F401

@@ -11,6 +11,7 @@ import numpy as np
 import typer
 
 from flexlink.cli import app, bench_app, emit, fail
+from flexlink.cli.catalog_commands import SetOption, load_with_sets
 from flexlink.errors import FlexlinkError
 from flexlink.experiments import load_experiment, paper_experiment_path, run_experiment
 from flexlink.interrupts import Interrupted, InterruptGuard
@@ -72,6 +73,7 @@ def _run(
     duration: float | None,
     report: bool = True,
     quiet: bool = False,
+    sets: list[str] | None = None,
 ) -> None:
     """Validate, run into ``out`` and report; exit codes as :mod:`flexlink.experiments.output`."""
     from flexlink.experiments.output import check_run_dir, run_into
@@ -79,7 +81,7 @@ def _run(
 
     with InterruptGuard() as guard:
         try:
-            config = load_experiment(file)
+            config = load_with_sets(file, sets)
             if duration is not None:
                 check_run_size(duration, config.controller.Ts_s,
                                config.simulation.integrator_step_s)  # fmt: skip
@@ -128,10 +130,11 @@ _Quiet = Annotated[
 
 
 def _checked_run(file: Path, out: Path | None, force: bool, as_json: bool,
-                 duration: float | None, no_report: bool, quiet: bool) -> None:  # fmt: skip
+                 duration: float | None, no_report: bool, quiet: bool,
+                 sets: list[str] | None) -> None:  # fmt: skip
     if duration is not None and not duration > 0:
         fail(f"--duration must be > 0 s, got {duration}")
-    _run(file, out, force, as_json, duration, report=not no_report, quiet=quiet)
+    _run(file, out, force, as_json, duration, report=not no_report, quiet=quiet, sets=sets)
 
 
 @app.command()
@@ -143,9 +146,10 @@ def run(
     as_json: _Json = False,
     no_report: _NoReport = False,
     quiet: _Quiet = False,
+    sets: SetOption = None,
 ) -> None:
     """Run any experiment file; write metrics.json, run.nc, the figures and report.html to --out."""
-    _checked_run(file, out, force, as_json, duration, no_report, quiet)
+    _checked_run(file, out, force, as_json, duration, no_report, quiet, sets)
 
 
 @app.command()
@@ -158,9 +162,10 @@ def paper(
     as_json: _Json = False,
     no_report: _NoReport = False,
     quiet: _Quiet = False,
+    sets: SetOption = None,
 ) -> None:
     """Reproduce the paper's Section 5 (the shipped experiment file) into --out."""
-    _checked_run(paper_experiment_path(), out, force, as_json, duration, no_report, quiet)
+    _checked_run(paper_experiment_path(), out, force, as_json, duration, no_report, quiet, sets)
 
 
 @app.command()

@@ -55,6 +55,10 @@ _CONDITIONAL_KEYS: dict[str, dict[str, _Condition]] = {
             "and k_jerk)",
         ),
     },
+    **{
+        table: {"payload_node": ("payload_kg", lambda v: v > 0, "payload_kg > 0")}
+        for table in ("plant", "prediction_model")
+    },
     "disturbance": {
         **{
             key: ("kind", lambda v: v != "none", 'kind = "constant", "step" or "sine"')
@@ -80,6 +84,14 @@ def _no_ignored_keys(section: BaseModel, table: str) -> None:
     for key, (selector, applies, needs) in _CONDITIONAL_KEYS[table].items():
         if key in section.model_fields_set and not applies(getattr(section, selector)):
             raise ValueError(f"{key} has no effect unless {needs}; remove it")
+
+
+def experiment_document(config: ExperimentConfig) -> dict[str, Any]:
+    """Every setting of ``config`` as a plain document that validates back to it (as a file).
+
+    Defaults are filled in; keys that have no effect with the other settings are left out.
+    """
+    return _drop_inherited_ignored(config.model_dump(mode="json", exclude_none=True), {})
 
 
 def _drop_inherited_ignored(merged: dict, own: dict) -> dict:
@@ -126,9 +138,8 @@ class ModelSection(_Section):
     payload_node: str = ""  # a moving joint or inner node ("L2.n1"); default: the end-effector
 
     @model_validator(mode="after")
-    def _payload(self) -> ModelSection:
-        if self.payload_node and "payload_node" in self.model_fields_set and not self.payload_kg:
-            raise ValueError("payload_node has no effect unless payload_kg > 0; remove it")
+    def _relevant(self) -> ModelSection:
+        _no_ignored_keys(self, "plant")
         return self
 
 
@@ -300,6 +311,8 @@ class ExperimentConfig(_Section):
 
 
 _SECTIONS: dict[str, type[_Section]] = {
+    "plant": PlantSection,
+    "prediction_model": ModelSection,
     "trajectory": TrajectorySection,
     "controller": ControllerSection,
     "disturbance": DisturbanceSection,
@@ -466,18 +479,20 @@ def with_overrides(
     ConfigurationError
         Naming ``source`` and the key, if a key does not exist or a value is invalid.
     """
-    data = config.model_dump(exclude_unset=True)
+    own: dict[str, Any] = {}
     for path, value in overrides.items():
         keys = path.split(".")
         if not all(keys):
             raise ConfigurationError(_one_line(f"{source}: {path!r} is not a dotted key path"))
-        table = data
+        table = own
         for depth, key in enumerate(keys[:-1]):
             table = table.setdefault(key, {})
             if not isinstance(table, dict):
                 where = ".".join(keys[: depth + 1])
                 raise ConfigurationError(_one_line(f"{source}: {path}: {where} is not a table"))
         table[keys[-1]] = value
+    merged = _merged(config.model_dump(exclude_unset=True), own)
+    data = _drop_inherited_ignored(merged, own)
     return _check_buildable(parse_experiment(data, source), source)
 
 

@@ -1,0 +1,5 @@
+"""``python -m flexlink``: the same as the ``flexlink`` command."""
+
+from flexlink.cli import main
+
+main()
