@@ -91,6 +91,6 @@ def inverse_kinematics(
 
 
 def leg_singularity(linkage: Linkage, q: np.ndarray | list[float]) -> np.ndarray:
-    """|sin| of each leg's elbow angle (crank to coupler) at ``q``: 0 when a leg is stretched."""
+    """``|sin|`` of each leg's elbow angle (crank to coupler) at ``q``: 0 for a stretched leg."""
     phi = linkage.angles(q, order=0, check=False).phi
     return np.array([abs(np.sin(phi[1] - phi[0])), abs(np.sin(phi[2] - phi[3]))])

@@ -14,7 +14,7 @@ from flexlink.validation import finite_array
 __all__ = ["LinkAngles", "Linkage"]
 
 SINGULARITY_THRESHOLD = 0.05
-"""Default smallest admissible |sin| of the angle between the two links of a closing dyad."""
+"""Default smallest admissible ``|sin|`` of the angle between the two links of a closing dyad."""
 
 
 @dataclass(frozen=True)
@@ -206,11 +206,11 @@ class Linkage:
                 )
 
     def singularity_measures_from_angles(self, phi: np.ndarray) -> np.ndarray:
-        """|sin| of the angle between the two links that close each loop (0 at a singularity)."""
+        """``|sin|`` of the angle between the links that close each loop (0 at a singularity)."""
         return np.array([abs(np.sin(phi[kb] - phi[ka])) for ka, kb in self.loop_dep])
 
     def singularity_measures(self, q: np.ndarray | list[float]) -> np.ndarray:
-        """|sin| of the angle between the two links closing each loop at ``q``."""
+        """``|sin|`` of the angle between the two links closing each loop at ``q``."""
         return self.singularity_measures_from_angles(self.angles(q, order=0, check=False).phi)
 
     def points(

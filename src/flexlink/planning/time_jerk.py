@@ -82,7 +82,7 @@ def _per_joint(values: tuple[float, ...] | float, field_name: str) -> tuple[floa
 
 @dataclass(frozen=True)
 class KinematicBounds:
-    """Per-joint bounds on |q̇|, |q̈| and |q⃛|; one value applies to every joint.
+    """Per-joint bounds on ``|q̇|``, ``|q̈|`` and ``|q⃛|``; one value applies to every joint.
 
     Parameters
     ----------
@@ -131,7 +131,7 @@ class TimeJerkResult:
     objective, time_term, jerk_term
         ``f = k_T N Σh + k_J Σ∫q⃛²`` and its two terms.
     peaks
-        Exact peaks ``(3, n_q)`` of |q̇|, |q̈|, |q⃛|.
+        Exact peaks ``(3, n_q)`` of ``|q̇|``, ``|q̈|``, ``|q⃛|``.
     bounds
         The bounds ``(3, n_q)``.
     constraints_satisfied
