@@ -1,0 +1,154 @@
+"""Robustness of an experiment's controller before any simulation: mismatch grids and margins.
+
+The prediction model and a mismatched plant (the experiment with its ``[plant]`` keys changed,
+e.g. ``stiffness_factor`` and ``mass_factor``) are linearised at rest in the planned
+configuration at a time of the trajectory and discretised at ``Ts``; the unconstrained MPC law and
+the stationary Kalman filter of the experiment's noise settings close the loop around the plant
+(:mod:`flexlink.control.robustness`). A spectral radius ≥ 1 means the mismatch destabilises the
+loop near that configuration; the disk margins say how much gain and phase change at the motors
+the nominal loop tolerates.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from flexlink.control import MPC
+from flexlink.control.analysis import closed_loop_matrix
+from flexlink.control.robustness import (
+    disk_margins,
+    estimator_loop_matrix,
+    input_loop,
+    steady_state_kalman_gain,
+)
+from flexlink.errors import ConfigurationError, ParameterError
+from flexlink.experiments.config import ExperimentConfig, PlantSection
+from flexlink.experiments.models import build_model
+from flexlink.experiments.runner import Experiment, build_experiment
+from flexlink.simulation.closed_loop import PredictionModel
+from flexlink.simulation.sensors import Sensors
+
+__all__ = ["LinearizedLoop", "input_margins", "linearized_loop", "mismatch_grid"]
+
+
+@dataclass(frozen=True)
+class LinearizedLoop:
+    """The controller's linear model at one configuration, its MPC and its Kalman gain."""
+
+    mpc: MPC
+    A: np.ndarray
+    B: np.ndarray
+    C_y: np.ndarray
+    L: np.ndarray
+    q: np.ndarray
+    experiment: Experiment
+
+    def plant(self, model) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(A_p, B_p, C_yp)`` of ``model`` linearised at rest at :attr:`q`."""
+        if model.n_x != self.A.shape[0]:
+            raise ParameterError(
+                f"the mismatched plant must be meshed like the prediction model ({self.A.shape[0]} "
+                f"states), got {model.n_x}: set plant.elements_per_link to the model's"
+            )
+        lin = _predictor(self.experiment, model).compute(model.state(self.q), np.zeros(model.n_q))
+        return lin.Ad, lin.Bd, lin.C_y
+
+
+def _predictor(exp: Experiment, model) -> PredictionModel:
+    loop = exp.loop
+    return PredictionModel(model, exp.mpc.Ts, exp.sensors.gauges, loop.penalised_outputs,
+                           loop.ekf_substeps, loop.elastic_output_unit_m)  # fmt: skip
+
+
+def linearized_loop(config: ExperimentConfig, at_s: float = 0.0) -> LinearizedLoop:
+    """The experiment's controller and filter, linearised at rest at time ``at_s`` of the plan."""
+    exp = build_experiment(config)
+    duration = exp.trajectory.duration_s
+    if not 0.0 <= at_s <= duration:
+        raise ParameterError(
+            f"--at must lie within the trajectory, [0, {duration:.4g}] s, got {at_s}"
+        )
+    q = exp.trajectory.sample(at_s).q
+    model = exp.prediction
+    lin = _predictor(exp, model).compute(model.state(q), np.zeros(model.n_q))
+    noise = Sensors(model, exp.sensors).noise_variances() * exp.estimator.measurement_noise_factor
+    process = exp.estimator.block_vector("process", model.n_u, model.n_q)
+    L = steady_state_kalman_gain(lin.Ad, lin.C_y, process, np.maximum(noise, 1e-18))
+    mpc = MPC(exp.mpc, lin.Ad, lin.Bd, lin.C_z)
+    return LinearizedLoop(mpc, lin.Ad, lin.Bd, lin.C_y, L, q, exp)
+
+
+def _radius(M: np.ndarray) -> float:
+    return float(np.max(np.abs(np.linalg.eigvals(M))))
+
+
+def mismatch_grid(
+    config: ExperimentConfig,
+    axes: dict[str, list[float]],
+    at_s: float = 0.0,
+) -> dict[str, Any]:
+    """Spectral radii of the loop over a grid of plant keys (two axes, e.g. E and mass factors).
+
+    Parameters
+    ----------
+    config
+        The experiment.
+    axes
+        Two ``{key: values}`` entries of experiment keys (e.g. ``plant.stiffness_factor`` and
+        ``plant.mass_factor``); each grid point sets both, replacing the experiment's values.
+    at_s
+        Time on the trajectory whose configuration is linearised.
+
+    Returns
+    -------
+    dict
+        ``keys``, ``values`` per axis, ``spectral_radius`` (with the Kalman filter, as the
+        simulator runs) and ``spectral_radius_perfect_state``, both indexed ``[i0][i1]``.
+    """
+    if len(axes) != 2:
+        raise ParameterError(f"the grid needs two axes, got {len(axes)}")
+    for key in axes:
+        if not key.startswith("plant."):
+            raise ParameterError(f"grid axis {key!r}: only [plant] keys change the linear plant")
+    loop = linearized_loop(config, at_s)
+    (key0, values0), (key1, values1) = axes.items()
+    with_filter = np.zeros((len(values0), len(values1)))
+    perfect = np.zeros_like(with_filter)
+    for i, v0 in enumerate(values0):
+        for j, v1 in enumerate(values1):
+            changes = {key0.removeprefix("plant."): v0, key1.removeprefix("plant."): v1}
+            section = {**config.plant.model_dump(exclude_unset=True), **changes}
+            try:
+                plant = build_model(PlantSection.model_validate(section))
+            except ValueError as exc:  # pydantic's and the project's errors
+                raise ConfigurationError(f"robustness grid: {exc}".splitlines()[0]) from None
+            A_p, B_p, C_yp = loop.plant(plant)
+            with_filter[i, j] = _radius(
+                estimator_loop_matrix(loop.mpc, loop.A, loop.B, loop.C_y, loop.L, (A_p, B_p, C_yp))
+            )
+            perfect[i, j] = _radius(closed_loop_matrix(loop.mpc, A_p, B_p))
+    return {
+        "keys": [key0, key1],
+        "values": [list(values0), list(values1)],
+        "at_s": at_s,
+        "q_deg": np.degrees(loop.q).tolist(),
+        "spectral_radius": with_filter.tolist(),
+        "spectral_radius_perfect_state": perfect.tolist(),
+    }
+
+
+def input_margins(config: ExperimentConfig, at_s: float = 0.0) -> dict[str, Any]:
+    """Disk margins at the motors of the nominal loop (MPC and Kalman filter on the model)."""
+    loop = linearized_loop(config, at_s)
+    A_p, B_p, C_yp = loop.plant(loop.experiment.plant)
+    A_o, B_o, C_o = input_loop(loop.mpc, loop.A, loop.B, loop.C_y, loop.L, (A_p, B_p, C_yp))
+    margins = disk_margins(A_o, B_o, C_o, loop.experiment.mpc.Ts)
+    return {
+        "at_s": at_s,
+        "stable": margins["stable"],
+        "multiloop": margins["multiloop"].as_dict(),
+        "loop_at_a_time": [m.as_dict() for m in margins["loop_at_a_time"]],
+    }
