@@ -215,7 +215,7 @@ def test_cli_linearize_does_not_overwrite_without_force(tmp_path: Path) -> None:
 @pytest.mark.parametrize(
     ("extra", "fragment"),
     [
-        (["--ts", "0"], "--ts must be > 0"),
+        (["--ts", "0"], "--ts must be between 1e-07 s and 10 s"),
         (["--ts", "abc"], "--ts"),
         (["--outputs", "bogus"], "unknown output 'bogus'"),
         (["--q", "10"], "--q"),

@@ -174,9 +174,9 @@ def test_cli_plan_line_polyline_and_out(tmp_path) -> None:
 @pytest.mark.parametrize(
     ("args", "match"),
     [
-        (["plan", "--vmax", "0"], "bounds.velocity_rad_s"),
+        (["plan", "--vmax", "0"], "--vmax must be > 0 rad/s"),
         (["plan", "--radius", "0.5"], "outside the workspace"),
-        (["plan", "--via", "1"], "n_via"),
+        (["plan", "--via", "1"], "--via"),
         (["plan", "line", "--points", "0.1,0.5"], "exactly two points"),
         (["plan", "polyline"], "needs --points"),
     ],

@@ -61,12 +61,22 @@ def report_text(run_dir: Path) -> str:
     return (run_dir / REPORT_FILE).read_text(encoding="utf-8")
 
 
+def _data_chars(page: str) -> int:
+    """Characters of a report besides its inlined plotly.js, which must appear exactly once."""
+    import plotly.offline
+
+    bundle = plotly.offline.get_plotlyjs()
+    assert page.count(bundle) == 1
+    return len(page) - len(bundle)
+
+
 # --------------------------------------------------------------------------- the file
-def test_paper_writes_the_report_by_default(run_dir: Path) -> None:
-    path = run_dir / REPORT_FILE
-    assert path.is_file()
-    assert 1e6 < path.stat().st_size < 10e6  # plotly.js inlined (≈ 4.8 MB), data are small
-    assert not list(run_dir.glob(".*.tmp")), "temporary files left behind"
+def test_paper_writes_the_report_by_default(run_dir: Path, report_text: str) -> None:
+    assert (run_dir / REPORT_FILE).is_file()
+    # plotly.js (≈ 4.8 MB) is inlined once; the settings, metrics and nine plots of 100 samples
+    # take a few hundred kB beside it
+    assert 10_000 < _data_chars(report_text) < 1_000_000
+    assert not [p.name for p in run_dir.iterdir() if p.name.startswith(".")], "temporary files"
 
 
 def test_report_is_self_contained_and_has_every_signal_group(report_text: str) -> None:
@@ -88,11 +98,22 @@ def test_report_command_writes_default_and_given_file(run_dir: Path, tmp_path: P
     target = tmp_path / "elsewhere.html"
     result = runner.invoke(app, ["report", str(run_dir), "--out", str(target)])
     assert result.exit_code == 0, result.output
-    assert target.is_file() and str(target) in result.stdout
-    before = (run_dir / REPORT_FILE).stat().st_mtime_ns
-    result = runner.invoke(app, ["report", str(run_dir)])
+    assert str(target) in result.stdout
+    assert target.read_text(encoding="utf-8").startswith("<!DOCTYPE html>")
+    # an existing report is kept without --force and replaced with it
+    run_copy = tmp_path / "run"
+    run_copy.mkdir()
+    for name in ("run.nc", "metrics.json"):
+        (run_copy / name).write_bytes((run_dir / name).read_bytes())
+    (run_copy / REPORT_FILE).write_text("an older report")
+    line = assert_one_line_error(runner.invoke(app, ["report", str(run_copy)]))
+    assert "--force" in line
+    assert (run_copy / REPORT_FILE).read_text() == "an older report"
+    result = runner.invoke(app, ["report", str(run_copy), "--force"])
     assert result.exit_code == 0, result.output
-    assert (run_dir / REPORT_FILE).stat().st_mtime_ns >= before
+    page = (run_copy / REPORT_FILE).read_text(encoding="utf-8")
+    assert page.startswith("<!DOCTYPE html>") and page.count("Plotly.newPlot(") == len(PLOT_IDS)
+    assert sorted(p.name for p in run_copy.iterdir()) == ["metrics.json", REPORT_FILE, "run.nc"]
 
 
 def test_report_command_errors_are_one_line(tmp_path: Path) -> None:
@@ -106,10 +127,23 @@ def test_report_command_errors_are_one_line(tmp_path: Path) -> None:
     assert not (tmp_path / REPORT_FILE).exists()
 
 
-def test_report_into_missing_directory_fails_cleanly(run_dir: Path, tmp_path: Path) -> None:
+def test_report_into_missing_directory_creates_it(run_dir: Path, tmp_path: Path) -> None:
     out = tmp_path / "no" / "such" / "report.html"
+    result = runner.invoke(app, ["report", str(run_dir), "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    assert out.read_text(encoding="utf-8").startswith("<!DOCTYPE html>")
+
+
+@pytest.mark.parametrize("out", ["/proc/flexlink-report.html", "/sys/flexlink-report.html"])
+def test_report_into_an_unwritable_location_fails_before_work(run_dir: Path, out: str) -> None:
+    line = assert_one_line_error(runner.invoke(app, ["report", str(run_dir), "--out", out]))
+    assert "cannot write" in line and out.rsplit("/", 1)[0] in line
+
+
+def test_report_refuses_a_wrong_suffix(run_dir: Path, tmp_path: Path) -> None:
+    out = tmp_path / "report.pdf"
     line = assert_one_line_error(runner.invoke(app, ["report", str(run_dir), "--out", str(out)]))
-    assert "does not exist" in line
+    assert ".html" in line and not out.exists()
 
 
 def test_no_report_flag_skips_the_report(tmp_path: Path) -> None:
@@ -132,7 +166,11 @@ def test_long_series_are_decimated_keeping_peaks(run_dir: Path, tmp_path: Path) 
     assert np.isclose(y[idx].min(), y.min()) and y[idx].max() == 7.0
     assert np.array_equal(decimate(y[:50], 2000), np.arange(50))
     small = build_report(run_dir, tmp_path / "small.html", max_points=20)
-    assert small.stat().st_size <= (run_dir / REPORT_FILE).stat().st_size
+    # The run has 100 samples, 20 points per trace keep a fifth of them. Besides plotly.js the
+    # report is then about 0.64 times as large (the tables and the plot layouts stay); without
+    # the reduction it would be as large.
+    full_data = _data_chars((run_dir / REPORT_FILE).read_text(encoding="utf-8"))
+    assert _data_chars(small.read_text(encoding="utf-8")) < 0.75 * full_data
 
 
 # --------------------------------------------------------------------------- real browser

@@ -96,10 +96,15 @@ def test_compare_json_table_holds_each_runs_metrics_side_by_side(result_dirs, tm
         assert im.format == "PNG" and im.size[0] > 500
 
 
-def test_compare_prints_a_rich_table_with_the_formatted_values(result_dirs, tmp_path) -> None:
+def test_compare_prints_a_rich_table_with_the_formatted_values(
+    result_dirs, tmp_path, monkeypatch
+) -> None:
     a, b = result_dirs
-    result = invoke("compare", a, b, "--out", tmp_path / "c.png")
+    monkeypatch.chdir(tmp_path)
+    result = invoke("compare", a, b)
     assert result.exit_code == 0, result.output
+    assert list(tmp_path.iterdir()) == []  # without --out nothing is written, here or elsewhere
+    assert "overlay figure" not in result.stdout
     ma = json.loads((a / "metrics.json").read_text())
     mb = json.loads((b / "metrics.json").read_text())
     rows = {line.split("│")[1].strip(): line for line in result.stdout.splitlines() if "│" in line}
@@ -109,6 +114,29 @@ def test_compare_prints_a_rich_table_with_the_formatted_values(result_dirs, tmp_
         format_value(mb["cartesian_error_max_mm"]),
     ]
     assert "paper" in result.stdout and "soft" in result.stdout
+
+
+def test_compare_without_out_writes_no_figure(result_dirs, tmp_path, monkeypatch) -> None:
+    a, b = result_dirs
+    monkeypatch.chdir(tmp_path)
+    for _ in range(2):  # a second call behaves the same: there is nothing to overwrite
+        result = invoke("compare", a, b, "--json")
+        assert result.exit_code == 0, result.output
+        assert json.loads(result.stdout)["figure"] is None
+    assert list(tmp_path.iterdir()) == []
+    assert sorted(p.name for p in a.iterdir()) == sorted(p.name for p in b.iterdir())
+
+
+@pytest.mark.parametrize("command", ["compare", "animate"])
+@pytest.mark.parametrize("where", ["/proc", "/sys"])
+def test_unwritable_output_is_one_line_before_any_work(result_dirs, command, where) -> None:
+    a, b = result_dirs
+    if command == "compare":
+        args = ["compare", a, b, "--out", f"{where}/flexlink-compare.png"]
+    else:
+        args = ["animate", a, "--out", f"{where}/flexlink-animation.gif"]
+    line = assert_one_line_error(invoke(*args))
+    assert "cannot write" in line and where in line
 
 
 def test_format_value() -> None:

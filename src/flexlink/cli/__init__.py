@@ -1,32 +1,100 @@
 """The ``flexlink`` command line: a thin layer over the Python API.
 
 Every command module registers its commands on :data:`app` (or :data:`bench_app`); errors from the
-project's own exception base class are printed as one line on stderr with exit code 2.
+project's own exception base class are printed as one line on stderr with exit code 2, and so is
+running out of memory. Options are checked against :mod:`flexlink.cli.limits` before any work.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import sys
 from collections.abc import Callable
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 import typer
+from typer.core import TyperGroup
 
 from flexlink import __version__
 from flexlink.errors import FlexlinkError
 
-__all__ = ["app", "bench_app", "emit", "fail", "main", "parse_floats"]
+__all__ = [
+    "FlagHelpGroup",
+    "app",
+    "bench_app",
+    "check_range",
+    "emit",
+    "fail",
+    "main",
+    "parse_floats",
+]
+
+
+def _flags_without_metavar(params: list[Any]) -> None:
+    """Give every boolean flag an empty metavar, so that help shows ``--force``, not ``--force
+    <bool>`` (typer 0.29 prints the type of every option, flags included)."""
+    for param in params:
+        if getattr(param, "is_flag", False) and param.metavar is None:
+            param.metavar = ""
+
+
+class FlagHelpGroup(TyperGroup):
+    """The command group of :data:`app`: boolean flags read as flags in every ``--help``.
+
+    Each command (and the group itself) gets its flags' metavar emptied when the group resolves
+    it, before its help or usage is formatted; parsing is unchanged.
+    """
+
+    def get_command(self, ctx: Any, cmd_name: str) -> Any:
+        """Return the command ``cmd_name`` with its flags (and ``--help``) shown as flags."""
+        command = super().get_command(ctx, cmd_name)
+        if command is not None:
+            _flags_without_metavar(command.params)
+            help_option = command.get_help_option(ctx)
+            if help_option is not None:
+                _flags_without_metavar([help_option])
+        return command
+
+    def get_params(self, ctx: Any) -> list[Any]:
+        """The group's own options, flags shown as flags."""
+        params = super().get_params(ctx)
+        _flags_without_metavar(params)
+        return params
+
+    def main(self, *args: Any, standalone_mode: bool = True, **kwargs: Any) -> Any:
+        """Run the command line; a usage error (unknown option, value of the wrong type, missing
+        argument) is one ``error:`` line on stderr with exit code 2, like every other error."""
+        if not standalone_mode:
+            return super().main(*args, standalone_mode=False, **kwargs)
+        try:
+            code = super().main(*args, standalone_mode=False, **kwargs)
+        except typer.TyperException as exc:  # typer's usage errors (its vendored click's)
+            if type(exc).__name__ != "NoArgsIsHelpError":  # help was printed: nothing to add
+                ctx = getattr(exc, "ctx", None)
+                where = f" (see: {ctx.command_path} --help)" if ctx is not None else ""
+                message = " ".join(str(exc.format_message()).split())
+                typer.echo(f"error: {message}{where}", err=True)
+            sys.exit(exc.exit_code)
+        except typer.Abort:
+            typer.echo("error: aborted", err=True)
+            sys.exit(1)
+        sys.exit(code if isinstance(code, int) else 0)
+
 
 app = typer.Typer(
+    cls=FlagHelpGroup,
     name="flexlink",
     help="Model, simulate and control flexible-link manipulators.",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
 )
-bench_app = typer.Typer(help="Benchmarks that print measured figures (medians of repeated runs).")
+bench_app = typer.Typer(
+    cls=FlagHelpGroup,
+    help="Benchmarks that print measured figures (medians of repeated runs).",
+)
 app.add_typer(bench_app, name="bench")
 
 
@@ -45,14 +113,39 @@ def _root(
     """Model, simulate and control flexible-link manipulators."""
 
 
-def fail(message: str) -> None:
+def fail(message: str) -> NoReturn:
     """Print ``message`` as one line on stderr and exit with code 2."""
     typer.echo(f"error: {message}", err=True)
     raise typer.Exit(code=2)
 
 
-def parse_floats(text: str | None, option: str, count: int | None = None) -> list[float] | None:
-    """Parse a comma-separated list of numbers given to ``option``; ``None`` passes through."""
+def parse_floats(
+    text: str | None,
+    option: str,
+    count: int | None = None,
+    max_abs: float | None = None,
+    unit: str = "",
+) -> list[float] | None:
+    """Parse a comma-separated list of numbers given to ``option``; ``None`` passes through.
+
+    Parameters
+    ----------
+    text
+        The option's text.
+    option
+        The option's name, for the message.
+    count
+        The number of values required (any number when ``None``).
+    max_abs
+        The largest magnitude accepted for each value (finite values are always required).
+    unit
+        The unit of the values, for the message.
+
+    Returns
+    -------
+    list of float or None
+        The values.
+    """
     if text is None:
         return None
     try:
@@ -63,7 +156,53 @@ def parse_floats(text: str | None, option: str, count: int | None = None) -> lis
         fail(f"{option} needs {count} comma-separated value(s), got {len(values)}: {text!r}")
     if not all(np.isfinite(values)):
         fail(f"{option} values must be finite, got {text!r}")
+    if max_abs is not None and any(abs(v) > max_abs for v in values):
+        fail(f"{option} values must lie between {-max_abs:g} and {max_abs:g}{unit}, got {text!r}")
     return values
+
+
+def check_range(
+    value: float,
+    option: str,
+    low: float | None = None,
+    high: float | None = None,
+    unit: str = "",
+    low_inclusive: bool = True,
+) -> float:
+    """Return ``value`` if it is finite and within ``[low, high]``; otherwise fail (exit 2).
+
+    Parameters
+    ----------
+    value
+        The value given.
+    option
+        The option's name, for the message.
+    low, high
+        The bounds (``None``: unbounded on that side).
+    unit
+        The unit, appended to the numbers of the message (e.g. ``" s"``).
+    low_inclusive
+        Whether ``low`` itself is valid (``False``: the value must exceed it).
+
+    Returns
+    -------
+    float
+        ``value``.
+    """
+    above = low is None or (value >= low if low_inclusive else value > low)
+    if math.isfinite(value) and above and (high is None or value <= high):
+        return value
+    if low is not None and high is not None:
+        valid = f"between {low:g}{unit} and {high:g}{unit}"
+        if not low_inclusive:
+            valid = f"> {low:g}{unit} and <= {high:g}{unit}"
+    elif low is not None:
+        valid = f"{'>=' if low_inclusive else '>'} {low:g}{unit}"
+    elif high is not None:
+        valid = f"<= {high:g}{unit}"
+    else:
+        valid = "finite"
+    fail(f"{option} must be {valid}, got {value:g}")
 
 
 def _plain(value: Any) -> Any:
@@ -95,4 +234,11 @@ def main() -> None:
         app()
     except FlexlinkError as exc:
         typer.echo(f"error: {exc}", err=True)
+        sys.exit(2)
+    except MemoryError:
+        typer.echo(
+            "error: out of memory; choose a smaller mesh (--elements), a shorter duration or a "
+            "longer sample period",
+            err=True,
+        )
         sys.exit(2)

@@ -26,7 +26,23 @@ from rich.table import Table
 from rich.text import Text
 from threadpoolctl import threadpool_limits
 
-from flexlink.cli import app, bench_app, emit, fail, parse_floats
+from flexlink.atomic import check_writable_file
+from flexlink.cli import app, bench_app, check_range, emit, fail, parse_floats
+from flexlink.cli.limits import (
+    MAX_ABS_ANGLE_DEG,
+    MAX_ABS_POSITION_M,
+    MAX_ABS_TORQUE_N_M,
+    MAX_BENCH_DURATION_S,
+    MAX_BENCH_REPEATS,
+    MAX_ELEMENTS_PER_LINK,
+    MAX_RECORDED_VALUES,
+    MAX_SIMULATION_ESTIMATE_S,
+    MAX_TS_S,
+    MIN_TS_S,
+    estimated_step_s,
+    max_integrator_steps,
+)
+from flexlink.cli.outputs import check_output_files, staged_outputs
 from flexlink.dynamics import ERLSModel, _kernels, linearize_model, modal_analysis
 from flexlink.dynamics.dofs import KIND_ROT
 from flexlink.errors import FlexlinkError
@@ -76,7 +92,10 @@ _Q_HELP = (
     "Crank angles in degrees, comma-separated, one per actuated joint (absolute, from +x, "
     "counter-clockwise); default: see the command help."
 )
-_ELEMENTS_HELP = "Number of beam elements per link (integer >= 1); default: the parameter set's."
+_ELEMENTS_HELP = (
+    f"Number of beam elements per link (integer, 1 to {MAX_ELEMENTS_PER_LINK}); default: the "
+    "parameter set's."
+)
 _JSON_HELP = "Print one JSON object on stdout instead of a table."
 
 
@@ -96,16 +115,24 @@ def _number(text: str, option: str) -> float:
     return values[0]
 
 
-def _integer(text: str | None, option: str, minimum: int = 1) -> int | None:
+def _integer(
+    text: str | None, option: str, minimum: int = 1, maximum: int | None = None
+) -> int | None:
     if text is None:
         return None
+    valid = f"an integer >= {minimum}" if maximum is None else f"an integer from {minimum} to "
+    valid += "" if maximum is None else f"{maximum}"
     try:
         value = int(text)
     except ValueError:
-        fail(f"{option} must be an integer >= {minimum}, got {text!r}")
-    if value < minimum:
-        fail(f"{option} must be an integer >= {minimum}, got {value}")
+        fail(f"{option} must be {valid}, got {text!r}")
+    if value < minimum or (maximum is not None and value > maximum):
+        fail(f"{option} must be {valid}, got {value}")
     return value
+
+
+def _elements(text: str | None) -> int | None:
+    return _integer(text, "--elements", 1, MAX_ELEMENTS_PER_LINK)
 
 
 def _model(mechanism: str, elements: int | None, damping: bool = True) -> ERLSModel:
@@ -123,11 +150,15 @@ def _configuration(model: ERLSModel, q_text: str | None, at_text: str | None) ->
     if q_text is not None and at_text is not None:
         fail("give either --q or --at, not both")
     if q_text is not None:
-        q_deg = parse_floats(q_text, "--q", model.n_q)
+        q_deg = parse_floats(q_text, "--q", model.n_q, MAX_ABS_ANGLE_DEG, " deg")
         assert q_deg is not None
         q = np.radians(q_deg)
     elif at_text is not None or name in DEFAULT_POINT_M:
-        point = parse_floats(at_text, "--at", 2) if at_text is not None else DEFAULT_POINT_M[name]
+        point = (
+            parse_floats(at_text, "--at", 2, MAX_ABS_POSITION_M, " m")
+            if at_text is not None
+            else DEFAULT_POINT_M[name]
+        )
         if name != "five-bar":
             fail(f"--at (inverse kinematics) is available for the five-bar only, not for {name}")
         q = inverse_kinematics(model.linkage, point, DEFAULT_WORKING_MODE)
@@ -191,7 +222,7 @@ def modes(
     paper's circle), four-bar with the crank at 60 deg, single link at 0 deg.
     """
     with _errors():
-        n_el = _integer(elements, "--elements")
+        n_el = _elements(elements)
         k = _integer(count, "--count")
         model = _model(mechanism, n_el)
         config = _configuration(model, q, at)
@@ -307,39 +338,34 @@ def simulate_command(
     diverges.
     """
     with _errors():
-        t_end = _number(duration, "--duration")
-        if t_end <= 0:
-            fail(f"--duration must be > 0 s, got {t_end:g}")
-        sample_s = _number(sample, "--sample")
-        step_s = _number(step, "--step")
-        for value, option in ((sample_s, "--sample"), (step_s, "--step")):
-            if value <= 0:
-                fail(f"{option} must be > 0 s, got {value:g}")
-        n_el = _integer(elements, "--elements")
+        t_end = check_range(_number(duration, "--duration"), "--duration", 0.0, None, " s", False)
+        sample_s = check_range(_number(sample, "--sample"), "--sample", 0.0, None, " s", False)
+        step_s = check_range(_number(step, "--step"), "--step", 0.0, None, " s", False)
+        n_el = _elements(elements)
         model = _model(mechanism, n_el, damping=not no_damping)
-        tau = parse_floats(torque, "--torque", model.n_q)
+        tau = parse_floats(torque, "--torque", model.n_q, MAX_ABS_TORQUE_N_M, " N m")
+        sample_s = min(sample_s, t_end)
+        _check_simulation_size(model.n_x, t_end, sample_s, step_s)
         config = _configuration(model, q, None)
         files: dict[str, Path] = {}
         if out is not None:
-            if out.exists() and not out.is_dir():
-                fail(f"--out {str(out)!r} exists and is not a directory")
-            files = {"netcdf": out / NETCDF_NAME, "plot": out / PLOT_NAME}
-            existing = [str(p) for p in files.values() if p.exists()]
-            if existing and not force:
-                fail(f"{', '.join(existing)} already exist(s); pass --force to overwrite")
+            files = check_output_files(out, (NETCDF_NAME, PLOT_NAME), force)
         result = simulate(
             model,
             model.state(config),
             np.asarray(tau, dtype=float),
             t_end,
-            sample_s=min(sample_s, t_end),
+            sample_s=sample_s,
             step_s=step_s,
             track_energy=True,
         )
         payload = _simulate_payload(model, result)
         if out is not None:
-            _write_outputs(model, result, files, out, mechanism, config, tau, t_end, no_damping)
-            payload["files"] = {k: str(v) for k, v in files.items()}
+            _write_outputs(model, result, out, mechanism, config, tau, t_end, no_damping)
+            payload["files"] = {
+                "netcdf": str(files[NETCDF_NAME]),
+                "plot": str(files[PLOT_NAME]),
+            }
 
     def human(p: dict[str, Any]) -> None:
         rows = [
@@ -360,10 +386,37 @@ def simulate_command(
         raise typer.Exit(code=1)
 
 
+def _check_simulation_size(n_states: int, t_end: float, sample_s: float, step_s: float) -> None:
+    """Refuse a run that would take too long or hold too much in memory (exit 2, before work).
+
+    The integrator takes ``round(sample / step)`` steps (at least one) per output sample, as
+    :meth:`flexlink.simulation.PlantSimulator.advance` does.
+    """
+    n_samples = max(1, round(t_end / sample_s))
+    per_sample = max(1, round(sample_s / step_s))
+    steps = n_samples * per_sample
+    allowed = max_integrator_steps(n_states)
+    if steps > allowed:
+        longest = allowed // per_sample * sample_s
+        fail(
+            f"--duration {t_end:g} s at --sample {sample_s:g} s and --step {step_s:g} s needs "
+            f"{steps:.3g} integrator steps, about {steps * estimated_step_s(n_states) / 60:.3g} "
+            f"min of computing for {n_states} states; at most {allowed:.3g} steps "
+            f"({MAX_SIMULATION_ESTIMATE_S / 60:g} min) are allowed: give --duration <= "
+            f"{longest:.3g} s, a longer --step, or fewer --elements"
+        )
+    if (n_samples + 1) * n_states > MAX_RECORDED_VALUES:
+        longest = (MAX_RECORDED_VALUES // n_states - 1) * sample_s
+        fail(
+            f"--duration {t_end:g} s at --sample {sample_s:g} s records {n_samples + 1:.3g} "
+            f"samples of {n_states} states, more than the {MAX_RECORDED_VALUES:.3g} values "
+            f"allowed in memory: give --duration <= {longest:.3g} s or a longer --sample"
+        )
+
+
 def _write_outputs(
     model: ERLSModel,
     result: OpenLoopResult,
-    files: dict[str, Path],
     out: Path,
     mechanism: str,
     config: np.ndarray,
@@ -371,7 +424,7 @@ def _write_outputs(
     duration: float,
     no_damping: bool,
 ) -> None:
-    """Write the NetCDF time series and the PNG plot (each atomically)."""
+    """Write the NetCDF time series and the PNG plot into ``out``: both files, or neither."""
     from flexlink.plotting.simulation import save_open_loop_plot
     from flexlink.results.timeseries import open_loop_dataset, write_dataset
 
@@ -387,13 +440,10 @@ def _write_outputs(
         "duration_requested_s": duration,
         "initial_state": "at rest, undeformed",
     }
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        fail(f"cannot create --out directory {str(out)!r}: {exc.strerror}")
     dataset = open_loop_dataset(model, result, metadata)
-    write_dataset(dataset, files["netcdf"])
-    save_open_loop_plot(dataset, files["plot"])
+    with staged_outputs(out, (NETCDF_NAME, PLOT_NAME)) as staged:
+        write_dataset(dataset, staged[NETCDF_NAME])
+        save_open_loop_plot(dataset, staged[PLOT_NAME])
 
 
 # ---------------------------------------------------------------------------------- linearize
@@ -445,29 +495,20 @@ def linearize_command(
     modes command.
     """
     with _errors():
-        if out.suffix != ".npz":
-            fail(f"--out must name a .npz file, got {str(out)!r}")
-        if out.is_dir():
-            fail(f"--out {str(out)!r} is a directory; give a file name ending in .npz")
-        if out.exists() and not force:
-            fail(f"{out} already exists; pass --force to overwrite")
+        check_writable_file(out, "--out", force, (".npz",))
         ts_s = None if ts is None else _number(ts, "--ts")
-        if ts_s is not None and ts_s <= 0:
-            fail(f"--ts must be > 0 s, got {ts_s:g}")
+        if ts_s is not None:
+            check_range(ts_s, "--ts", MIN_TS_S, MAX_TS_S, " s")
         names = None
         if outputs is not None:
             names = [n.strip() for n in outputs.split(",") if n.strip()]
             if not names:
                 fail("--outputs needs at least one output name")
-        n_el = _integer(elements, "--elements")
+        n_el = _elements(elements)
         model = _model(mechanism, n_el)
         config = _configuration(model, q, at)
         lin = linearize_model(model, config, outputs=names, Ts=ts_s)
-        try:
-            out.parent.mkdir(parents=True, exist_ok=True)
-            lin.to_npz(out)
-        except OSError as exc:
-            fail(f"cannot write --out {str(out)!r}: {exc.strerror or exc}")
+        lin.to_npz(out)
         payload = {
             "mechanism": mechanism,
             "q_deg": np.round(np.degrees(config), 10),
@@ -542,11 +583,10 @@ def bench_model(
     (µs), and simulated seconds per wall second of an open-loop run without energy tracking.
     """
     with _errors():
-        n_rep = _integer(repeat, "--repeat")
+        n_rep = _integer(repeat, "--repeat", 1, MAX_BENCH_REPEATS)
         assert n_rep is not None
         sim_s = _number(duration, "--duration")
-        if sim_s <= 0:
-            fail(f"--duration must be > 0 s, got {sim_s:g}")
+        check_range(sim_s, "--duration", 0.0, MAX_BENCH_DURATION_S, " s", low_inclusive=False)
         model = _model("five-bar", None)
         q = inverse_kinematics(model.linkage, DEFAULT_POINT_M["five-bar"])
         rng = np.random.default_rng(0)

@@ -11,7 +11,16 @@ from typing import Annotated, Any
 
 import typer
 
-from flexlink.cli import app, bench_app, emit, fail, parse_floats
+from flexlink.cli import app, bench_app, check_range, emit, fail, parse_floats
+from flexlink.cli.limits import (
+    MAX_ABS_ANGLE_DEG,
+    MAX_ABS_POSITION_M,
+    MAX_BENCH_REPEATS,
+    MAX_PLAN_DURATION_S,
+    MAX_PLAN_SWEEP_DEG,
+    MAX_VIA_POINTS,
+)
+from flexlink.cli.outputs import check_output_files, staged_outputs
 from flexlink.errors import FlexlinkError
 from flexlink.mechanisms import DEFAULT_WORKING_MODE
 from flexlink.planning import (
@@ -31,8 +40,18 @@ from flexlink.planning import (
     Segment,
     plan,
 )
+from flexlink.plotting.planning import PLANNING_FIGURES
 
-__all__ = ["bench_plan_command", "plan_command"]
+__all__ = ["PLAN_DATA", "PLAN_FILES", "bench_plan_command", "plan_command"]
+
+PLAN_DATA = "plan.nc"
+"""The trajectory file of ``plan --out DIR`` (NetCDF)."""
+PLAN_FILES = (PLAN_DATA, *PLANNING_FIGURES.values())
+"""The files ``plan --out DIR`` writes: the trajectory and the three figures."""
+
+_WEIGHT_RANGE = (1e-15, 1e15)
+"""Accepted range of ``--kt`` and ``--kj`` (defaults 1 and 5e-6): far wider than any useful
+tuning, narrow enough that the optimiser's arithmetic does not overflow."""
 
 
 class Shape(StrEnum):
@@ -51,12 +70,14 @@ class Primitive(StrEnum):
     polynomial = "polynomial"
 
 
-def _bound(text: str | None, option: str, default: float) -> tuple[float, ...]:
+def _bound(text: str | None, option: str, default: float, unit: str) -> tuple[float, ...]:
     values = parse_floats(text, option)
     if values is None:
         return (default,)
     if len(values) not in (1, 2):
         fail(f"{option} takes one value or one per joint (2), got {len(values)}: {text!r}")
+    for value in values:
+        check_range(value, option, 0.0, None, unit, low_inclusive=False)
     return tuple(values)
 
 
@@ -67,9 +88,14 @@ def _path(
     if shape is Shape.circle:
         if points is not None:
             fail("--points is for line and polyline; a circle takes --center and --radius")
-        c = parse_floats(center, "--center", 2) or list(PAPER_CIRCLE_CENTER_M)
+        c = parse_floats(center, "--center", 2, MAX_ABS_POSITION_M, " m")
+        c = c or list(PAPER_CIRCLE_CENTER_M)
         if direction not in ("ccw", "cw"):
             fail(f"--direction must be ccw or cw, got {direction!r}")
+        if radius is not None:
+            check_range(radius, "--radius", 0.0, MAX_ABS_POSITION_M, " m", low_inclusive=False)
+        check_range(start_angle_deg, "--start-angle", -MAX_ABS_ANGLE_DEG, MAX_ABS_ANGLE_DEG, " deg")
+        check_range(sweep_deg, "--sweep", 0.0, MAX_PLAN_SWEEP_DEG, " deg", low_inclusive=False)
         return Circle(
             center_m=(c[0], c[1]),
             radius_m=PAPER_CIRCLE_RADIUS_M if radius is None else radius,
@@ -81,7 +107,7 @@ def _path(
         fail(f"--center and --radius are for circles; a {shape.value} takes --points")
     if points is None:
         fail(f"a {shape.value} needs --points x1,y1,x2,y2[,...] (m)")
-    flat = parse_floats(points, "--points")
+    flat = parse_floats(points, "--points", None, MAX_ABS_POSITION_M, " m")
     if len(flat) % 2:
         fail(f"--points needs (x, y) pairs, got {len(flat)} number(s): {points!r}")
     pts = [(flat[i], flat[i + 1]) for i in range(0, len(flat), 2)]
@@ -134,7 +160,12 @@ def plan_command(
     points: Annotated[
         str | None, typer.Option("--points", help="Line/polyline points x1,y1,x2,y2,... (m).")
     ] = None,
-    via: Annotated[int, typer.Option("--via", help="Number of via-points (>= 2).")] = DEFAULT_N_VIA,
+    via: Annotated[
+        int,
+        typer.Option(
+            "--via", min=2, max=MAX_VIA_POINTS, help="Number of via-points, start and end included."
+        ),
+    ] = DEFAULT_N_VIA,
     kt: Annotated[float, typer.Option("--kt", help="Weight k_T of the time.")] = DEFAULT_K_TIME,
     kj: Annotated[float, typer.Option("--kj", help="Weight k_J of the jerk.")] = DEFAULT_K_JERK,
     vmax: Annotated[
@@ -154,21 +185,38 @@ def plan_command(
         Primitive, typer.Option("--primitive", help="Trajectory primitive.")
     ] = Primitive.quintic,
     duration: Annotated[
-        float, typer.Option("--duration", help="Duration (s) of the polynomial primitive.")
+        float,
+        typer.Option(
+            "--duration",
+            help=f"Duration (s) of the polynomial primitive (> 0, <= {MAX_PLAN_DURATION_S:g}).",
+        ),
     ] = 1.0,
     mode: Annotated[str, typer.Option("--mode", help="IK working mode.")] = DEFAULT_WORKING_MODE,
     out: Annotated[
-        FilePath | None, typer.Option("--out", help="Directory for the data file and figures.")
+        FilePath | None,
+        typer.Option(
+            "--out",
+            metavar="DIR",
+            help=f"Directory for the trajectory and figures ({', '.join(PLAN_FILES)}); created "
+            "if missing.",
+        ),
     ] = None,
+    force: Annotated[
+        bool, typer.Option("--force", help="Overwrite existing plan files in --out.")
+    ] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:
     """Plan a Cartesian path into a joint trajectory (default: the paper's circle)."""
     path = _path(shape, center, radius, start_angle, sweep, direction, points)
+    for value, option in ((kt, "--kt"), (kj, "--kj")):
+        check_range(value, option, *_WEIGHT_RANGE)
+    check_range(duration, "--duration", 0.0, MAX_PLAN_DURATION_S, " s", low_inclusive=False)
     try:
+        targets = check_output_files(out, PLAN_FILES, force) if out is not None else {}
         bounds = KinematicBounds(
-            _bound(vmax, "--vmax", DEFAULT_VELOCITY_RAD_S),
-            _bound(amax, "--amax", DEFAULT_ACCELERATION_RAD_S2),
-            _bound(jmax, "--jmax", DEFAULT_JERK_RAD_S3),
+            _bound(vmax, "--vmax", DEFAULT_VELOCITY_RAD_S, " rad/s"),
+            _bound(amax, "--amax", DEFAULT_ACCELERATION_RAD_S2, " rad/s²"),
+            _bound(jmax, "--jmax", DEFAULT_JERK_RAD_S3, " rad/s³"),
         )
         settings = PlannerSettings(
             primitive=primitive.value, n_via=via, k_time=kt, k_jerk=kj, bounds=bounds,
@@ -177,20 +225,36 @@ def plan_command(
         traj = plan(path, settings)
         payload = traj.summary()
         if out is not None:
-            from flexlink.planning.export import write_trajectory
-            from flexlink.plotting.planning import save_planning_figures
-
-            files = {"data": write_trajectory(traj, out / "plan.nc")}
-            files.update(save_planning_figures(traj, out))
-            payload["files"] = {k: str(v) for k, v in files.items()}
+            if traj.duration_s > MAX_PLAN_DURATION_S:
+                fail(
+                    f"the planned trajectory lasts {traj.duration_s:.4g} s; --out samples it "
+                    f"every millisecond and takes at most {MAX_PLAN_DURATION_S:g} s: raise the "
+                    "bounds (--vmax, --amax, --jmax) or lower --kj"
+                )
+            payload["files"] = _write_plan(traj, out, targets)
     except FlexlinkError as exc:
         fail(str(exc))
     emit(payload, as_json, _human)
 
 
+def _write_plan(traj: Any, out: FilePath, targets: dict[str, FilePath]) -> dict[str, str]:
+    """Write the trajectory and its figures into ``out``: all four files, or none."""
+    from flexlink.planning.export import write_trajectory
+    from flexlink.plotting.planning import save_planning_figures
+
+    with staged_outputs(out, PLAN_FILES) as staged:
+        write_trajectory(traj, staged[PLAN_DATA])
+        save_planning_figures(traj, staged[PLAN_DATA].parent)
+    files = {"data": str(targets[PLAN_DATA])}
+    files.update({name: str(targets[file]) for name, file in PLANNING_FIGURES.items()})
+    return files
+
+
 @bench_app.command("plan")
 def bench_plan_command(
-    repeats: Annotated[int, typer.Option("--repeats", min=1, help="Number of timed runs.")] = 5,
+    repeats: Annotated[
+        int, typer.Option("--repeats", min=1, max=MAX_BENCH_REPEATS, help="Number of timed runs.")
+    ] = 5,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:
     """Time planning the paper's circle with the default settings (median of the runs)."""

@@ -20,14 +20,24 @@ def report(
     ],
     out: Annotated[
         Path | None,
-        typer.Option("--out", help="Report file (default: DIR/report.html)."),
+        typer.Option(
+            "--out",
+            metavar="FILE.html",
+            help="Report file (default: DIR/report.html); its directory is created if missing.",
+        ),
     ] = None,
+    force: Annotated[bool, typer.Option("--force", help="Overwrite an existing report.")] = False,
 ) -> None:
     """Write one self-contained HTML file with settings, metrics and interactive plots."""
-    from flexlink.results.report import build_report
+    from flexlink.atomic import check_writable_file
+    from flexlink.results.report import REPORT_FILE, REPORT_SUFFIXES, build_report, check_run_dir
 
     try:
-        path = build_report(run_dir, out)
+        check_run_dir(run_dir)
+        target = out if out is not None else run_dir / REPORT_FILE
+        field = "--out" if out is not None else "the report"
+        check_writable_file(target, field, force, REPORT_SUFFIXES)
+        path = build_report(run_dir, target, force=force)
     except FlexlinkError as exc:
         fail(str(exc))
     typer.echo(f"report written to {path}")

@@ -1,8 +1,9 @@
-"""Commands that look at written results: ``animate`` and ``compare`` (issue 5, points 2 and 3).
+"""Commands that look at written results: ``animate`` and ``compare``.
 
 Both read result directories written by ``flexlink run`` / ``flexlink paper`` (``run.nc`` and
-``metrics.json``). Errors are one line on stderr with exit code 2; an existing output file is not
-overwritten without ``--force``; files are written atomically.
+``metrics.json``). Errors are one line on stderr with exit code 2; the output file is checked
+before any work, an existing one is not overwritten without ``--force``, and files are written
+atomically. ``compare`` writes its overlay figure only when ``--out`` is given.
 """
 
 from __future__ import annotations
@@ -15,27 +16,15 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from flexlink.cli import app, emit, fail
+from flexlink.atomic import check_writable_file
+from flexlink.cli import app, check_range, emit, fail
+from flexlink.cli.limits import MAX_ANIMATION_FRAMES, MAX_FPS, MAX_SCALE
 from flexlink.errors import FlexlinkError
 
-__all__ = ["animate", "compare"]
+__all__ = ["DEFAULT_ANIMATION", "animate", "compare"]
 
 DEFAULT_ANIMATION = "animation.gif"
 """File name of the animation inside the result directory when ``--out`` is not given."""
-DEFAULT_COMPARISON = Path("flexlink-compare.png")
-"""The overlay figure of ``compare`` when ``--out`` is not given (in the current directory)."""
-
-
-def _check_target(out: Path, force: bool, suffixes: tuple[str, ...]) -> None:
-    """Fail (exit 2) unless ``out`` can be written: known suffix, existing parent, --force."""
-    if out.suffix.lower() not in suffixes:
-        fail(f"--out {str(out)!r} must end in {' or '.join(suffixes)}")
-    if out.is_dir():
-        fail(f"--out {str(out)!r} is a directory; give a file name")
-    if not out.parent.is_dir():
-        fail(f"the directory of --out {str(out)!r} does not exist")
-    if out.exists() and not force:
-        fail(f"{str(out)!r} already exists; pass --force to overwrite")
 
 
 @app.command()
@@ -48,9 +37,16 @@ def animate(
         Path | None,
         typer.Option("--out", help="Animation file, .gif or .mp4 (default: DIR/animation.gif)."),
     ] = None,
-    fps: Annotated[int, typer.Option("--fps", help="Frames per second of the file (1/s).")] = 25,
+    fps: Annotated[
+        int, typer.Option("--fps", min=1, max=MAX_FPS, help="Frames per second of the file (1/s).")
+    ] = 25,
     every: Annotated[
-        int, typer.Option("--every", help="Draw every N-th recorded sample (samples).")
+        int,
+        typer.Option(
+            "--every",
+            min=1,
+            help=f"Draw every N-th recorded sample (at most {MAX_ANIMATION_FRAMES} frames).",
+        ),
     ] = 10,
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing file.")] = False,
     as_json: Annotated[
@@ -58,21 +54,28 @@ def animate(
     ] = False,
 ) -> None:
     """Animate a run: the mechanism along the path, elastic deflection magnified --scale times."""
-    from flexlink.plotting.animation import animate_run, check_animation_target
+    from flexlink.plotting.animation import (
+        ANIMATION_FORMATS,
+        animate_run,
+        check_animation_target,
+    )
     from flexlink.results.compare import check_result_dir, load_run, plant_model
 
-    if not (math.isfinite(scale) and scale > 0):
-        fail(f"--scale must be a finite number > 0, got {scale}")
-    if fps < 1:
-        fail(f"--fps must be >= 1, got {fps}")
-    if every < 1:
-        fail(f"--every must be >= 1 sample, got {every}")
+    check_range(scale, "--scale", 0.0, MAX_SCALE, low_inclusive=False)
     try:
         check_result_dir(run_dir)
         target = out if out is not None else run_dir / DEFAULT_ANIMATION
-        _check_target(target, force, (".gif", ".mp4"))
+        field = "--out" if out is not None else "the animation file"
+        check_writable_file(target, field, force, ANIMATION_FORMATS)
         check_animation_target(target)
         run = load_run(run_dir)
+        n_samples = run.dataset.sizes.get("time", 0)
+        if math.ceil(n_samples / every) > MAX_ANIMATION_FRAMES:
+            fail(
+                f"--every {every} draws {math.ceil(n_samples / every)} frames of the "
+                f"{n_samples} recorded samples, more than {MAX_ANIMATION_FRAMES}: give "
+                f"--every >= {math.ceil(n_samples / MAX_ANIMATION_FRAMES)}"
+            )
         frames = animate_run(run.dataset, plant_model(run), target, scale=scale, fps=fps,
                              every=every)  # fmt: skip
     except FlexlinkError as exc:
@@ -87,16 +90,20 @@ def compare(
         list[Path], typer.Argument(help="Two or more result directories (run.nc, metrics.json).")
     ],
     out: Annotated[
-        Path,
-        typer.Option("--out", help="Overlay figure, .png (joint, end-effector, elastic errors)."),
-    ] = DEFAULT_COMPARISON,
+        Path | None,
+        typer.Option(
+            "--out",
+            metavar="FILE.png",
+            help="Also write an overlay figure of the joint, end-effector and elastic errors "
+            "(PNG; its directory is created if missing). Without it nothing is written.",
+        ),
+    ] = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing figure.")] = False,
     as_json: Annotated[
         bool, typer.Option("--json", help="Print the metrics side by side as one JSON object.")
     ] = False,
 ) -> None:
-    """Metrics of several runs side by side, and an overlay figure of their errors."""
-    from flexlink.plotting.compare import save_comparison
+    """Metrics of several runs side by side; with --out, an overlay figure of their errors."""
     from flexlink.results.compare import check_result_dir, compare_metrics, format_value, load_runs
 
     if len(run_dirs) < 2:
@@ -104,13 +111,17 @@ def compare(
     try:
         for d in run_dirs:
             check_result_dir(d)
-        _check_target(out, force, (".png",))
+        if out is not None:
+            check_writable_file(out, "--out", force, (".png",))
         runs = load_runs(run_dirs)
         table = compare_metrics(runs)
-        save_comparison(runs, out, [r["label"] for r in table["runs"]])
+        if out is not None:
+            from flexlink.plotting.compare import save_comparison
+
+            save_comparison(runs, out, [r["label"] for r in table["runs"]])
     except FlexlinkError as exc:
         fail(str(exc))
-    payload = {**table, "figure": str(out)}
+    payload = {**table, "figure": None if out is None else str(out)}
 
     def human(p: dict[str, Any]) -> None:
         console = Console()
@@ -123,6 +134,7 @@ def compare(
         for name, values in p["metrics"].items():
             grid.add_row(name, *(format_value(v) for v in values))
         console.print(grid)
-        typer.echo(f"overlay figure: {p['figure']}")
+        if p["figure"] is not None:
+            typer.echo(f"overlay figure: {p['figure']}")
 
     emit(payload, as_json, human)

@@ -10,7 +10,7 @@ import numpy as np
 import xarray as xr
 
 from flexlink.atomic import atomic_path
-from flexlink.errors import PlanningError
+from flexlink.errors import OutputError, PlanningError
 from flexlink.planning.trajectory import Trajectory
 from flexlink.validation import positive
 
@@ -84,7 +84,9 @@ def write_trajectory(
     """
     target = FilePath(path)
     ds = trajectory_dataset(trajectory, dt)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_path(target, mode=0o644) as tmp:
-        ds.to_netcdf(tmp, engine="netcdf4")
+    with atomic_path(target, mode=0o644) as tmp:  # creates the directory
+        try:
+            ds.to_netcdf(tmp, engine="netcdf4")
+        except RuntimeError as exc:  # the NetCDF/HDF5 library's word for a write failure
+            raise OutputError(f"cannot write {str(target)!r}: {exc}") from None
     return target

@@ -1,4 +1,4 @@
-"""Animation of a closed-loop run: the flexible mechanism moving along its path (issue 5, point 2).
+"""Animation of a closed-loop run: the flexible mechanism moving along its path.
 
 Every frame draws the true plant at one recorded sample: each link's deformed centre line with the
 elastic displacements magnified ``scale`` times, computed from the beam shape functions of its
@@ -187,7 +187,7 @@ def animate_run(
         The plant model the run was simulated with
         (:func:`flexlink.results.compare.plant_model`).
     out
-        Target file, ``.gif`` (Pillow) or ``.mp4`` (ffmpeg); its directory must exist.
+        Target file, ``.gif`` (Pillow) or ``.mp4`` (ffmpeg); its directory is created if missing.
     scale
         Magnification of the elastic deflection (``> 0``; ``1`` is the true scale).
     fps

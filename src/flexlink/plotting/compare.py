@@ -1,4 +1,4 @@
-"""Overlay figure of several closed-loop runs (``flexlink compare``, issue 5 point 3).
+"""Overlay figure of several closed-loop runs (``flexlink compare``).
 
 Three stacked panels against time, one colour per run:
 
@@ -92,7 +92,7 @@ def save_comparison(
     runs
         The loaded runs.
     out
-        Target PNG file (its directory must exist).
+        Target PNG file (its directory is created if missing).
     labels
         Legend label per run.
     dpi

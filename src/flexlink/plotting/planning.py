@@ -21,11 +21,20 @@ if TYPE_CHECKING:
     from flexlink.planning import Trajectory
 
 __all__ = [
+    "PLANNING_FIGURES",
     "plot_cartesian_path",
     "plot_joint_profiles",
     "plot_joint_trajectories",
     "save_planning_figures",
 ]
+
+
+PLANNING_FIGURES: dict[str, str] = {
+    "cartesian_path": "plan_cartesian_path.png",
+    "joint_trajectories": "plan_joints.png",
+    "joint_profiles": "plan_joint_profiles.png",
+}
+"""File name of each figure :func:`save_planning_figures` writes."""
 
 
 def _figure(rows: int = 1, cols: int = 1, size: tuple[float, float] = (6.0, 4.5)):
@@ -39,9 +48,7 @@ def _figure(rows: int = 1, cols: int = 1, size: tuple[float, float] = (6.0, 4.5)
 
 
 def _save(fig: Figure, path: str | os.PathLike[str]) -> FilePath:
-    target = FilePath(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    return save_png(fig, target, dpi=150, mode=0o644)
+    return save_png(fig, FilePath(path), dpi=150, mode=0o644)  # creates the directory
 
 
 def plot_cartesian_path(trajectory: Trajectory, path: str | os.PathLike[str]) -> FilePath:
@@ -117,10 +124,14 @@ def plot_joint_profiles(trajectory: Trajectory, path: str | os.PathLike[str]) ->
 def save_planning_figures(
     trajectory: Trajectory, directory: str | os.PathLike[str]
 ) -> dict[str, FilePath]:
-    """Write the three planning figures into ``directory``; return their paths by name."""
+    """Write the three planning figures into ``directory``; return their paths by name.
+
+    The file names are those of :data:`PLANNING_FIGURES`.
+    """
     d = FilePath(directory)
-    return {
-        "cartesian_path": plot_cartesian_path(trajectory, d / "plan_cartesian_path.png"),
-        "joint_trajectories": plot_joint_trajectories(trajectory, d / "plan_joints.png"),
-        "joint_profiles": plot_joint_profiles(trajectory, d / "plan_joint_profiles.png"),
+    plots = {
+        "cartesian_path": plot_cartesian_path,
+        "joint_trajectories": plot_joint_trajectories,
+        "joint_profiles": plot_joint_profiles,
     }
+    return {name: plots[name](trajectory, d / file) for name, file in PLANNING_FIGURES.items()}

@@ -38,7 +38,7 @@ import numpy as np
 import xarray as xr
 
 from flexlink import __version__
-from flexlink.atomic import write_text_atomic
+from flexlink.atomic import check_writable_file, write_text_atomic
 from flexlink.errors import ConfigurationError, FlexlinkError
 from flexlink.results.closed_loop_io import (
     METRICS_FILE,
@@ -48,10 +48,21 @@ from flexlink.results.closed_loop_io import (
 )
 from flexlink.results.compare import format_value
 
-__all__ = ["DEFAULT_MAX_POINTS", "REPORT_FILE", "build_report", "decimate", "report_html"]
+__all__ = [
+    "DEFAULT_MAX_POINTS",
+    "REPORT_FILE",
+    "REPORT_SUFFIXES",
+    "build_report",
+    "check_run_dir",
+    "decimate",
+    "report_html",
+]
 
 REPORT_FILE = "report.html"
 """Default name of the report in a run directory."""
+
+REPORT_SUFFIXES = (".html", ".htm")
+"""Accepted suffixes of a report file."""
 
 DEFAULT_MAX_POINTS = 4000
 """Largest number of points kept per plotted trace (see :func:`decimate`)."""
@@ -618,11 +629,28 @@ def _json_attr(ds: xr.Dataset, key: str) -> dict[str, Any]:
     return value if isinstance(value, dict) else {}
 
 
+def check_run_dir(run_dir: str | os.PathLike[str]) -> Path:
+    """Return ``run_dir`` as a path if it is a directory holding ``run.nc``.
+
+    Raises
+    ------
+    ConfigurationError
+        If it does not exist, is not a directory, or has no ``run.nc``.
+    """
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise ConfigurationError(f"run directory {run_dir} does not exist or is not a directory")
+    if not (run_dir / RUN_FILE).is_file():
+        raise ConfigurationError(f"{run_dir} is not a run directory: {RUN_FILE} is missing")
+    return run_dir
+
+
 def build_report(
     run_dir: str | os.PathLike[str],
     out: str | os.PathLike[str] | None = None,
     *,
     max_points: int = DEFAULT_MAX_POINTS,
+    force: bool = True,
 ) -> Path:
     """Write the self-contained HTML report of a run directory, atomically.
 
@@ -635,6 +663,9 @@ def build_report(
         The report file; default ``run_dir/report.html``.
     max_points
         Largest number of points per plotted trace (longer series are decimated).
+    force
+        Whether an existing report file may be replaced (the ``report`` command passes its
+        ``--force``; ``run``/``paper`` have checked their output directory already).
 
     Returns
     -------
@@ -645,12 +676,13 @@ def build_report(
     ------
     ConfigurationError
         If ``run_dir`` is not a run directory or its files cannot be read.
+    OutputError
+        If the report file cannot be written there, or exists and ``force`` is false; checked
+        before the run is read.
     """
-    run_dir = Path(run_dir)
-    if not run_dir.is_dir():
-        raise ConfigurationError(f"run directory {run_dir} does not exist or is not a directory")
-    if not (run_dir / RUN_FILE).is_file():
-        raise ConfigurationError(f"{run_dir} is not a run directory: {RUN_FILE} is missing")
+    run_dir = check_run_dir(run_dir)
+    target = Path(out) if out is not None else run_dir / REPORT_FILE
+    check_writable_file(target, "report file", force, REPORT_SUFFIXES)
     try:
         ds = read_closed_loop(run_dir)
     except (OSError, ValueError, RuntimeError) as exc:
@@ -668,10 +700,5 @@ def build_report(
             metrics = read_metrics(run_dir)
         except (OSError, json.JSONDecodeError) as exc:
             raise ConfigurationError(f"{metrics_file}: not valid JSON ({exc})") from None
-    target = Path(out) if out is not None else run_dir / REPORT_FILE
-    if target.is_dir():
-        raise ConfigurationError(f"report target {target} is a directory")
-    if not target.parent.is_dir():
-        raise ConfigurationError(f"directory {target.parent} of the report does not exist")
     page = report_html(ds, metrics, source=str(run_dir), max_points=max_points)
     return write_text_atomic(page, target)
