@@ -110,6 +110,29 @@ def test_bad_input_gives_one_line_and_exit_2(args: list[str]) -> None:
     assert_one_line_error(invoke(*args))
 
 
+@pytest.mark.parametrize(
+    ("args", "fragment"),
+    [
+        (["modes", "five-bar", "--elements", "10000"], "an integer from 1 to 64, got 10000"),
+        (["linearize", "five-bar", "--elements", "10000", "--out", "m.npz"], "--elements"),
+        (["modes", "five-bar", "--q", "1e308,1e308"], "between -360 and 360 deg"),
+        (["simulate", "five-bar", "--torque", "0,0", "--duration", "1", "--sample", "1e-9"],
+         "give --duration <= 0.0197 s, a longer --sample"),
+        (["simulate", "five-bar", "--torque", "0,0", "--duration", "1", "--elements", "64"],
+         "1540 states"),
+        (["simulate", "five-bar", "--torque", "0,0", "--duration", "100", "--sample", "1e-4",
+          "--step", "1e-4"], "25,000,000 values"),
+        (["simulate", "five-bar", "--torque", "1e4,0", "--duration", "0.1"], "1000 N m"),
+    ],
+)  # fmt: skip
+def test_what_would_exhaust_memory_or_time_is_refused_at_once(
+    args: list[str], fragment: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    assert fragment in assert_one_line_error(invoke(*args))
+    assert list(tmp_path.iterdir()) == []
+
+
 def _flexlink_script() -> list[str]:
     found = shutil.which("flexlink") or str(Path(sys.executable).with_name("flexlink"))
     if not os.access(found, os.X_OK):

@@ -53,7 +53,7 @@ def test_short_closed_loop_run_tracks_a_joint_step(five_bar_model: ERLSModel) ->
         loop=LoopSettings(relinearize_every=5, settle_s=0.1),
     )  # fmt: skip
     assert result.completed and result.qp_failures == 0
-    q = result.x_true[:, 24:26]
+    q = five_bar_model.split(result.x_true)[1]  # crank angles, whatever the mesh
     error = np.degrees(result.q_ref - q)
     assert np.abs(error[:10]).max() < 0.03  # holds still until the step enters the lookahead
     assert np.abs(error[-20:]).max() < 0.05  # within 10 % of the 0.5° step at the end
@@ -239,7 +239,7 @@ def test_long_horizon_with_a_delayed_model_tracks_the_circle(five_bar_model: ERL
         duration_s=0.35,
     )  # fmt: skip
     assert result.completed and result.qp_failures == 0
-    error = np.degrees(result.q_ref - result.x_true[:, 24:26])
+    error = np.degrees(result.q_ref - five_bar_model.split(result.x_true)[1])
     assert np.abs(error).max() < 0.03
 
 

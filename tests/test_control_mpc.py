@@ -158,7 +158,15 @@ def test_active_rate_bound_respected_and_matches_quadprog(problem):
 
 
 def test_constrained_qp_kkt_conditions():
-    """The full daqp solution with bounds active satisfies the KKT conditions (quadprog agrees)."""
+    """The daqp solution with bounds active satisfies the KKT conditions (quadprog agrees).
+
+    The multipliers are recovered from the active constraints by non-negative least squares:
+    the cost gradient must be a non-negative combination of the active constraints' inward
+    normals. For a convex QP that certifies optimality; a feasible point that is not optimal
+    leaves a residual.
+    """
+    import scipy.optimize
+
     rng = np.random.default_rng(3)
     n = 6
     M = rng.standard_normal((n, n))
@@ -176,15 +184,28 @@ def test_constrained_qp_kkt_conditions():
         sols[solver] = res.x
     x = sols["daqp"]
     np.testing.assert_allclose(x, sols["quadprog"], atol=1e-9)
-    assert np.all(x >= lb - 1e-9) and np.all(x <= ub + 1e-9)
-    assert np.all(A @ x >= bl - 1e-9) and np.all(A @ x <= bu + 1e-9)
-    # objective not improvable along feasible random directions
-    J = 0.5 * x @ H @ x + f @ x
-    for _ in range(200):
-        y = x + 1e-3 * rng.standard_normal(n)
-        y = np.clip(y, lb, ub)
-        if np.all(A @ y >= bl) and np.all(A @ y <= bu):
-            assert 0.5 * y @ H @ y + f @ y >= J - 1e-12
+    eye = np.eye(n)
+    # every constraint as g(x) = a·x - b <= 0, with its outward normal a
+    normals = np.vstack([eye, -eye, A, -A])
+    bounds = np.concatenate([ub, -lb, bu, -bl])
+
+    def kkt_residual(point: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+        slack = bounds - normals @ point
+        assert np.all(slack >= -1e-9), "infeasible"
+        active = slack < 1e-7
+        gradient = H @ point + f
+        # stationarity: gradient + Σ λ_i a_i = 0 with λ >= 0 on the active constraints
+        lam, residual = scipy.optimize.nnls(-normals[active].T, gradient)
+        return residual, lam, active
+
+    residual, lam, active = kkt_residual(x)
+    assert active.sum() >= 2, "the test needs active constraints to check multipliers"
+    assert residual < 1e-8
+    assert np.all(lam >= 0) and np.count_nonzero(lam > 1e-6) >= 2  # binding, not only touching
+    # the check has teeth: the clipped unconstrained minimiser is feasible but not optimal
+    y = np.clip(np.linalg.solve(H, -f), lb, ub)
+    y *= min(1.0, 0.7 / np.max(np.abs(A @ y)))
+    assert kkt_residual(y)[0] > 1e-3
 
 
 # ----------------------------------------------------------------------------- terminal cost

@@ -32,8 +32,9 @@ def test_ekf_estimate_converges_from_a_wrong_initial_state(five_bar_model) -> No
     )
     plant = PlantSimulator(model)
     n_u, n_q = model.n_u, model.n_q
-    speed = slice(2 * n_u + n_q, model.n_x)
+    angle, speed = slice(n_u, n_u + n_q), slice(2 * n_u + n_q, model.n_x)
     errors = [np.abs(x0 - x_true)[speed].max()]
+    angle_errors = [np.abs(x0 - x_true)[angle].max()]
     for k in range(200):
         upd = (
             ekf.update(sensors.measure(x_true))
@@ -41,11 +42,15 @@ def test_ekf_estimate_converges_from_a_wrong_initial_state(five_bar_model) -> No
             else ekf.step(tau, sensors.measure(x_true))
         )
         errors.append(np.abs(upd.x - x_true)[speed].max())
+        angle_errors.append(np.abs(upd.x - x_true)[angle].max())
         if k % 5 == 0:
             pred.linearize(upd.x, tau)
         x_true, _, _ = plant.advance(x_true, tau, Ts)
+    # the encoders measure the angles: from the first update on, the estimate is within one
+    # 16-bit encoder count of the truth (it starts 55 counts off)
+    count = 2 * np.pi / 2**16
+    assert angle_errors[1] < count and max(angle_errors[-50:]) < count
     # the crank speeds are not measured: the filter must infer them from the encoders
-    assert errors[0] == np.float64(0.05)
     # (to the level that encoder quantisation allows: ≈ 0.01 rad/s at 1 kHz)
     assert np.mean(errors[-50:]) < 0.2 * errors[0]
     assert max(errors[-50:]) < 0.35 * errors[0]

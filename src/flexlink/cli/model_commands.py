@@ -120,8 +120,9 @@ def _integer(
 ) -> int | None:
     if text is None:
         return None
-    valid = f"an integer >= {minimum}" if maximum is None else f"an integer from {minimum} to "
-    valid += "" if maximum is None else f"{maximum}"
+    valid = (
+        f"an integer >= {minimum}" if maximum is None else f"an integer from {minimum} to {maximum}"
+    )
     try:
         value = int(text)
     except ValueError:
@@ -398,18 +399,20 @@ def _check_simulation_size(n_states: int, t_end: float, sample_s: float, step_s:
     allowed = max_integrator_steps(n_states)
     if steps > allowed:
         longest = allowed // per_sample * sample_s
+        # below the step, each output sample costs one (shorter) step: --sample sets the count
+        longer = "--sample" if sample_s < step_s else "--step"
         fail(
             f"--duration {t_end:g} s at --sample {sample_s:g} s and --step {step_s:g} s needs "
-            f"{steps:.3g} integrator steps, about {steps * estimated_step_s(n_states) / 60:.3g} "
-            f"min of computing for {n_states} states; at most {allowed:.3g} steps "
+            f"{steps:,} integrator steps, about {steps * estimated_step_s(n_states) / 60:.3g} "
+            f"min of computing for {n_states} states; at most {allowed:,} steps "
             f"({MAX_SIMULATION_ESTIMATE_S / 60:g} min) are allowed: give --duration <= "
-            f"{longest:.3g} s, a longer --step, or fewer --elements"
+            f"{longest:.3g} s, a longer {longer}, or fewer --elements"
         )
     if (n_samples + 1) * n_states > MAX_RECORDED_VALUES:
         longest = (MAX_RECORDED_VALUES // n_states - 1) * sample_s
         fail(
-            f"--duration {t_end:g} s at --sample {sample_s:g} s records {n_samples + 1:.3g} "
-            f"samples of {n_states} states, more than the {MAX_RECORDED_VALUES:.3g} values "
+            f"--duration {t_end:g} s at --sample {sample_s:g} s records {n_samples + 1:,} "
+            f"samples of {n_states} states, more than the {MAX_RECORDED_VALUES:,} values "
             f"allowed in memory: give --duration <= {longest:.3g} s or a longer --sample"
         )
 

@@ -111,6 +111,8 @@ def _path(
     if len(flat) % 2:
         fail(f"--points needs (x, y) pairs, got {len(flat)} number(s): {points!r}")
     pts = [(flat[i], flat[i + 1]) for i in range(0, len(flat), 2)]
+    if len(pts) > MAX_VIA_POINTS:  # every corner is a via-point
+        fail(f"--points gives {len(pts)} points; at most {MAX_VIA_POINTS} are allowed")
     if shape is Shape.line:
         if len(pts) != 2:
             fail(f"a line needs exactly two points (x1,y1,x2,y2), got {len(pts)}")
