@@ -298,3 +298,35 @@ def test_installed_script_refuses_what_used_to_hang_in_one_line(args: list[str])
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: "), proc.stderr
     assert "Traceback" not in proc.stderr and proc.stdout == ""
+
+
+@pytest.mark.parametrize(
+    ("error", "code", "fragment"),
+    [
+        (MemoryError(), 2, "out of memory"),
+        (ZeroDivisionError("division by zero"), 1, "internal error ZeroDivisionError"),
+    ],
+)
+def test_script_entry_point_turns_any_exception_into_one_line(
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+    error: BaseException,
+    code: int,
+    fragment: str,
+) -> None:
+    import flexlink.cli
+
+    def broken() -> None:
+        raise error
+
+    monkeypatch.setattr(flexlink.cli, "app", broken)
+    monkeypatch.delenv(flexlink.cli.TRACEBACK_ENV, raising=False)
+    with pytest.raises(SystemExit) as exit_info:
+        flexlink.cli.main()
+    assert exit_info.value.code == code
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and fragment in lines[0]
+    monkeypatch.setenv(flexlink.cli.TRACEBACK_ENV, "1")
+    if code == 1:  # with the variable set, the bug shows its traceback
+        with pytest.raises(type(error)):
+            flexlink.cli.main()

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 import xarray as xr
 from typer.testing import CliRunner
 
+from flexlink.cli.plan_commands import PLAN_FILES
 from flexlink.errors import PlanningError
 from flexlink.planning import PlannerSettings, Polyline, Segment, plan
 from flexlink.planning.export import trajectory_dataset, write_trajectory
@@ -167,8 +169,18 @@ def test_cli_plan_line_polyline_and_out(tmp_path) -> None:
          "--out", str(tmp_path), "--json"],
     )  # fmt: skip
     assert res.exit_code == 0, res.output
-    names = {p.name for p in tmp_path.iterdir()}
-    assert {"plan.nc", "plan_cartesian_path.png", "plan_joints.png"} <= names
+    names = sorted(p.name for p in tmp_path.iterdir())
+    assert names == sorted(PLAN_FILES)
+    assert sorted(Path(f).name for f in json.loads(res.stdout)["files"].values()) == names
+    # the plan is not replaced without --force, and is with it
+    (tmp_path / "plan.nc").write_bytes(b"an older plan")
+    again = ["plan", "circle", "--via", "15", "--out", str(tmp_path)]
+    res = CliRunner().invoke(app, again)
+    assert res.exit_code == 2 and "--force" in res.stderr
+    assert (tmp_path / "plan.nc").read_bytes() == b"an older plan"
+    res = CliRunner().invoke(app, [*again, "--force"])
+    assert res.exit_code == 0, res.output
+    assert (tmp_path / "plan.nc").read_bytes()[:4] == b"\x89HDF"
 
 
 @pytest.mark.parametrize(

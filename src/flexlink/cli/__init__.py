@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sys
 from collections.abc import Callable
 from typing import Any, NoReturn
@@ -21,6 +22,7 @@ from flexlink import __version__
 from flexlink.errors import FlexlinkError
 
 __all__ = [
+    "TRACEBACK_ENV",
     "FlagHelpGroup",
     "app",
     "bench_app",
@@ -226,8 +228,17 @@ def emit(payload: dict[str, Any], as_json: bool, human: Callable[[dict[str, Any]
         human(payload)
 
 
+TRACEBACK_ENV = "FLEXLINK_TRACEBACK"
+"""Environment variable: when set (to anything but empty), an internal error shows its traceback."""
+
+
 def main() -> None:
-    """Entry point of the ``flexlink`` script."""
+    """Entry point of the ``flexlink`` script.
+
+    Bad input (any :class:`~flexlink.errors.FlexlinkError`) and running out of memory are one
+    ``error:`` line with exit code 2. Any other exception is a bug in flexlink: one line naming
+    it, exit code 1, and its traceback only when ``FLEXLINK_TRACEBACK`` is set.
+    """
     from flexlink.cli import commands  # noqa: F401  (registers the commands)
 
     try:
@@ -242,3 +253,13 @@ def main() -> None:
             err=True,
         )
         sys.exit(2)
+    except Exception as exc:
+        if os.environ.get(TRACEBACK_ENV):
+            raise
+        text = " ".join(str(exc).split()) or "(no message)"
+        typer.echo(
+            f"error: internal error {type(exc).__name__}: {text} (a bug in flexlink; set "
+            f"{TRACEBACK_ENV}=1 to see the traceback)",
+            err=True,
+        )
+        sys.exit(1)

@@ -4,7 +4,7 @@ Defaults (for the paper's circle: centre (0.150, 0.510) m, r = 0.10 m, θ 0 → 
 
 * ``primitive = "quintic"``: the paper plans "as in [12]", Gasparetto & Zanotto's time-jerk method.
 * ``n_via = 31`` cosine-clustered via-points (see :mod:`flexlink.planning.via_points`): the
-  end-effector path then stays within ≈ 0.3 µm of the circle (the issue asks < 10 µm; 25 points
+  end-effector path then stays within ≈ 0.3 µm of the circle (the target is < 10 µm; 25 points
   give ≈ 2.4 µm, 20 give ≈ 15 µm) and the plan takes a few tens of milliseconds.
 * ``k_time = 1``, ``k_jerk = 5·10⁻⁶``: the optimum duration scales as ``(k_J/k_T)^(1/6)``;
   this ratio gives ≈ 0.97 s for the circle, the "fast, extensive motion" of the paper (peaks
