@@ -8,11 +8,17 @@ written (``/proc`` and ``/sys`` refuse new files even to root). The command must
 after printing exactly one ``error:`` line, with no traceback, and write nothing. Because the
 bounds are checked before any work, every example returns in milliseconds.
 
+A second fuzz draws cheap invocations whose values all lie within the bounds: each must either
+work (exit 0, one JSON object) or be refused in one line (a loop that cannot close, a point
+outside the workspace, a plan that cannot meet its bounds), never end in a traceback.
+
 Two subprocess calls of the installed ``flexlink`` script check the same on a real stderr.
 """
 
 from __future__ import annotations
 
+import json
+import math
 import os
 import shutil
 import subprocess
@@ -36,6 +42,7 @@ from flexlink.cli.limits import (
     MAX_ELEMENTS_PER_LINK,
     MAX_FPS,
     MAX_PLAN_DURATION_S,
+    MAX_PLAN_SWEEP_DEG,
     MAX_SCALE,
     MAX_TS_S,
     MAX_VIA_POINTS,
@@ -160,7 +167,7 @@ CASES: list[tuple[list[str], str | None, st.SearchStrategy[str]]] = [
     (_PLAN, "--radius", _bad_positive(MAX_ABS_POSITION_M)),
     (_PLAN, "--center", _bad_list(2, MAX_ABS_POSITION_M)),
     (_PLAN, "--start-angle", _bad_number(-MAX_ABS_ANGLE_DEG, MAX_ABS_ANGLE_DEG)),
-    (_PLAN, "--sweep", _bad_positive(3600.0)),
+    (_PLAN, "--sweep", _bad_positive(MAX_PLAN_SWEEP_DEG)),
     (_PLAN, "--kt", _bad_number(1e-15, 1e15)),
     (_PLAN, "--kj", _bad_number(1e-15, 1e15)),
     (_PLAN, "--vmax", st.one_of(_bad_positive(), st.just("1,2,3"))),
@@ -181,7 +188,7 @@ CASES: list[tuple[list[str], str | None, st.SearchStrategy[str]]] = [
     ),
     (["animate", "RUN"], "--scale", _bad_positive(MAX_SCALE)),
     (["animate", "RUN"], "--fps", _bad_integer(1, MAX_FPS)),
-    (["animate", "RUN"], "--every", st.one_of(_NOT_A_NUMBER, st.integers(max_value=0).map(str))),
+    (["animate", "RUN"], "--every", _bad_integer(1, 10**9)),
     (
         ["animate", "RUN"],
         "--out",
@@ -247,6 +254,67 @@ def test_every_bad_option_value_is_one_error_line(data, fake_run: Path, tmp_path
     assert_one_line_error(result)
     assert result.stdout == ""
     assert list(out.iterdir()) == [], "a refused command wrote something"
+
+
+def _floats(low: float, high: float) -> st.SearchStrategy[str]:
+    return st.floats(low, high, allow_nan=False).map(_fmt)
+
+
+def _log_floats(low: float, high: float) -> st.SearchStrategy[str]:
+    return st.floats(math.log10(low), math.log10(high)).map(lambda e: _fmt(10.0**e))
+
+
+@st.composite
+def _in_range_invocation(draw: st.DrawFn, out: Path) -> list[str]:
+    """A cheap invocation whose values all lie within the documented bounds."""
+    command = draw(st.sampled_from(["modes", "linearize", "simulate", "plan"]))
+    if command == "plan":
+        args = ["plan", "circle", "--via", str(draw(st.integers(2, 40)))]
+        args += ["--center", f"{draw(_floats(0.0, 0.3))},{draw(_floats(0.35, 0.65))}"]
+        args += ["--radius", draw(_log_floats(1e-3, 0.2))]
+        args += ["--sweep", draw(_floats(1.0, MAX_PLAN_SWEEP_DEG))]
+        args += ["--start-angle", draw(_floats(-360.0, 360.0))]
+        args += ["--direction", draw(st.sampled_from(["ccw", "cw"]))]
+        args += ["--kt", draw(_log_floats(0.1, 10.0)), "--kj", draw(_log_floats(1e-7, 1e-4))]
+        args += ["--primitive", draw(st.sampled_from(["quintic", "cubic", "polynomial"]))]
+        return [*args, "--duration", draw(_floats(0.1, 10.0)), "--json"]
+    mechanism = draw(st.sampled_from(["five-bar", "four-bar", "single-link"]))
+    n_q = 2 if mechanism == "five-bar" else 1
+    args = [command, mechanism, "--elements", str(draw(st.integers(1, 3)))]
+    where = draw(st.sampled_from(["default", "q", "at"] if n_q == 2 else ["default", "q"]))
+    if where == "q":
+        angles = draw(st.lists(_floats(-360.0, 360.0), min_size=n_q, max_size=n_q))
+        args += ["--q", ",".join(angles)]
+    elif where == "at" and command != "simulate":
+        args += ["--at", f"{draw(_floats(-0.1, 0.4))},{draw(_floats(0.2, 0.7))}"]
+    if command == "modes":
+        args += ["--count", str(draw(st.integers(1, 40)))]
+        args += [draw(st.sampled_from(["--free", "--locked"]))]
+    elif command == "linearize":
+        args += ["--ts", draw(_log_floats(1e-7, 10.0)), "--out", str(out / "m.npz"), "--force"]
+    else:
+        torques = draw(st.lists(_floats(-5.0, 5.0), min_size=n_q, max_size=n_q))
+        args += ["--torque", ",".join(torques), "--duration", draw(_log_floats(1e-4, 3e-3))]
+        args += ["--sample", draw(_log_floats(2e-5, 1e-3)), "--step", draw(_log_floats(2e-6, 1e-4))]
+    return [*args, "--json"]
+
+
+@settings(
+    max_examples=60,
+    deadline=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
+)
+@given(data=st.data())
+def test_values_within_the_bounds_run_or_are_refused_in_one_line(data, tmp_path: Path) -> None:
+    args = data.draw(_in_range_invocation(tmp_path), label="invocation")
+    result = runner.invoke(app, args)
+    assert isinstance(result.exception, (SystemExit, type(None))), repr(result.exception)
+    if result.exit_code == 0:
+        json.loads(result.stdout)
+        assert result.stderr == ""
+    else:  # refused (2), or a simulation that diverged and says so (1)
+        assert result.exit_code in (1, 2)
+        assert_one_line_error(result, result.exit_code)
 
 
 @pytest.mark.parametrize("command", _COMMANDS)

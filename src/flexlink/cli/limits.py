@@ -70,8 +70,9 @@ MAX_PLAN_DURATION_S = 600.0
 """Duration of a planned trajectory (``--duration`` of the polynomial primitive, or the result of
 very low bounds): the plan is sampled every millisecond for export, 600 000 samples."""
 
-MAX_PLAN_SWEEP_DEG = 3600.0
-"""Swept angle of a circle (``--sweep``): ten turns."""
+MAX_PLAN_SWEEP_DEG = 360.0
+"""Swept angle of a circle (``--sweep``): one full turn, as :class:`flexlink.planning.Circle`
+accepts."""
 
 MAX_BENCH_REPEATS = 100
 """Repeated runs of a benchmark: medians are stable after a handful."""

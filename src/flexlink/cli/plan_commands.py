@@ -209,11 +209,11 @@ def plan_command(
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:
     """Plan a Cartesian path into a joint trajectory (default: the paper's circle)."""
-    path = _path(shape, center, radius, start_angle, sweep, direction, points)
     for value, option in ((kt, "--kt"), (kj, "--kj")):
         check_range(value, option, *_WEIGHT_RANGE)
     check_range(duration, "--duration", 0.0, MAX_PLAN_DURATION_S, " s", low_inclusive=False)
     try:
+        path = _path(shape, center, radius, start_angle, sweep, direction, points)
         targets = check_output_files(out, PLAN_FILES, force) if out is not None else {}
         bounds = KinematicBounds(
             _bound(vmax, "--vmax", DEFAULT_VELOCITY_RAD_S, " rad/s"),

@@ -45,6 +45,7 @@ def animate(
         typer.Option(
             "--every",
             min=1,
+            max=10**9,  # beyond any run's sample count; keeps the frame arithmetic in int64
             help=f"Draw every N-th recorded sample (at most {MAX_ANIMATION_FRAMES} frames).",
         ),
     ] = 10,
