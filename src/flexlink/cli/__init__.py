@@ -35,8 +35,10 @@ __all__ = [
 
 
 def _flags_without_metavar(params: list[Any]) -> None:
-    """Give every boolean flag an empty metavar, so that help shows ``--force``, not ``--force
-    <bool>`` (typer 0.29 prints the type of every option, flags included)."""
+    """Give every boolean flag an empty metavar: help shows ``--force``, not ``--force <bool>``.
+
+    typer 0.29 prints the type of every option in help, flags included.
+    """
     for param in params:
         if getattr(param, "is_flag", False) and param.metavar is None:
             param.metavar = ""
@@ -66,8 +68,11 @@ class FlagHelpGroup(TyperGroup):
         return params
 
     def main(self, *args: Any, standalone_mode: bool = True, **kwargs: Any) -> Any:
-        """Run the command line; a usage error (unknown option, value of the wrong type, missing
-        argument) is one ``error:`` line on stderr with exit code 2, like every other error."""
+        """Run the command line, usage errors as one ``error:`` line on stderr with exit code 2.
+
+        A usage error (an unknown option, a value of the wrong type, a missing argument) then
+        reads like every other error of the commands instead of typer's framed panel.
+        """
         if not standalone_mode:
             return super().main(*args, standalone_mode=False, **kwargs)
         try:

@@ -125,7 +125,7 @@ def load_run(path: str | os.PathLike[str]) -> ResultRun:
     try:
         ds = read_closed_loop(p)
         metrics = read_metrics(p)
-    except (OSError, ValueError) as exc:
+    except (OSError, ValueError, RuntimeError) as exc:  # RuntimeError: the NetCDF library's
         raise ConfigurationError(f"cannot read the results in {str(p)!r}: {exc}") from None
     if not isinstance(metrics, dict):
         raise ConfigurationError(f"{str(p / METRICS_FILE)!r} does not hold a JSON object")
