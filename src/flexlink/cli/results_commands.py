@@ -31,7 +31,11 @@ DEFAULT_ANIMATION = "animation.gif"
 def animate(
     run_dir: Annotated[Path, typer.Argument(help="Result directory (run.nc, metrics.json).")],
     scale: Annotated[
-        float, typer.Option("--scale", help="Magnification of the elastic deflection (1: true).")
+        float,
+        typer.Option(
+            "--scale",
+            help=f"Magnification of the elastic deflection (> 0, at most {MAX_SCALE:g}; 1: true).",
+        ),
     ] = 50.0,
     out: Annotated[
         Path | None,
