@@ -45,10 +45,10 @@ def test_simulate_that_fails_writing_its_plot_leaves_no_time_series(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     monkeypatch.setattr(flexlink.plotting.simulation, "save_open_loop_plot", _disk_full)
-    fresh = tmp_path / "fresh"
+    fresh = tmp_path / "fresh" / "run"
     line = assert_one_line_error(runner.invoke(app, [*_SIMULATE, "--out", str(fresh)]))
     assert "No space left on device" in line
-    assert not fresh.exists()  # created for the run, removed again: it holds nothing
+    assert list(tmp_path.iterdir()) == []  # created for the run, removed again: nothing in it
     kept = tmp_path / "kept"
     kept.mkdir()
     (kept / "simulation.nc").write_bytes(b"an older run")

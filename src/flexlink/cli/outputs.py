@@ -74,8 +74,8 @@ def staged_outputs(
     Parameters
     ----------
     directory
-        The output directory (created if missing; removed again on failure if this call created
-        it and it is still empty).
+        The output directory (created if missing; the directories this call created are removed
+        again when nothing was moved into them).
     names
         The file names to write.
 
@@ -91,7 +91,11 @@ def staged_outputs(
         If the operating system refuses to create the staging directory or to move a file.
     """
     directory = Path(directory)
-    created = not directory.exists()
+    created = []  # the directories this call creates, deepest first
+    missing = directory
+    while not missing.exists() and missing.parent != missing:
+        created.append(missing)
+        missing = missing.parent
     try:
         directory.mkdir(parents=True, exist_ok=True)
         staging = Path(tempfile.mkdtemp(prefix=STAGING_PREFIX, dir=directory))
@@ -106,6 +110,6 @@ def staged_outputs(
         raise OutputError(f"cannot write into {str(directory)!r}: {exc.strerror or exc}") from None
     finally:
         shutil.rmtree(staging, ignore_errors=True)
-        if created:
-            with suppress(OSError):
-                directory.rmdir()  # succeeds only when nothing was moved into it
+        with suppress(OSError):  # rmdir fails, and the loop stops, once a directory holds files
+            for path in created:
+                path.rmdir()
