@@ -10,8 +10,16 @@ import pytest
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
-from flexlink.dynamics import ERLSModel
-from flexlink.mechanisms import five_bar, inverse_kinematics
+from hypothesis import settings
+
+# The default run is reproducible (the same examples every time, so CI cannot fail by chance);
+# HYPOTHESIS_PROFILE=explore searches with fresh random examples.
+settings.register_profile("reproducible", derandomize=True)
+settings.register_profile("explore", derandomize=False)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "reproducible"))
+
+from flexlink.dynamics import ERLSModel  # noqa: E402
+from flexlink.mechanisms import five_bar, inverse_kinematics  # noqa: E402
 
 PAPER_CENTRE = np.array([0.150, 0.510])
 PAPER_RADIUS = 0.10

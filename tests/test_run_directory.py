@@ -319,3 +319,23 @@ def test_a_relative_parameter_set_resolves_against_its_experiment_file(tmp_path:
     finally:
         os.chdir(cwd)
     assert Path(config.plant.parameter_set) == folder / "steel.toml"
+
+
+def test_any_command_interrupted_ends_in_one_line(tmp_path: Path) -> None:
+    """An open-loop simulation ends at the next output sample, writes what it recorded."""
+    out = tmp_path / "sim"
+    proc = subprocess.Popen(
+        [*FLEXLINK, "simulate", "five-bar", "--torque", "0,0", "--duration", "200",
+         "--out", str(out)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    time.sleep(8)  # imports and the first samples of a run of minutes
+    proc.send_signal(signal.SIGINT)
+    _, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130, stderr
+    assert stderr.strip().splitlines() == ["error: interrupted by SIGINT"]
+    import xarray as xr
+
+    with xr.open_dataset(out / "simulation.nc") as ds:
+        assert ds.attrs["status"] == "incomplete" and "interrupted" in ds.attrs["message"]
+    assert _hidden(out) == []

@@ -15,14 +15,20 @@ import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 from types import FrameType
+from typing import ClassVar
 
 __all__ = ["InterruptGuard", "Interrupted"]
 
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
-class Interrupted(KeyboardInterrupt):
-    """A run was stopped by a signal; ``exit_code`` is the shell's ``128 + signal number``."""
+class Interrupted(BaseException):
+    """A run was stopped by a signal; ``exit_code`` is the shell's ``128 + signal number``.
+
+    Like :class:`KeyboardInterrupt` it is no :class:`Exception`, so no ``except Exception``
+    swallows it; unlike it, the command-line framework lets it through to the entry point,
+    which prints one line and exits with the code of the signal.
+    """
 
     def __init__(self, signum: int) -> None:
         super().__init__(signal.Signals(signum).name)
@@ -43,8 +49,15 @@ class InterruptGuard:
     """Context manager that handles SIGINT and SIGTERM while a command works.
 
     Handlers are installed only in the main thread (elsewhere the guard is inert) and the
-    previous ones are restored on exit.
+    previous ones are restored on exit. Guards nest; :meth:`active` is the innermost one.
     """
+
+    _stack: ClassVar[list[InterruptGuard]] = []
+
+    @classmethod
+    def active(cls) -> InterruptGuard | None:
+        """The innermost guard in force, or ``None``."""
+        return cls._stack[-1] if cls._stack else None
 
     def __init__(self) -> None:
         self.signum: int | None = None
@@ -72,11 +85,14 @@ class InterruptGuard:
         if threading.current_thread() is threading.main_thread():
             for sig in _SIGNALS:
                 self._previous[sig] = signal.signal(sig, self._handle)
+            InterruptGuard._stack.append(self)
         return self
 
     def __exit__(self, *exc: object) -> None:
         for sig, handler in self._previous.items():
             signal.signal(sig, handler)
+        if self._previous:
+            InterruptGuard._stack.remove(self)
         self._previous.clear()
 
     @contextmanager

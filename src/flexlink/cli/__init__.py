@@ -241,13 +241,19 @@ def main() -> None:
     """Entry point of the ``flexlink`` script.
 
     Bad input (any :class:`~flexlink.errors.FlexlinkError`) and running out of memory are one
-    ``error:`` line with exit code 2. Any other exception is a bug in flexlink: one line naming
-    it, exit code 1, and its traceback only when ``FLEXLINK_TRACEBACK`` is set.
+    ``error:`` line with exit code 2; SIGINT or SIGTERM one line with exit code 130 or 143.
+    Any other exception is a bug in flexlink: one line naming it, exit code 1, and its traceback
+    only when ``FLEXLINK_TRACEBACK`` is set.
     """
     from flexlink.cli import commands  # noqa: F401  (registers the commands)
+    from flexlink.interrupts import Interrupted, InterruptGuard
 
     try:
-        app()
+        with InterruptGuard():
+            app()
+    except Interrupted as exc:
+        typer.echo(f"error: interrupted by {exc.signal_name}", err=True)
+        sys.exit(exc.exit_code)
     except FlexlinkError as exc:
         typer.echo(f"error: {exc}", err=True)
         sys.exit(2)

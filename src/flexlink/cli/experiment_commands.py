@@ -10,13 +10,13 @@ from typing import Annotated
 import numpy as np
 import typer
 
-from flexlink.cli import app, bench_app, emit, fail
+from flexlink.cli import app, bench_app, emit, fail, parse_floats
 from flexlink.cli.catalog_commands import SetOption, load_with_sets
 from flexlink.errors import FlexlinkError
 from flexlink.experiments import load_experiment, paper_experiment_path, run_experiment
 from flexlink.interrupts import Interrupted, InterruptGuard
 
-__all__ = ["bench_control", "paper", "poles", "run"]
+__all__ = ["bench_control", "paper", "poles", "robustness", "run"]
 
 
 class _Progress:
@@ -217,6 +217,74 @@ def poles(
         for r in p["poles"]:
             typer.echo(f"{r['modulus']:10.6f} {r['frequency_Hz']:10.2f} "
                        f"{r['damping_ratio']:10.5f} {r['time_constant_s']:10.4g}")  # fmt: skip
+
+    emit(payload, as_json, human)
+
+
+def _factors(text: str, option: str) -> list[float]:
+    values = parse_floats(text, option)
+    if not values or len(values) > 25 or not all(0.1 <= v <= 10.0 for v in values):
+        fail(f"{option} must be 1 to 25 comma-separated factors between 0.1 and 10, got {text!r}")
+    return values
+
+
+@app.command()
+def robustness(
+    file: _ExperimentFile,
+    at: Annotated[
+        float, typer.Option("--at", help="Time on the trajectory whose configuration is used, s.")
+    ] = 0.5,
+    stiffness: Annotated[
+        str, typer.Option("--stiffness", metavar="F,F,...", help="plant.stiffness_factor values.")
+    ] = "0.8,0.9,1.0,1.1,1.2",
+    mass: Annotated[
+        str, typer.Option("--mass", metavar="F,F,...", help="plant.mass_factor values.")
+    ] = "0.8,0.9,1.0,1.1,1.2",
+    sets: SetOption = None,
+    as_json: _Json = False,
+) -> None:
+    """Stability over a stiffness × mass grid of plants, and disk margins at the motors.
+
+    The controller's model and a mismatched plant are linearised at rest in the planned
+    configuration at --at; the unconstrained MPC and the stationary Kalman filter of the
+    experiment close the loop. A spectral radius >= 1 marks a plant the loop cannot hold.
+    """
+    from flexlink.experiments.robustness import input_margins, mismatch_grid
+
+    try:
+        config = load_with_sets(file, sets)
+        axes = {"plant.stiffness_factor": _factors(stiffness, "--stiffness"),
+                "plant.mass_factor": _factors(mass, "--mass")}  # fmt: skip
+        grid = mismatch_grid(config, axes, at)
+        margins = input_margins(config, at)
+    except FlexlinkError as exc:
+        fail(str(exc))
+    payload = {"experiment": config.name, **grid, "margins": margins}
+
+    def human(p: dict) -> None:
+        typer.echo(f"{p['experiment']}: spectral radius of the loop with the Kalman filter "
+                   f"(and with a perfect state) at t = {p['at_s']} s")  # fmt: skip
+        mass_values = p["values"][1]
+        typer.echo("E factor \\ mass " + " ".join(f"{m:>17g}" for m in mass_values))
+        for e, row, row_p in zip(p["values"][0], p["spectral_radius"],
+                                 p["spectral_radius_perfect_state"], strict=True):  # fmt: skip
+            cells = " ".join(f"{r:8.5f}{'!' if r >= 1 else ' '}({rp:6.4f})"
+                             for r, rp in zip(row, row_p, strict=True))  # fmt: skip
+            typer.echo(f"{e:>16g} {cells}")
+        m = p["margins"]
+        if not m["stable"]:
+            typer.echo("nominal loop unstable: no margins")
+            return
+        multi = m["multiloop"]
+        typer.echo(
+            f"disk margin at the motors (both at once): ±{multi['gain_margin_db']:.2f} dB, "
+            f"±{multi['phase_margin_deg']:.1f}° (worst at {multi['frequency_Hz']:.1f} Hz)"
+        )
+        for j, one in enumerate(m["loop_at_a_time"], start=1):
+            typer.echo(
+                f"  motor {j} alone: ±{one['gain_margin_db']:.2f} dB, "
+                f"±{one['phase_margin_deg']:.1f}° (at {one['frequency_Hz']:.1f} Hz)"
+            )
 
     emit(payload, as_json, human)
 

@@ -46,6 +46,7 @@ from flexlink.cli.outputs import check_output_files, staged_outputs
 from flexlink.dynamics import ERLSModel, _kernels, linearize_model, modal_analysis
 from flexlink.dynamics.dofs import KIND_ROT
 from flexlink.errors import FlexlinkError
+from flexlink.interrupts import InterruptGuard
 from flexlink.mechanisms import (
     DEFAULT_WORKING_MODE,
     MECHANISMS,
@@ -351,15 +352,18 @@ def simulate_command(
         files: dict[str, Path] = {}
         if out is not None:
             files = check_output_files(out, (NETCDF_NAME, PLOT_NAME), force)
-        result = simulate(
-            model,
-            model.state(config),
-            np.asarray(tau, dtype=float),
-            t_end,
-            sample_s=sample_s,
-            step_s=step_s,
-            track_energy=True,
-        )
+        guard = InterruptGuard.active()
+        with guard.deferred() if guard is not None else contextlib.nullcontext():
+            result = simulate(
+                model,
+                model.state(config),
+                np.asarray(tau, dtype=float),
+                t_end,
+                sample_s=sample_s,
+                step_s=step_s,
+                track_energy=True,
+                stop=(lambda: guard.requested) if guard is not None else None,
+            )
         payload = _simulate_payload(model, result)
         if out is not None:
             _write_outputs(model, result, out, mechanism, config, tau, t_end, no_damping)
@@ -380,6 +384,8 @@ def simulate_command(
         rows += [(f"file ({k})", v) for k, v in p.get("files", {}).items()]
         _print_pairs(f"{p['mechanism']} open-loop run", rows)
 
+    if guard is not None and guard.requested:  # what was recorded is written: now stop
+        raise guard.interrupted()
     emit(payload, as_json, human)
     if not result.completed:
         where = f"; recorded samples written to {out}" if out is not None else ""

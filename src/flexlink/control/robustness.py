@@ -244,7 +244,7 @@ class _FrequencyResponse:
         rows, cols = np.nonzero(np.triu(np.ones((n, n)), -1))
         self._band = np.zeros((n + 1, n), dtype=complex)  # (l + u + 1) rows, l = 1
         self._band[self._upper + rows - cols, cols] = -H[rows, cols]
-        self._QB, self._CQ = Q.T @ B, C @ Q
+        self._QB, self._CQ = (Q.T @ B).astype(complex), C @ Q
 
     def __call__(self, z: np.ndarray) -> np.ndarray:
         out = np.empty((z.size, self._CQ.shape[0], self._QB.shape[1]), dtype=complex)

@@ -91,6 +91,11 @@ class PlannerSettings:
             raise PlanningError(
                 f"n_via must be an integer >= 2 (start and end), got {self.n_via!r}"
             )
+        if self.primitive == "polynomial" and self.n_via < 6:
+            raise PlanningError(
+                f"n_via must be >= 6 with the polynomial primitive (its joint path is a quintic "
+                f"interpolant of the via-points), got {self.n_via}"
+            )
         for name in ("k_time", "k_jerk", "duration_s", "singularity_threshold"):
             object.__setattr__(self, name, positive(getattr(self, name), name, PlanningError))
         if not isinstance(self.bounds, KinematicBounds):
