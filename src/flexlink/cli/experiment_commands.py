@@ -222,26 +222,77 @@ def poles(
 def bench_control(
     repeat: Annotated[int, typer.Option("--repeat", help="Number of runs (median).")] = 3,
     duration: Annotated[float, typer.Option("--duration", help="Simulated s per run.")] = 1.27,
+    background: Annotated[
+        bool,
+        typer.Option(
+            "--background/--no-background",
+            help="Relinearise in the worker thread (default) or on the loop's thread.",
+        ),
+    ] = True,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:
-    """Controller step (EKF + relinearisation + QP) and whole-run wall time of the paper run."""
+    """Controller step (measurement to torque) of the paper run, per part, and the bare QP solve.
+
+    The parts add up to the step: EKF update, putting a new model in force, reference lookup,
+    QP vector formation (and the rest of the MPC step), QP solve call, worker submission.
+    ``qp_solver`` is the time daqp itself reports for the solve (inside ``qp_solve``).
+    """
+    from dataclasses import replace
+
+    from flexlink.experiments.runner import build_experiment
+    from flexlink.simulation.closed_loop import STEP_PARTS, run_closed_loop
+
     if repeat < 1 or not duration > 0:
         fail("--repeat must be >= 1 and --duration > 0")
-    config = load_experiment(paper_experiment_path())
-    run_experiment(config, duration_s=0.02)  # warm up (compilation)
-    medians, p99s, walls = [], [], []
+    exp = build_experiment(load_experiment(paper_experiment_path()))
+    loop = replace(exp.loop, background=background)
+
+    def run(seconds: float):
+        return run_closed_loop(
+            exp.plant, exp.prediction, exp.trajectory, exp.mpc, exp.sensors, exp.estimator,
+            loop, duration_s=seconds,
+        )  # fmt: skip
+
+    run(0.02)  # warm up (compilation)
+    names = ("step", *STEP_PARTS, "qp_solver")
+    stats: dict[str, list[tuple[float, float]]] = {k: [] for k in names}
+    walls = []
     for _ in range(repeat):
-        _, result = run_experiment(config, duration_s=duration)
-        medians.append(float(np.median(result.step_time_s)) * 1e3)
-        p99s.append(float(np.percentile(result.step_time_s, 99)) * 1e3)
+        result = run(duration)
+        series = {"step": result.step_time_s, **result.step_parts_s}
+        for k in names:
+            v = np.asarray(series[k], dtype=float) * 1e6
+            stats[k].append((float(np.nanmedian(v)), float(np.nanpercentile(v, 99))))
         walls.append(result.wall_time_s)
+    us = {
+        k: {
+            "median": statistics.median(m for m, _ in v),
+            "p99": statistics.median(p for _, p in v),
+        }
+        for k, v in stats.items()
+    }
     payload = {
-        "controller_step_ms_median": statistics.median(medians),
-        "controller_step_ms_p99": statistics.median(p99s),
-        "Ts_ms": config.controller.Ts_s * 1e3,
+        "controller_step_ms_median": us["step"]["median"] * 1e-3,
+        "controller_step_ms_p99": us["step"]["p99"] * 1e-3,
+        "parts_us": {k: us[k] for k in STEP_PARTS},
+        "qp_solver_us": us["qp_solver"],
+        "background": background,
+        "Ts_ms": exp.mpc.Ts * 1e3,
+        "Hp": exp.mpc.Hp,
+        "Hc": exp.mpc.Hc,
         "run_wall_time_s": statistics.median(walls),
         "simulated_s": duration,
         "repeat": repeat,
     }
-    emit(payload, as_json, lambda m: [typer.echo(f"{k:28s} {v}") for k, v in m.items()])
+
+    def human(m: dict) -> None:
+        typer.echo(f"{'part':28s} {'median µs':>10s} {'p99 µs':>10s}")
+        rows = [("controller step", us["step"])] + [(k, us[k]) for k in STEP_PARTS]
+        rows.append(("  qp_solver (bare daqp)", us["qp_solver"]))
+        for k, v in rows:
+            typer.echo(f"{k:28s} {v['median']:10.1f} {v['p99']:10.1f}")
+        for k in ("background", "Ts_ms", "Hp", "Hc", "run_wall_time_s", "simulated_s", "repeat"):
+            typer.echo(f"{k:28s} {m[k]}")
+
+    emit(payload, as_json, human)
     sys.stdout.flush()

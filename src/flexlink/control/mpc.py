@@ -33,7 +33,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from flexlink.control.qp import DenseQP
+from flexlink.control._kernels import apply_increment, qp_vectors
+from flexlink.control.qp import DenseQP, QPMatrices, factor_qp
 from flexlink.control.settings import MPCSettings
 from flexlink.errors import ConfigurationError, ParameterError, SimulationError
 
@@ -65,6 +66,9 @@ class MPCStepInfo:
         Time spent in the QP solver(s), seconds.
     fallback_used : bool
         True when the safe fallback (previous input, saturated) was applied.
+    solver_time_s : float
+        Time the QP solver itself reports for the solve (daqp's own timer, without the call
+        overhead); NaN when not reported.
     """
 
     status: str
@@ -72,11 +76,16 @@ class MPCStepInfo:
     iterations: int
     solve_time_s: float
     fallback_used: bool
+    solver_time_s: float = float("nan")
 
 
 @dataclass(frozen=True)
 class PreparedModel:
-    """QP matrices of one prediction model, built by :meth:`MPC.prepare_model`."""
+    """QP matrices of one prediction model, built by :meth:`MPC.prepare_model`.
+
+    Its ``qp`` carries a solver workspace already set up with ``H``: apply a prepared model to
+    one controller only (a second use sets the solver up again).
+    """
 
     C: np.ndarray
     H: np.ndarray
@@ -91,6 +100,7 @@ class PreparedModel:
     w_min: np.ndarray
     w_max: np.ndarray
     dw_max: np.ndarray
+    qp: QPMatrices
 
 
 def augment_velocity_form(
@@ -310,48 +320,57 @@ class MPC:
                 "the MPC Hessian is not positive definite for this model: use input_weights > 0"
             ) from None
 
+        n = Hc * nu
+        finite_w = np.isfinite(w_min).any() or np.isfinite(w_max).any()
+        L = np.kron(np.tril(np.ones((Hc, Hc))), np.eye(nu)) if finite_w else np.zeros((0, n))
         return PreparedModel(
             C=C, H=H, Kx=Kx, Kr=Kr,
             H_chol=H_chol,
+            qp=factor_qp(H, L, H_chol, s.solver, s.max_iterations),
             Kx0=scipy.linalg.cho_solve((H_chol, True), Kx)[:nu].copy(),
             Kr0=scipy.linalg.cho_solve((H_chol, True), Kr)[:nu].copy(),
             nx=nx, nu=nu, nz=nz, w_min=w_min, w_max=w_max, dw_max=dw_max,
         )  # fmt: skip
 
     def set_prepared(self, prepared: PreparedModel) -> None:
-        """Apply a model built by :meth:`prepare_model` (cheap: vectors and the QP workspace)."""
+        """Apply a model built by :meth:`prepare_model` (cheap: no factorisation, no allocation)."""
         p = prepared
         s = self.settings
-        nx, nu, nz, Hc = p.nx, p.nu, p.nz, s.Hc
-        self._check_dimensions(nx, nu, nz)
-        w_min, w_max, dw_max = p.w_min, p.w_max, p.dw_max
-        H, Kx, Kr, C = p.H, p.Kx, p.Kr, p.C
-        n = Hc * nu
-        finite_w = np.isfinite(w_min).any() or np.isfinite(w_max).any()
-        self._constrained = finite_w or bool(np.isfinite(dw_max).any())
+        self._check_dimensions(p.nx, p.nu, p.nz)
         if not self._ready or self._qp is None or self._qp.solver != s.solver:
-            m = n if finite_w else 0
-            self._qp = DenseQP(n, m, s.solver, max_iterations=s.max_iterations)
-        L = np.kron(np.tril(np.ones((Hc, Hc))), np.eye(nu)) if self._qp.m else None
-        self._qp.set_matrices(H, L, cholesky=p.H_chol)
-
-        self.nx, self.nu, self.nz = nx, nu, nz
-        self._C = C
-        self._H, self._Kx, self._Kr = H, Kx, Kr
+            self._allocate(p)
+        self._qp.use(p.qp)
+        self.nx, self.nu, self.nz = p.nx, p.nu, p.nz
+        self._C = p.C
+        self._H, self._Kx, self._Kr = p.H, p.Kx, p.Kr
         # first move of the unconstrained optimum: Δw(k) = −(H⁻¹ f)[:n_u]
         self._Kx0, self._Kr0 = p.Kx0, p.Kr0
-        self._w_min, self._w_max, self._dw_max = w_min, w_max, dw_max
-        self._lb = np.tile(-dw_max, Hc)
-        self._ub = np.tile(dw_max, Hc)
-        self._wmin_t = np.tile(w_min, Hc)
-        self._wmax_t = np.tile(w_max, Hc)
-        self._bl = np.empty(self._qp.m)
-        self._bu = np.empty(self._qp.m)
-        self._xa = np.zeros(nx + nz)
-        self._f = np.empty(n)
         if not self._ready:
             self._ready = True
             self.reset()
+
+    def _allocate(self, p: PreparedModel) -> None:
+        """The QP object and the per-step buffers; they depend on the dimensions only."""
+        s = self.settings
+        nu, Hc = p.nu, s.Hc
+        n = Hc * nu
+        w_min, w_max, dw_max = p.w_min, p.w_max, p.dw_max
+        finite_w = np.isfinite(w_min).any() or np.isfinite(w_max).any()
+        self._constrained = finite_w or bool(np.isfinite(dw_max).any())
+        m = n if finite_w else 0
+        self._qp = DenseQP(n, m, s.solver, max_iterations=s.max_iterations)
+        self._w_min, self._w_max, self._dw_max = w_min, w_max, dw_max
+        # stacked bounds [ΔU; L ΔU]: the increment rows are constant, a step writes the rest
+        self._lower = np.empty(n + m)
+        self._upper = np.empty(n + m)
+        self._lower[:n] = np.tile(-dw_max, Hc)
+        self._upper[:n] = np.tile(dw_max, Hc)
+        self._wmin_t = np.tile(w_min, Hc) if m else np.empty(0)
+        self._wmax_t = np.tile(w_max, Hc) if m else np.empty(0)
+        self._xa = np.zeros(p.nx + p.nz)
+        self._f = np.empty(n)
+        self._f0 = np.empty(nu)
+        self._w_new = np.empty(nu)
 
     def _check_dimensions(self, nx: int, nu: int, nz: int) -> None:
         if self._ready and (nx, nu, nz) != (self.nx, self.nu, self.nz):
@@ -458,45 +477,43 @@ class MPC:
                 f"reference must have shape (Hp, n_z) = ({Hp}, {nz}) or ({nz},), got {ref.shape}"
             )
         r_flat = ref.reshape(-1)
-        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(r_flat))):
-            return self._fallback(x, "invalid_input", 0.0)
-
-        xa, nx = self._xa, self.nx
-        if self._x_prev is None:
-            xa[:nx] = 0.0
-        else:
-            np.subtract(x, self._x_prev, out=xa[:nx])
-        np.dot(self._C, x, out=xa[nx:])
-
+        has_prev = self._x_prev is not None
+        x_prev = self._x_prev if has_prev else x
+        w_prev, wmin_t, wmax_t, xa = self._w_prev, self._wmin_t, self._wmax_t, self._xa
         if not self._constrained:
-            dw = self._Kr0 @ r_flat - self._Kx0 @ xa
+            f0 = self._f0
+            ok = qp_vectors(
+                x, x_prev, has_prev, self._C, self._Kx0, self._Kr0, r_flat, w_prev, wmin_t,
+                wmax_t, xa, f0, f0, f0,
+            )  # fmt: skip
+            if not ok:
+                return self._fallback(x, "invalid_input", 0.0)
             info = MPCStepInfo("unconstrained", "closed_form", 0, 0.0, False)
-            return self._apply(x, dw), info
+            return self._apply(x, -f0), info
 
-        f = self._f
-        np.dot(self._Kx, xa, out=f)
-        f -= self._Kr @ r_flat
-        if self._qp.m:
-            wp = np.tile(self._w_prev, self.settings.Hc)
-            np.subtract(self._wmin_t, wp, out=self._bl)
-            np.subtract(self._wmax_t, wp, out=self._bu)
-        bl, bu = self._bl, self._bu
-        res = self._qp.solve(f, self._lb, self._ub, bl, bu)
-        t_solve = res.solve_time_s
+        f, lower, upper = self._f, self._lower, self._upper
+        ok = qp_vectors(
+            x, x_prev, has_prev, self._C, self._Kx, self._Kr, r_flat, w_prev, wmin_t, wmax_t,
+            xa, f, lower, upper,
+        )  # fmt: skip
+        if not ok:
+            return self._fallback(x, "invalid_input", 0.0)
+        res = self._qp.solve_stacked(f, lower, upper)
+        t_solve, t_solver = res.solve_time_s, res.solver_time_s
         if not res.success and self.settings.retry_with_quadprog and res.solver != "quadprog":
-            res = self._qp.solve(f, self._lb, self._ub, bl, bu, solver="quadprog")
+            res = self._qp.solve_stacked(f, lower, upper, solver="quadprog")
             t_solve += res.solve_time_s
+            t_solver = float("nan")
         if not res.success or not np.all(np.isfinite(res.x)):
             return self._fallback(x, "failed", t_solve)
-        info = MPCStepInfo("optimal", res.solver, res.iterations, t_solve, False)
-        return self._apply(x, res.x[: self.nu]), info
+        info = MPCStepInfo("optimal", res.solver, res.iterations, t_solve, False, t_solver)
+        return self._apply(x, res.x), info
 
     def _apply(self, x: np.ndarray, dw: np.ndarray) -> np.ndarray:
         """Clip the first increment to the bounds, store the new previous values, return ``w``."""
-        w_prev = self._w_prev
-        w = np.clip(w_prev + dw, w_prev - self._dw_max, w_prev + self._dw_max)
-        np.clip(w, self._w_min, self._w_max, out=w)
-        self._w_prev = w
+        w = self._w_new
+        apply_increment(self._w_prev, dw, self._dw_max, self._w_min, self._w_max, w)
+        self._w_new, self._w_prev = self._w_prev, w
         if self._x_prev is None:
             self._x_prev = x.copy()
         else:

@@ -17,9 +17,9 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
 from flexlink.errors import ConfigurationError, ParameterError, SimulationError
+from flexlink.estimation._kernels import UPDATE_OK, measurement_update
 
 __all__ = ["EKFSettings", "EKFUpdate", "ExtendedKalmanFilter", "covariance_matrix"]
 
@@ -295,27 +295,20 @@ class ExtendedKalmanFilter:
                 f"measurement must have {m} entries and H shape ({m}, {n}), got y {y.shape}, "
                 f"h(x) {y_hat.shape}, H {H.shape}"
             )
-        nu = y - y_hat
-        PHt = self._P @ H.T
-        S = H @ PHt
-        S += self._R
-        S = 0.5 * (S + S.T)
-        if not (np.all(np.isfinite(nu)) and np.all(np.isfinite(S))):
+        K, nu, S = np.empty((n, m)), np.empty(m), np.empty((m, m))
+        x_post = np.empty(n)
+        status, nis, trace_drop = measurement_update(self._x, self._P, y, y_hat, H, self._R,
+                                                     x_post, K, nu, S)  # fmt: skip
+        if status != UPDATE_OK:
             return self._skip(nu, S)
-        try:
-            cho = scipy.linalg.cho_factor(S, lower=True)
-        except np.linalg.LinAlgError:
-            return self._skip(nu, S)
-        K = scipy.linalg.cho_solve(cho, PHt.T).T  # P Hᵀ S⁻¹
-        self._x = self._x + K @ nu
-        nis = float(nu @ scipy.linalg.cho_solve(cho, nu))
+        self._x = x_post
         self._pending_gain = (K, H)
         if defer_covariance:
-            trace = float(np.trace(self._P) - np.sum(K * PHt))  # K S Kᵀ = K (P Hᵀ)ᵀ
+            trace = float(np.trace(self._P)) - trace_drop  # K S Kᵀ = K (P Hᵀ)ᵀ
         else:
             self._finish_update()
             trace = float(np.trace(self._P))
-        return EKFUpdate(self._x.copy(), nu, S, nis, trace)
+        return EKFUpdate(x_post.copy(), nu, S, nis, trace)
 
     def _finish_update(self) -> None:
         """Apply a pending Joseph-form covariance update ``(I − KH) P (I − KH)ᵀ + K R Kᵀ``."""

@@ -49,12 +49,19 @@ from flexlink.simulation.sensors import Sensors, SensorSettings
 from flexlink.validation import non_negative, positive
 
 __all__ = [
+    "STEP_PARTS",
     "ClosedLoopResult",
     "EstimatorSettings",
     "LoopSettings",
     "PredictionModel",
     "run_closed_loop",
 ]
+
+
+STEP_PARTS: tuple[str, ...] = (
+    "ekf_update", "model_swap", "reference", "qp_formation", "qp_solve", "worker_submit",
+)  # fmt: skip
+"""Parts of the controller step, in order, recorded in :attr:`ClosedLoopResult.step_parts_s`."""
 
 
 @dataclass(frozen=True)
@@ -257,6 +264,36 @@ class ClosedLoopResult:
     trajectory_duration_s: float
     wall_time_s: float
     metadata: dict = field(default_factory=dict)
+    step_parts_s: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+class _Lookahead:
+    """The MPC's reference ``r(k+1) … r(k+Hp)`` per sample, evaluated a chunk of samples ahead.
+
+    Row ``i`` of sample ``k`` is the planned joint angles at ``k·Ts + Ts·(i+1)`` (the times of
+    :meth:`Trajectory.preview`), zero for the elastic outputs. One vectorised evaluation per
+    chunk, done after a torque went out, replaces a spline evaluation on the critical path.
+    """
+
+    def __init__(self, trajectory: Trajectory, Hp: int, Ts: float, n_z: int, chunk: int = 256):
+        self._traj, self._Hp, self._Ts, self._n_z, self._chunk = trajectory, Hp, Ts, n_z, chunk
+        self._k0, self._table = 0, np.zeros((0, Hp, n_z))
+
+    def at(self, k: int) -> np.ndarray:
+        """The (Hp, n_z) reference of sample ``k`` (a view: do not modify)."""
+        self.prefetch(k)
+        return self._table[k - self._k0]
+
+    def prefetch(self, k: int) -> None:
+        """Make sure sample ``k`` is in the table (evaluating the chunk that starts at ``k``)."""
+        if self._k0 <= k < self._k0 + self._table.shape[0]:
+            return
+        ks = np.arange(k, k + self._chunk)
+        t = (ks * self._Ts)[:, None] + self._Ts * np.arange(1, self._Hp + 1)[None, :]
+        q = self._traj.sample(t.reshape(-1)).q.reshape(self._chunk, self._Hp, -1)
+        table = np.zeros((self._chunk, self._Hp, self._n_z))
+        table[:, :, : q.shape[2]] = q
+        self._k0, self._table = k, table
 
 
 def run_closed_loop(
@@ -348,6 +385,8 @@ def run_closed_loop(
     pending, pending_due = None, -1
     background = loop.background and loop.model_latency_steps > 0
     executor = ThreadPoolExecutor(max_workers=1) if background else None
+    parts = np.zeros((n_steps, len(STEP_PARTS) + 1))
+    lookahead = _Lookahead(trajectory, mpc_settings.Hp, Ts, n_z)
     wall0 = time.perf_counter()
     with threadpool_limits(limits=1, user_api="blas"), executor or nullcontext():
         for k in range(n_steps):
@@ -356,6 +395,7 @@ def run_closed_loop(
             t0 = time.perf_counter()
             upd = ekf.update(y, defer_covariance=True)  # its covariance: after the torque
             x_hat = x_true.copy() if loop.perfect_state else upd.x
+            t1 = time.perf_counter()
             if loop.model_latency_steps == 0 and relinearize_due(k):  # in the loop, on the path
                 pending, pending_due = relinearize(x_hat, w_applied), k
             if pending is not None and k == pending_due:  # the model linearised earlier
@@ -363,14 +403,19 @@ def run_closed_loop(
                 pred.apply(lin)
                 mpc.set_prepared(prepared)
                 pending = None
-            ref = np.zeros((mpc_settings.Hp, n_z))
-            ref[:, : plant.n_q] = trajectory.preview(t, mpc_settings.Hp, Ts).q
+            t2 = time.perf_counter()
+            ref = lookahead.at(k)
+            t3 = time.perf_counter()
             w, info = mpc.step(x_hat, ref)
+            t4 = time.perf_counter()
             if loop.model_latency_steps > 0 and relinearize_due(k + 1):
                 job = (relinearize, x_hat.copy(), w_applied.copy())
                 pending = executor.submit(*job) if background else job[0](*job[1:])
                 pending_due = k + loop.model_latency_steps
             step_time = time.perf_counter() - t0
+            parts[k] = (t1 - t0, t2 - t1, t3 - t2, t4 - t3 - info.solve_time_s,
+                        info.solve_time_s, t0 + step_time - t4, info.solver_time_s)  # fmt: skip
+            lookahead.prefetch(k + 1)  # the torque is out: evaluate the next chunk if due
             sample = trajectory.sample(t)
             # with a one-sample computation delay the torque computed now is applied next sample
             w_next = w if loop.delay_steps == 0 else w_computed
@@ -406,4 +451,7 @@ def run_closed_loop(
         message=message,
         trajectory_duration_s=float(trajectory.duration_s),
         wall_time_s=wall,
+        step_parts_s=dict(
+            zip((*STEP_PARTS, "qp_solver"), parts[: len(rec["t"])].T.copy(), strict=True)
+        ),
     )
