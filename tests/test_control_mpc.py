@@ -425,3 +425,83 @@ def test_constant_reference_vector_is_held_over_the_horizon(problem):
     w_vec, _ = make_mpc(p).step(p["x_k"], r)
     w_mat, _ = make_mpc(p).step(p["x_k"], np.tile(r, (p["Hp"], 1)))
     np.testing.assert_array_equal(w_vec, w_mat)
+
+
+# ----------------------------------------------------------------------------- per-step kernels
+
+
+def test_compiled_step_vectors_equal_the_numpy_formulas() -> None:
+    from flexlink.control._kernels import apply_increment, qp_vectors
+
+    rng = np.random.default_rng(11)
+    nx, nz, nu, Hp, Hc = 7, 3, 2, 6, 3
+    n, m = nu * Hc, nu * Hc
+    C = rng.standard_normal((nz, nx))
+    Kx, Kr = rng.standard_normal((n, nx + nz)), rng.standard_normal((n, Hp * nz))
+    x, x_prev, r = rng.standard_normal(nx), rng.standard_normal(nx), rng.standard_normal(Hp * nz)
+    w_prev = rng.standard_normal(nu)
+    w_min, w_max = -np.array([1.0, 2.0]), np.array([1.5, np.inf])
+    wmin_t, wmax_t = np.tile(w_min, Hc), np.tile(w_max, Hc)
+    xa, f, lower, upper = np.empty(nx + nz), np.empty(n), np.full(n + m, 7.0), np.full(n + m, 8.0)
+    assert qp_vectors(x, x_prev, True, C, Kx, Kr, r, w_prev, wmin_t, wmax_t, xa, f, lower, upper)
+    xa_ref = np.r_[x - x_prev, C @ x]
+    np.testing.assert_allclose(xa, xa_ref, rtol=1e-14)
+    np.testing.assert_allclose(f, Kx @ xa_ref - Kr @ r, rtol=1e-12, atol=1e-13)
+    np.testing.assert_array_equal(lower, np.r_[np.full(n, 7.0), wmin_t - np.tile(w_prev, Hc)])
+    np.testing.assert_array_equal(upper, np.r_[np.full(n, 8.0), wmax_t - np.tile(w_prev, Hc)])
+    assert qp_vectors(x, x_prev, False, C, Kx, Kr, r, w_prev, wmin_t, wmax_t, xa, f, lower, upper)
+    np.testing.assert_array_equal(xa[:nx], 0.0)
+    r[3] = np.inf
+    f_before = f.copy()
+    assert not qp_vectors(x, x_prev, True, C, Kx, Kr, r, w_prev, wmin_t, wmax_t, xa, f, lower,
+                          upper)  # fmt: skip
+    np.testing.assert_array_equal(f, f_before)
+
+    dw, dw_max, w = np.array([0.9, -5.0]), np.array([0.5, 10.0]), np.empty(nu)
+    apply_increment(w_prev, dw, dw_max, w_min, w_max, w)
+    ref = np.clip(np.clip(w_prev + dw, w_prev - dw_max, w_prev + dw_max), w_min, w_max)
+    np.testing.assert_array_equal(w, ref)
+
+
+@pytest.mark.parametrize("solver", ["daqp", "quadprog"])
+def test_prefactored_matrices_and_stacked_bounds_give_the_same_solution(solver) -> None:
+    from flexlink.control.qp import factor_qp
+
+    rng = np.random.default_rng(3)
+    M = rng.standard_normal((6, 6))
+    H = M @ M.T + np.eye(6)
+    A = np.tril(np.ones((6, 6)))
+    f = 5.0 * rng.standard_normal(6)
+    lb, ub, bl, bu = -np.full(6, 0.3), np.full(6, 0.4), -np.full(6, 1.0), np.full(6, 0.5)
+    plain = DenseQP(6, 6, solver)
+    plain.set_matrices(H, A)
+    expected = plain.solve(f, lb, ub, bl, bu)
+    assert expected.success and expected.iterations > 0  # some bounds are active
+    mats = factor_qp(H, A, np.linalg.cholesky(H), solver)
+    for _ in range(2):  # the daqp workspace is handed out once: the second use sets up anew
+        qp = DenseQP(6, 6, solver)
+        qp.use(mats)
+        res = qp.solve_stacked(f, np.r_[lb, bl], np.r_[ub, bu])
+        assert res.success
+        np.testing.assert_allclose(res.x, expected.x, rtol=1e-10, atol=1e-12)
+    assert math.isnan(res.solver_time_s) == (solver == "quadprog")
+    with pytest.raises(ParameterError, match="do not fit"):
+        DenseQP(5, 6, solver).use(mats)
+
+
+def test_reference_lookahead_equals_the_trajectory_preview() -> None:
+    from flexlink.mechanisms import Linkage, build_mechanism
+    from flexlink.params import load_parameter_set
+    from flexlink.planning import Circle, PlannerSettings, plan
+    from flexlink.simulation.closed_loop import ReferenceLookahead
+
+    linkage = Linkage(build_mechanism("five-bar", load_parameter_set("paper-5r"), 2))
+    traj = plan(Circle(center_m=(0.15, 0.51), radius_m=0.1), PlannerSettings(duration_s=0.2),
+                linkage)  # fmt: skip
+    Ts, Hp = 1e-3, 7
+    look = ReferenceLookahead(traj, Hp, Ts, n_z=4, chunk=16)
+    for k in (0, 1, 15, 16, 17, 150, 230, 3):  # across chunks, past the end, and back
+        ref = look.at(k)
+        assert ref.shape == (Hp, 4)
+        np.testing.assert_array_equal(ref[:, :2], traj.preview(k * Ts, Hp, Ts).q)
+        np.testing.assert_array_equal(ref[:, 2:], 0.0)

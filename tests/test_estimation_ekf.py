@@ -235,3 +235,38 @@ def test_deferred_covariance_update_gives_the_same_filter() -> None:
             np.testing.assert_allclose(filters[1].covariance, filters[0].covariance, rtol=1e-10)
         for f in filters:
             f.predict(np.zeros(1))
+
+
+def test_compiled_update_equals_the_textbook_formulas() -> None:
+    from flexlink.estimation._kernels import (
+        UPDATE_NOT_DEFINITE,
+        UPDATE_NOT_FINITE,
+        UPDATE_OK,
+        measurement_update,
+    )
+
+    rng = np.random.default_rng(5)
+    n, m = 9, 3
+    L = rng.standard_normal((n, n))
+    P = L @ L.T + np.eye(n)
+    H = rng.standard_normal((m, n))
+    R = np.diag(rng.uniform(0.1, 1.0, m))
+    x, y, y_hat = rng.standard_normal(n), rng.standard_normal(m), rng.standard_normal(m)
+    out = np.empty(n), np.empty((n, m)), np.empty(m), np.empty((m, m))
+    status, nis, trace_drop = measurement_update(x, P, y, y_hat, H, R, *out)
+    x_post, K, nu, S = out
+    S_ref = H @ P @ H.T + R
+    K_ref = P @ H.T @ np.linalg.inv(S_ref)
+    assert status == UPDATE_OK
+    np.testing.assert_allclose(S, S_ref, rtol=1e-13)
+    np.testing.assert_allclose(K, K_ref, rtol=1e-11, atol=1e-13)
+    np.testing.assert_allclose(nu, y - y_hat, rtol=0, atol=0)
+    np.testing.assert_allclose(x_post, x + K_ref @ (y - y_hat), rtol=1e-12)
+    assert nis == pytest.approx((y - y_hat) @ np.linalg.solve(S_ref, y - y_hat), rel=1e-12)
+    assert trace_drop == pytest.approx(np.trace(K_ref @ S_ref @ K_ref.T), rel=1e-12)
+
+    y_bad = y.copy()
+    y_bad[1] = np.nan
+    assert measurement_update(x, P, y_bad, y_hat, H, R, *out)[0] == UPDATE_NOT_FINITE
+    status = measurement_update(x, P, y, y_hat, H, -R - H @ P @ H.T, *out)[0]
+    assert status == UPDATE_NOT_DEFINITE

@@ -371,6 +371,11 @@ class MPC:
         self._f = np.empty(n)
         self._f0 = np.empty(nu)
         self._w_new = np.empty(nu)
+        # compile (or load) the step's kernels now rather than in the first step
+        x0, r0 = np.zeros(p.nx), np.zeros(s.Hp * p.nz)
+        qp_vectors(x0, x0, False, p.C, p.Kx, p.Kr, r0, self._f0, self._wmin_t, self._wmax_t,
+                   self._xa, self._f, self._lower, self._upper)  # fmt: skip
+        apply_increment(self._f0, self._f0, dw_max, w_min, w_max, self._w_new)
 
     def _check_dimensions(self, nx: int, nu: int, nz: int) -> None:
         if self._ready and (nx, nu, nz) != (self.nx, self.nu, self.nz):

@@ -194,6 +194,11 @@ class ExtendedKalmanFilter:
         self._R = np.array(settings.measurement_noise)
         self._I = np.eye(settings.n_x)
         self.reset(x0)
+        # compile (or load) the update kernel now rather than in the first update
+        n, m = settings.n_x, settings.n_y
+        measurement_update(self._x, self._P, np.zeros(m), np.zeros(m), np.zeros((m, n)),
+                           self._R, np.empty(n), np.empty((n, m)), np.empty(m),
+                           np.empty((m, m)))  # fmt: skip
 
     # ------------------------------------------------------------------ state
     @property

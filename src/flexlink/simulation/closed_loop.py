@@ -54,6 +54,7 @@ __all__ = [
     "EstimatorSettings",
     "LoopSettings",
     "PredictionModel",
+    "ReferenceLookahead",
     "run_closed_loop",
 ]
 
@@ -267,12 +268,25 @@ class ClosedLoopResult:
     step_parts_s: dict[str, np.ndarray] = field(default_factory=dict)
 
 
-class _Lookahead:
+class ReferenceLookahead:
     """The MPC's reference ``r(k+1) … r(k+Hp)`` per sample, evaluated a chunk of samples ahead.
 
     Row ``i`` of sample ``k`` is the planned joint angles at ``k·Ts + Ts·(i+1)`` (the times of
     :meth:`Trajectory.preview`), zero for the elastic outputs. One vectorised evaluation per
     chunk, done after a torque went out, replaces a spline evaluation on the critical path.
+
+    Parameters
+    ----------
+    trajectory : Trajectory
+        The planned joint motion.
+    Hp : int
+        Prediction horizon (rows per sample).
+    Ts : float
+        Sample time, s.
+    n_z : int
+        Number of controlled outputs; the joint angles fill the first columns.
+    chunk : int
+        Samples evaluated at once.
     """
 
     def __init__(self, trajectory: Trajectory, Hp: int, Ts: float, n_z: int, chunk: int = 256):
@@ -386,7 +400,7 @@ def run_closed_loop(
     background = loop.background and loop.model_latency_steps > 0
     executor = ThreadPoolExecutor(max_workers=1) if background else None
     parts = np.zeros((n_steps, len(STEP_PARTS) + 1))
-    lookahead = _Lookahead(trajectory, mpc_settings.Hp, Ts, n_z)
+    lookahead = ReferenceLookahead(trajectory, mpc_settings.Hp, Ts, n_z)
     wall0 = time.perf_counter()
     with threadpool_limits(limits=1, user_api="blas"), executor or nullcontext():
         for k in range(n_steps):
