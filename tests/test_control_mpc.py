@@ -505,3 +505,19 @@ def test_reference_lookahead_equals_the_trajectory_preview() -> None:
         assert ref.shape == (Hp, 4)
         np.testing.assert_array_equal(ref[:, :2], traj.preview(k * Ts, Hp, Ts).q)
         np.testing.assert_array_equal(ref[:, 2:], 0.0)
+
+
+def test_compiled_condensed_model_equals_the_prediction_matrices() -> None:
+    from flexlink.control import augment_velocity_form, prediction_matrices
+    from flexlink.control._kernels import condensed_model
+
+    rng = np.random.default_rng(8)
+    Aa, Ba, Ca = augment_velocity_form(*random_plant(rng))
+    Hp, Hc = 9, 4
+    qbar, rbar = rng.uniform(1, 5, Hp * Ca.shape[0]), rng.uniform(0.1, 1, Hc * Ba.shape[1])
+    F, Phi, Gamma, H, Kx = condensed_model(Aa, Ba, Ca, Hp, Hc, qbar, rbar)
+    F_ref, Phi_ref, Gamma_ref = prediction_matrices(Aa, Ba, Ca, Hp, Hc)
+    for got, ref in ((F, F_ref), (Phi, Phi_ref), (Gamma, Gamma_ref)):
+        np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(H, Phi_ref.T @ np.diag(qbar) @ Phi_ref + np.diag(rbar), rtol=1e-12)
+    np.testing.assert_allclose(Kx, Phi_ref.T @ np.diag(qbar) @ F_ref, rtol=1e-12, atol=1e-13)

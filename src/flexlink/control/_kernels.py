@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["apply_increment", "qp_vectors"]
+__all__ = ["apply_increment", "condensed_model", "qp_vectors"]
 
 
 @njit(cache=True, nogil=True)
@@ -102,3 +102,58 @@ def apply_increment(
         v = w_prev[i] + dw[i]
         v = min(max(v, w_prev[i] - dw_max[i]), w_prev[i] + dw_max[i])
         w[i] = min(max(v, w_min[i]), w_max[i])
+
+
+@njit(cache=True, nogil=True)
+def condensed_model(
+    Aa: np.ndarray,
+    Ba: np.ndarray,
+    Ca: np.ndarray,
+    Hp: int,
+    Hc: int,
+    qbar: np.ndarray,
+    rbar: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Prediction matrices and the QP's Hessian and state gain of an augmented model.
+
+    Parameters
+    ----------
+    Aa, Ba, Ca : numpy.ndarray
+        Augmented (velocity-form) model, C-contiguous.
+    Hp, Hc : int
+        Prediction and control horizons.
+    qbar, rbar : numpy.ndarray
+        Stacked output weights (Hp·n_z,) and input-increment weights (Hc·n_u,).
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        ``F`` (Hp·n_z × n_a), ``Φ`` (Hp·n_z × Hc·n_u), ``Γ`` (n_a × Hc·n_u) with
+        ``x_a(k+Hp) = A_a^Hp x_a + Γ ΔU``, ``H = Φᵀ Q̄ Φ + R̄`` and ``K_x = Φᵀ Q̄ F``.
+    """
+    na, nu = Ba.shape
+    nz = Ca.shape[0]
+    powers_B = np.empty((Hp, na, nu))  # A_a^l B_a, l = 0..Hp-1
+    powers_B[0] = Ba
+    for l in range(1, Hp):
+        powers_B[l] = np.dot(Aa, powers_B[l - 1])
+    F = np.empty((Hp * nz, na))
+    Phi = np.zeros((Hp * nz, Hc * nu))
+    rows = Ca.copy()
+    for i in range(Hp):
+        rows = np.dot(rows, Aa)  # C_a A_a^(i+1)
+        F[i * nz : (i + 1) * nz] = rows
+        for j in range(min(i + 1, Hc)):
+            Phi[i * nz : (i + 1) * nz, j * nu : (j + 1) * nu] = np.dot(Ca, powers_B[i - j])
+    Gamma = np.empty((na, Hc * nu))
+    for j in range(Hc):
+        Gamma[:, j * nu : (j + 1) * nu] = powers_B[Hp - 1 - j]
+    QPhi = np.empty_like(Phi)
+    for i in range(Phi.shape[0]):
+        QPhi[i] = qbar[i] * Phi[i]
+    QPhi_t = np.ascontiguousarray(QPhi.T)
+    H = np.dot(QPhi_t, Phi)
+    for i in range(H.shape[0]):
+        H[i, i] += rbar[i]
+    Kx = np.dot(QPhi_t, F)
+    return F, Phi, Gamma, H, Kx

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from flexlink.control._kernels import apply_increment, qp_vectors
+from flexlink.control._kernels import apply_increment, condensed_model, qp_vectors
 from flexlink.control.qp import DenseQP, QPMatrices, factor_qp
 from flexlink.control.settings import MPCSettings
 from flexlink.errors import ConfigurationError, ParameterError, SimulationError
@@ -295,17 +295,14 @@ class MPC:
         r, w_min, w_max, dw_max = s.input_vectors(nu)
         Hp, Hc = s.Hp, s.Hc
         Aa, Ba, Ca = augment_velocity_form(A, B, C)
-        F, Phi, Gamma = prediction_matrices(Aa, Ba, Ca, Hp, Hc)
-
         qbar = np.tile(q, Hp)
         if s.terminal == "output":
             qbar[-nz:] *= s.terminal_factor
         elif s.terminal == "dare":
             qbar[-nz:] = 0.0
-        QPhi = qbar[:, None] * Phi
-        H = Phi.T @ QPhi + np.diag(np.tile(r, Hc))
-        Kx = QPhi.T @ F
-        Kr = QPhi.T.copy()
+        # compiled and GIL-free: this runs in the loop's worker thread
+        F, Phi, Gamma, H, Kx = condensed_model(Aa, Ba, Ca, Hp, Hc, qbar, np.tile(r, Hc))
+        Kr = (qbar[:, None] * Phi).T.copy()
         if s.terminal == "dare":
             P = self._solve_dare(Aa, Ba, Ca, q, r)
             GP = Gamma.T @ P

@@ -29,9 +29,11 @@ the joint errors doubled. A stale exponential Euler step ``x + Γ f(x)`` was wor
 
 from __future__ import annotations
 
+import sys
 import time
+from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
-from contextlib import nullcontext
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -49,6 +51,7 @@ from flexlink.simulation.sensors import Sensors, SensorSettings
 from flexlink.validation import non_negative, positive
 
 __all__ = [
+    "GIL_SWITCH_INTERVAL_S",
     "STEP_PARTS",
     "ClosedLoopResult",
     "EstimatorSettings",
@@ -242,6 +245,10 @@ class ClosedLoopResult:
     from measurement to torque: EKF update, putting a new model in force, QP; the EKF's
     prediction and the background relinearisation run after the torque is out), the normalised
     innovation squared and the trace of the EKF covariance.
+
+    ``step_parts_s`` splits each controller time into the :data:`STEP_PARTS` (they add up to
+    ``step_time_s``), plus ``"qp_solver"``: the time the QP solver itself reports, inside
+    ``"qp_solve"`` (NaN when it reports none).
     """
 
     t: np.ndarray
@@ -266,6 +273,26 @@ class ClosedLoopResult:
     wall_time_s: float
     metadata: dict = field(default_factory=dict)
     step_parts_s: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+GIL_SWITCH_INTERVAL_S = 1e-4
+"""Interpreter thread switch interval while the worker thread relinearises, s.
+
+The worker's Python parts hold the GIL; when the loop's thread needs it (after a compiled,
+GIL-free call), it waits until the worker releases it — up to the switch interval, 5 ms by
+default, five samples. 0.1 ms bounds that wait; the interval is restored after the run.
+"""
+
+
+@contextmanager
+def _gil_switch_interval(seconds: float) -> Iterator[None]:
+    """Lower (never raise) the interpreter's thread switch interval for the block."""
+    old = sys.getswitchinterval()
+    sys.setswitchinterval(min(old, seconds))
+    try:
+        yield
+    finally:
+        sys.setswitchinterval(old)
 
 
 class ReferenceLookahead:
@@ -402,7 +429,8 @@ def run_closed_loop(
     parts = np.zeros((n_steps, len(STEP_PARTS) + 1))
     lookahead = ReferenceLookahead(trajectory, mpc_settings.Hp, Ts, n_z)
     wall0 = time.perf_counter()
-    with threadpool_limits(limits=1, user_api="blas"), executor or nullcontext():
+    switch = _gil_switch_interval(GIL_SWITCH_INTERVAL_S) if background else nullcontext()
+    with threadpool_limits(limits=1, user_api="blas"), executor or nullcontext(), switch:
         for k in range(n_steps):
             t = k * Ts
             y = sensors.measure(x_true)
