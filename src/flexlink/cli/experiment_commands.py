@@ -234,8 +234,9 @@ def bench_control(
     """Controller step (measurement to torque) of the paper run, per part, and the bare QP solve.
 
     The parts add up to the step: EKF update, putting a new model in force, reference lookup,
-    QP vector formation (and the rest of the MPC step), QP solve call, worker submission.
-    ``qp_solver`` is the time daqp itself reports for the solve (inside ``qp_solve``).
+    QP vector formation (and the rest of the MPC step), QP solve call, and the relinearisation
+    when it runs on the loop's thread (``--no-background``). ``qp_solver`` is the time daqp
+    itself reports for the solve (inside ``qp_solve``).
     """
     from dataclasses import replace
 

@@ -15,7 +15,10 @@ Step order at every sample ``t_k = k·Ts``:
    predictions 30× worse and a 30-sample horizon diverge), discretised with a zero-order hold
    (``A_d = e^{A Ts}``, ``B_d = ∫₀^Ts e^{Aτ} dτ B``) and its QP matrices built — in a worker
    thread while the plant runs (``LoopSettings.background``) — and put in force
-   ``model_latency_steps`` samples later;
+   ``model_latency_steps`` samples later. The worker is started after the torque went out and
+   the loop waits for it before the next measurement: its slack is the rest of the sample, so it
+   never holds the GIL while the next step runs (sharing it had put 8 % of the steps of the
+   paper run in a wait for the worker, and their 99th percentile at 8 ms);
 5. the plant is integrated over ``[t_k, t_k+1]`` with that torque held (or the previous one with a
    one-sample computation delay).
 
@@ -29,11 +32,10 @@ the joint errors doubled. A stale exponential Euler step ``x + Γ f(x)`` was wor
 
 from __future__ import annotations
 
-import sys
 import time
-from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
-from contextlib import contextmanager, nullcontext
+from concurrent.futures import wait as wait_for
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -51,7 +53,6 @@ from flexlink.simulation.sensors import Sensors, SensorSettings
 from flexlink.validation import non_negative, positive
 
 __all__ = [
-    "GIL_SWITCH_INTERVAL_S",
     "STEP_PARTS",
     "ClosedLoopResult",
     "EstimatorSettings",
@@ -63,9 +64,12 @@ __all__ = [
 
 
 STEP_PARTS: tuple[str, ...] = (
-    "ekf_update", "model_swap", "reference", "qp_formation", "qp_solve", "worker_submit",
+    "ekf_update", "model_swap", "reference", "qp_formation", "qp_solve", "relinearize",
 )  # fmt: skip
-"""Parts of the controller step, in order, recorded in :attr:`ClosedLoopResult.step_parts_s`."""
+"""Parts of the controller step, in order, recorded in :attr:`ClosedLoopResult.step_parts_s`:
+the EKF update, putting a new model in force, the reference lookup, the MPC step without its QP
+solve (QP vector formation, checks, clipping), the QP solve call, and the relinearisation when
+it runs on the loop's thread (``LoopSettings.background`` off; else only preparing the job)."""
 
 
 @dataclass(frozen=True)
@@ -275,26 +279,6 @@ class ClosedLoopResult:
     step_parts_s: dict[str, np.ndarray] = field(default_factory=dict)
 
 
-GIL_SWITCH_INTERVAL_S = 1e-4
-"""Interpreter thread switch interval while the worker thread relinearises, s.
-
-The worker's Python parts hold the GIL; when the loop's thread needs it (after a compiled,
-GIL-free call), it waits until the worker releases it — up to the switch interval, 5 ms by
-default, five samples. 0.1 ms bounds that wait; the interval is restored after the run.
-"""
-
-
-@contextmanager
-def _gil_switch_interval(seconds: float) -> Iterator[None]:
-    """Lower (never raise) the interpreter's thread switch interval for the block."""
-    old = sys.getswitchinterval()
-    sys.setswitchinterval(min(old, seconds))
-    try:
-        yield
-    finally:
-        sys.setswitchinterval(old)
-
-
 class ReferenceLookahead:
     """The MPC's reference ``r(k+1) … r(k+Hp)`` per sample, evaluated a chunk of samples ahead.
 
@@ -429,9 +413,10 @@ def run_closed_loop(
     parts = np.zeros((n_steps, len(STEP_PARTS) + 1))
     lookahead = ReferenceLookahead(trajectory, mpc_settings.Hp, Ts, n_z)
     wall0 = time.perf_counter()
-    switch = _gil_switch_interval(GIL_SWITCH_INTERVAL_S) if background else nullcontext()
-    with threadpool_limits(limits=1, user_api="blas"), executor or nullcontext(), switch:
+    with threadpool_limits(limits=1, user_api="blas"), executor or nullcontext():
         for k in range(n_steps):
+            if background and pending is not None:  # the worker's slack ends with the sample
+                wait_for((pending,))
             t = k * Ts
             y = sensors.measure(x_true)
             t0 = time.perf_counter()
@@ -450,14 +435,18 @@ def run_closed_loop(
             t3 = time.perf_counter()
             w, info = mpc.step(x_hat, ref)
             t4 = time.perf_counter()
+            job = None
             if loop.model_latency_steps > 0 and relinearize_due(k + 1):
                 job = (relinearize, x_hat.copy(), w_applied.copy())
-                pending = executor.submit(*job) if background else job[0](*job[1:])
                 pending_due = k + loop.model_latency_steps
+                if not background:  # on the loop's thread, before the torque goes out
+                    pending, job = job[0](*job[1:]), None
             step_time = time.perf_counter() - t0
             parts[k] = (t1 - t0, t2 - t1, t3 - t2, t4 - t3 - info.solve_time_s,
                         info.solve_time_s, t0 + step_time - t4, info.solver_time_s)  # fmt: skip
-            lookahead.prefetch(k + 1)  # the torque is out: evaluate the next chunk if due
+            if job is not None:  # the torque is out: start the worker
+                pending = executor.submit(*job)
+            lookahead.prefetch(k + 1)  # and evaluate the next chunk of the reference if due
             sample = trajectory.sample(t)
             # with a one-sample computation delay the torque computed now is applied next sample
             w_next = w if loop.delay_steps == 0 else w_computed
