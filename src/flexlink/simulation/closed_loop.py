@@ -17,8 +17,8 @@ Step order at every sample ``t_k = k·Ts``:
    thread while the plant runs (``LoopSettings.background``) — and put in force
    ``model_latency_steps`` samples later. The worker is started after the torque went out and
    the loop waits for it before the next measurement: its slack is the rest of the sample, so it
-   never holds the GIL while the next step runs (sharing it had put 8 % of the steps of the
-   paper run in a wait for the worker, and their 99th percentile at 8 ms);
+   never holds the GIL while the next step runs (sharing it, 4–8 % of the paper run's steps
+   waited for the GIL or the worker's result, for up to 10 ms);
 5. the plant is integrated over ``[t_k, t_k+1]`` with that torque held (or the previous one with a
    one-sample computation delay).
 
