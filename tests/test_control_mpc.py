@@ -521,3 +521,22 @@ def test_compiled_condensed_model_equals_the_prediction_matrices() -> None:
         np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-14)
     np.testing.assert_allclose(H, Phi_ref.T @ np.diag(qbar) @ Phi_ref + np.diag(rbar), rtol=1e-12)
     np.testing.assert_allclose(Kx, Phi_ref.T @ np.diag(qbar) @ F_ref, rtol=1e-12, atol=1e-13)
+
+
+def test_closed_loop_records_the_parts_of_the_controller_step(five_bar_model) -> None:
+    from flexlink.planning import plan_paper_circle
+    from flexlink.simulation.closed_loop import STEP_PARTS, LoopSettings, run_closed_loop
+    from flexlink.simulation.sensors import SensorSettings
+
+    settings = MPCSettings(Ts=1e-3, Hp=10, output_weights=(4e4, 4e4, 2e3, 2e3), w_min=-5,
+                           w_max=5, w_rate_max=2000)  # fmt: skip
+    result = run_closed_loop(
+        five_bar_model, five_bar_model, plan_paper_circle(), settings, SensorSettings(),
+        loop=LoopSettings(relinearize_every=5), duration_s=0.02,
+    )  # fmt: skip
+    parts = result.step_parts_s
+    assert tuple(parts) == (*STEP_PARTS, "qp_solver")
+    total = sum(parts[name] for name in STEP_PARTS)
+    np.testing.assert_allclose(total, result.step_time_s, rtol=1e-9, atol=1e-12)
+    assert all(np.all(parts[name] >= 0.0) for name in STEP_PARTS)
+    assert np.all(parts["qp_solver"] <= parts["qp_solve"])  # the solver's own time is inside
