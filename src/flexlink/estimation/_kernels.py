@@ -58,11 +58,20 @@ def measurement_update(
         ``tr(K S Kᵀ)``, the decrease of ``tr P`` the covariance update will make.
     """
     n, m = H.shape[1], H.shape[0]
+    # H is sparse here (selected coordinates, gauge rows over a few nodes): skip its zeros
+    cols = np.empty((m, n), dtype=np.int64)
+    counts = np.zeros(m, dtype=np.int64)
+    for j in range(m):
+        for k in range(n):
+            if H[j, k] != 0.0:
+                cols[j, counts[j]] = k
+                counts[j] += 1
     PHt = np.empty((n, m))
     for i in range(n):
         for j in range(m):
             acc = 0.0
-            for k in range(n):
+            for c in range(counts[j]):
+                k = cols[j, c]
                 acc += P[i, k] * H[j, k]
             PHt[i, j] = acc
     finite = True
@@ -71,7 +80,8 @@ def measurement_update(
         finite = finite and np.isfinite(nu[j])
         for i in range(m):
             acc = 0.0
-            for k in range(n):
+            for c in range(counts[j]):
+                k = cols[j, c]
                 acc += H[j, k] * PHt[k, i]
             S[j, i] = acc + R[j, i]
     for j in range(m):
