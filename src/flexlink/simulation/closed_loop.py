@@ -18,7 +18,8 @@ Step order at every sample ``t_k = k·Ts``:
    ``model_latency_steps`` samples later. The worker is started after the torque went out and
    the loop waits for it before the next measurement: its slack is the rest of the sample, so it
    never holds the GIL while the next step runs (sharing it, 4–8 % of the paper run's steps
-   waited for the GIL or the worker's result, for up to 10 ms);
+   waited for the GIL or the worker's result, for up to 10 ms). Each sample then starts by
+   yielding the processor, as a controller woken at the sample instant would;
 5. the plant is integrated over ``[t_k, t_k+1]`` with that torque held (or the previous one with a
    one-sample computation delay).
 
@@ -32,6 +33,7 @@ the joint errors doubled. A stale exponential Euler step ``x + Γ f(x)`` was wor
 
 from __future__ import annotations
 
+import os
 import time
 from concurrent.futures import ThreadPoolExecutor
 from concurrent.futures import wait as wait_for
@@ -279,6 +281,21 @@ class ClosedLoopResult:
     step_parts_s: dict[str, np.ndarray] = field(default_factory=dict)
 
 
+def _wait_for_sample_instant() -> None:
+    """Where a real-time controller sleeps until the next sample: give up the processor.
+
+    The simulated loop runs back to back, so on a loaded machine the scheduler preempted the
+    loop's thread at random points, 1–4 % of the controller steps for milliseconds. A controller
+    woken at each sample instant starts its step with a fresh time slice; yielding here does the
+    same. It costs nothing when no other thread or process waits for the processor.
+    """
+    if _sched_yield is not None:
+        _sched_yield()
+
+
+_sched_yield = getattr(os, "sched_yield", None)
+
+
 class ReferenceLookahead:
     """The MPC's reference ``r(k+1) … r(k+Hp)`` per sample, evaluated a chunk of samples ahead.
 
@@ -417,6 +434,7 @@ def run_closed_loop(
         for k in range(n_steps):
             if background and pending is not None:  # the worker's slack ends with the sample
                 wait_for((pending,))
+            _wait_for_sample_instant()
             t = k * Ts
             y = sensors.measure(x_true)
             t0 = time.perf_counter()
