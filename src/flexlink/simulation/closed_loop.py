@@ -429,6 +429,7 @@ def run_closed_loop(
     executor = ThreadPoolExecutor(max_workers=1) if background else None
     parts = np.zeros((n_steps, len(STEP_PARTS) + 1))
     lookahead = ReferenceLookahead(trajectory, mpc_settings.Hp, Ts, n_z)
+    lookahead.prefetch(0)  # the first chunk too is evaluated before a step needs it
     wall0 = time.perf_counter()
     with threadpool_limits(limits=1, user_api="blas"), executor or nullcontext():
         for k in range(n_steps):
