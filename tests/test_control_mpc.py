@@ -446,3 +446,118 @@ def test_constant_reference_vector_is_held_over_the_horizon(problem):
     w_vec, _ = make_mpc(p).step(p["x_k"], r)
     w_mat, _ = make_mpc(p).step(p["x_k"], np.tile(r, (p["Hp"], 1)))
     np.testing.assert_array_equal(w_vec, w_mat)
+
+
+# ----------------------------------------------------------------------------- per-step kernels
+
+
+def test_compiled_step_vectors_equal_the_numpy_formulas() -> None:
+    from flexlink.control._kernels import apply_increment, qp_vectors
+
+    rng = np.random.default_rng(11)
+    nx, nz, nu, Hp, Hc = 7, 3, 2, 6, 3
+    n, m = nu * Hc, nu * Hc
+    C = rng.standard_normal((nz, nx))
+    Kx, Kr = rng.standard_normal((n, nx + nz)), rng.standard_normal((n, Hp * nz))
+    x, x_prev, r = rng.standard_normal(nx), rng.standard_normal(nx), rng.standard_normal(Hp * nz)
+    w_prev = rng.standard_normal(nu)
+    w_min, w_max = -np.array([1.0, 2.0]), np.array([1.5, np.inf])
+    wmin_t, wmax_t = np.tile(w_min, Hc), np.tile(w_max, Hc)
+    xa, f, lower, upper = np.empty(nx + nz), np.empty(n), np.full(n + m, 7.0), np.full(n + m, 8.0)
+    assert qp_vectors(x, x_prev, True, C, Kx, Kr, r, w_prev, wmin_t, wmax_t, xa, f, lower, upper)
+    xa_ref = np.r_[x - x_prev, C @ x]
+    np.testing.assert_allclose(xa, xa_ref, rtol=1e-14)
+    np.testing.assert_allclose(f, Kx @ xa_ref - Kr @ r, rtol=1e-12, atol=1e-13)
+    np.testing.assert_array_equal(lower, np.r_[np.full(n, 7.0), wmin_t - np.tile(w_prev, Hc)])
+    np.testing.assert_array_equal(upper, np.r_[np.full(n, 8.0), wmax_t - np.tile(w_prev, Hc)])
+    assert qp_vectors(x, x_prev, False, C, Kx, Kr, r, w_prev, wmin_t, wmax_t, xa, f, lower, upper)
+    np.testing.assert_array_equal(xa[:nx], 0.0)
+    r[3] = np.inf
+    f_before = f.copy()
+    assert not qp_vectors(x, x_prev, True, C, Kx, Kr, r, w_prev, wmin_t, wmax_t, xa, f, lower,
+                          upper)  # fmt: skip
+    np.testing.assert_array_equal(f, f_before)
+
+    dw, dw_max, w = np.array([0.9, -5.0]), np.array([0.5, 10.0]), np.empty(nu)
+    apply_increment(w_prev, dw, dw_max, w_min, w_max, w)
+    ref = np.clip(np.clip(w_prev + dw, w_prev - dw_max, w_prev + dw_max), w_min, w_max)
+    np.testing.assert_array_equal(w, ref)
+
+
+@pytest.mark.parametrize("solver", ["daqp", "quadprog"])
+def test_prefactored_matrices_and_stacked_bounds_give_the_same_solution(solver) -> None:
+    from flexlink.control.qp import factor_qp
+
+    rng = np.random.default_rng(3)
+    M = rng.standard_normal((6, 6))
+    H = M @ M.T + np.eye(6)
+    A = np.tril(np.ones((6, 6)))
+    f = 5.0 * rng.standard_normal(6)
+    lb, ub, bl, bu = -np.full(6, 0.3), np.full(6, 0.4), -np.full(6, 1.0), np.full(6, 0.5)
+    plain = DenseQP(6, 6, solver)
+    plain.set_matrices(H, A)
+    expected = plain.solve(f, lb, ub, bl, bu)
+    assert expected.success and expected.iterations > 0  # some bounds are active
+    mats = factor_qp(H, A, np.linalg.cholesky(H), solver)
+    for _ in range(2):  # the daqp workspace is handed out once: the second use sets up anew
+        qp = DenseQP(6, 6, solver)
+        qp.use(mats)
+        res = qp.solve_stacked(f, np.r_[lb, bl], np.r_[ub, bu])
+        assert res.success
+        np.testing.assert_allclose(res.x, expected.x, rtol=1e-10, atol=1e-12)
+    assert math.isnan(res.solver_time_s) == (solver == "quadprog")
+    with pytest.raises(ParameterError, match="do not fit"):
+        DenseQP(5, 6, solver).use(mats)
+
+
+def test_reference_lookahead_equals_the_trajectory_preview() -> None:
+    from flexlink.mechanisms import Linkage, build_mechanism
+    from flexlink.params import load_parameter_set
+    from flexlink.planning import Circle, PlannerSettings, plan
+    from flexlink.simulation.closed_loop import ReferenceLookahead
+
+    linkage = Linkage(build_mechanism("five-bar", load_parameter_set("paper-5r"), 2))
+    traj = plan(Circle(center_m=(0.15, 0.51), radius_m=0.1), PlannerSettings(duration_s=0.2),
+                linkage)  # fmt: skip
+    Ts, Hp = 1e-3, 7
+    look = ReferenceLookahead(traj, Hp, Ts, n_z=4, chunk=16)
+    for k in (0, 1, 15, 16, 17, 150, 230, 3):  # across chunks, past the end, and back
+        ref = look.at(k)
+        assert ref.shape == (Hp, 4)
+        np.testing.assert_array_equal(ref[:, :2], traj.preview(k * Ts, Hp, Ts).q)
+        np.testing.assert_array_equal(ref[:, 2:], 0.0)
+
+
+def test_compiled_condensed_model_equals_the_prediction_matrices() -> None:
+    from flexlink.control import augment_velocity_form, prediction_matrices
+    from flexlink.control._kernels import condensed_model
+
+    rng = np.random.default_rng(8)
+    Aa, Ba, Ca = augment_velocity_form(*random_plant(rng))
+    Hp, Hc = 9, 4
+    qbar, rbar = rng.uniform(1, 5, Hp * Ca.shape[0]), rng.uniform(0.1, 1, Hc * Ba.shape[1])
+    F, Phi, Gamma, H, Kx = condensed_model(Aa, Ba, Ca, Hp, Hc, qbar, rbar)
+    F_ref, Phi_ref, Gamma_ref = prediction_matrices(Aa, Ba, Ca, Hp, Hc)
+    for got, ref in ((F, F_ref), (Phi, Phi_ref), (Gamma, Gamma_ref)):
+        np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(H, Phi_ref.T @ np.diag(qbar) @ Phi_ref + np.diag(rbar), rtol=1e-12)
+    np.testing.assert_allclose(Kx, Phi_ref.T @ np.diag(qbar) @ F_ref, rtol=1e-12, atol=1e-13)
+
+
+def test_closed_loop_records_the_parts_of_the_controller_step(five_bar_model) -> None:
+    from flexlink.planning import plan_paper_circle
+    from flexlink.simulation.closed_loop import STEP_PARTS, LoopSettings, run_closed_loop
+    from flexlink.simulation.sensors import SensorSettings
+
+    settings = MPCSettings(Ts=1e-3, Hp=10, output_weights=(4e4, 4e4, 2e3, 2e3), w_min=-5,
+                           w_max=5, w_rate_max=2000)  # fmt: skip
+    result = run_closed_loop(
+        five_bar_model, five_bar_model, plan_paper_circle(), settings, SensorSettings(),
+        loop=LoopSettings(relinearize_every=5), duration_s=0.02,
+    )  # fmt: skip
+    parts = result.step_parts_s
+    assert tuple(parts) == (*STEP_PARTS, "qp_solver")
+    total = sum(parts[name] for name in STEP_PARTS)
+    np.testing.assert_allclose(total, result.step_time_s, rtol=1e-9, atol=1e-12)
+    assert all(np.all(parts[name] >= 0.0) for name in STEP_PARTS)
+    assert np.all(parts["qp_solver"] <= parts["qp_solve"])  # the solver's own time is inside

@@ -15,7 +15,11 @@ Step order at every sample ``t_k = k·Ts``:
    predictions 30× worse and a 30-sample horizon diverge), discretised with a zero-order hold
    (``A_d = e^{A Ts}``, ``B_d = ∫₀^Ts e^{Aτ} dτ B``) and its QP matrices built — in a worker
    thread while the plant runs (``LoopSettings.background``) — and put in force
-   ``model_latency_steps`` samples later;
+   ``model_latency_steps`` samples later. The worker is started after the torque went out and
+   the loop waits for it before the next measurement: its slack is the rest of the sample, so it
+   never holds the GIL while the next step runs (sharing it, 4–8 % of the paper run's steps
+   waited for the GIL or the worker's result, for up to 10 ms). Each sample then starts by
+   yielding the processor, as a controller woken at the sample instant would;
 5. the plant is integrated over ``[t_k, t_k+1]`` with that torque held (or the previous one with a
    one-sample computation delay).
 
@@ -29,9 +33,11 @@ the joint errors doubled. A stale exponential Euler step ``x + Γ f(x)`` was wor
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import wait as wait_for
 from contextlib import nullcontext
 from dataclasses import dataclass, field
 
@@ -54,10 +60,12 @@ from flexlink.validation import non_negative, positive
 __all__ = [
     "MAX_SAMPLES",
     "MAX_STEPS_PER_SAMPLE",
+    "STEP_PARTS",
     "ClosedLoopResult",
     "EstimatorSettings",
     "LoopSettings",
     "PredictionModel",
+    "ReferenceLookahead",
     "check_run_size",
     "run_closed_loop",
 ]
@@ -68,6 +76,13 @@ MAX_SAMPLES = 300_000
 longer run would take hours of wall time; split longer studies into runs."""
 MAX_STEPS_PER_SAMPLE = 10_000
 """Most integrator steps per controller sample (e.g. 0.1 µs steps at Ts = 1 ms)."""
+STEP_PARTS: tuple[str, ...] = (
+    "ekf_update", "model_swap", "reference", "qp_formation", "qp_solve", "relinearize",
+)  # fmt: skip
+"""Parts of the controller step, in order, recorded in :attr:`ClosedLoopResult.step_parts_s`:
+the EKF update, putting a new model in force, the reference lookup, the MPC step without its QP
+solve (QP vector formation, checks, clipping), the QP solve call, and the relinearisation when
+it runs on the loop's thread (``LoopSettings.background`` off; else only preparing the job)."""
 
 
 @dataclass(frozen=True)
@@ -249,6 +264,10 @@ class ClosedLoopResult:
     from measurement to torque: EKF update, putting a new model in force, QP; the EKF's
     prediction and the background relinearisation run after the torque is out), the normalised
     innovation squared and the trace of the EKF covariance.
+
+    ``step_parts_s`` splits each controller time into the :data:`STEP_PARTS` (they add up to
+    ``step_time_s``), plus ``"qp_solver"``: the time the QP solver itself reports, inside
+    ``"qp_solve"`` (NaN when it reports none).
     """
 
     t: np.ndarray
@@ -272,6 +291,64 @@ class ClosedLoopResult:
     trajectory_duration_s: float
     wall_time_s: float
     metadata: dict = field(default_factory=dict)
+    step_parts_s: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+def _wait_for_sample_instant() -> None:
+    """Where a real-time controller sleeps until the next sample: give up the processor.
+
+    The simulated loop runs back to back, so on a loaded machine the scheduler preempted the
+    loop's thread at random points, 1–4 % of the controller steps for milliseconds. A controller
+    woken at each sample instant starts its step with a fresh time slice; yielding here does the
+    same. It costs nothing when no other thread or process waits for the processor.
+    """
+    if _sched_yield is not None:
+        _sched_yield()
+
+
+_sched_yield = getattr(os, "sched_yield", None)
+
+
+class ReferenceLookahead:
+    """The MPC's reference ``r(k+1) … r(k+Hp)`` per sample, evaluated a chunk of samples ahead.
+
+    Row ``i`` of sample ``k`` is the planned joint angles at ``k·Ts + Ts·(i+1)`` (the times of
+    :meth:`Trajectory.preview`), zero for the elastic outputs. One vectorised evaluation per
+    chunk, done after a torque went out, replaces a spline evaluation on the critical path.
+
+    Parameters
+    ----------
+    trajectory : Trajectory
+        The planned joint motion.
+    Hp : int
+        Prediction horizon (rows per sample).
+    Ts : float
+        Sample time, s.
+    n_z : int
+        Number of controlled outputs; the joint angles fill the first columns.
+    chunk : int
+        Samples evaluated at once.
+    """
+
+    def __init__(self, trajectory: Trajectory, Hp: int, Ts: float, n_z: int, chunk: int = 256):
+        self._traj, self._Hp, self._Ts, self._n_z, self._chunk = trajectory, Hp, Ts, n_z, chunk
+        self._k0, self._table = 0, np.zeros((0, Hp, n_z))
+
+    def at(self, k: int) -> np.ndarray:
+        """The (Hp, n_z) reference of sample ``k`` (a view: do not modify)."""
+        self.prefetch(k)
+        return self._table[k - self._k0]
+
+    def prefetch(self, k: int) -> None:
+        """Make sure sample ``k`` is in the table (evaluating the chunk that starts at ``k``)."""
+        if self._k0 <= k < self._k0 + self._table.shape[0]:
+            return
+        ks = np.arange(k, k + self._chunk)
+        t = (ks * self._Ts)[:, None] + self._Ts * np.arange(1, self._Hp + 1)[None, :]
+        q = self._traj.sample(t.reshape(-1)).q.reshape(self._chunk, self._Hp, -1)
+        table = np.zeros((self._chunk, self._Hp, self._n_z))
+        table[:, :, : q.shape[2]] = q
+        self._k0, self._table = k, table
 
 
 def check_run_size(duration_s: float, Ts: float, step_s: float) -> int:
@@ -414,9 +491,15 @@ def run_closed_loop(
     pending, pending_due = None, -1
     background = loop.background and loop.model_latency_steps > 0
     executor = ThreadPoolExecutor(max_workers=1) if background else None
+    parts = np.zeros((n_steps, len(STEP_PARTS) + 1))
+    lookahead = ReferenceLookahead(trajectory, mpc_settings.Hp, Ts, n_z)
+    lookahead.prefetch(0)  # the first chunk too is evaluated before a step needs it
     wall0 = time.perf_counter()
     with threadpool_limits(limits=1, user_api="blas"), executor or nullcontext():
         for k in range(n_steps):
+            if background and pending is not None:  # the worker's slack ends with the sample
+                wait_for((pending,))
+            _wait_for_sample_instant()
             t = k * Ts
             if stop is not None and stop():
                 completed, message = False, f"interrupted at t = {t:.4g} s"
@@ -425,6 +508,7 @@ def run_closed_loop(
             t0 = time.perf_counter()
             upd = ekf.update(y, defer_covariance=True)  # its covariance: after the torque
             x_hat = x_true.copy() if loop.perfect_state else upd.x
+            t1 = time.perf_counter()
             if loop.model_latency_steps == 0 and relinearize_due(k):  # in the loop, on the path
                 pending, pending_due = relinearize(x_hat, w_applied), k
             if pending is not None and k == pending_due:  # the model linearised earlier
@@ -432,14 +516,23 @@ def run_closed_loop(
                 pred.apply(lin)
                 mpc.set_prepared(prepared)
                 pending = None
-            ref = np.zeros((mpc_settings.Hp, n_z))
-            ref[:, : plant.n_q] = trajectory.preview(t, mpc_settings.Hp, Ts).q
+            t2 = time.perf_counter()
+            ref = lookahead.at(k)
+            t3 = time.perf_counter()
             w, info = mpc.step(x_hat, ref)
+            t4 = time.perf_counter()
+            job = None
             if loop.model_latency_steps > 0 and relinearize_due(k + 1):
                 job = (relinearize, x_hat.copy(), w_applied.copy())
-                pending = executor.submit(*job) if background else job[0](*job[1:])
                 pending_due = k + loop.model_latency_steps
+                if not background:  # on the loop's thread, before the torque goes out
+                    pending, job = job[0](*job[1:]), None
             step_time = time.perf_counter() - t0
+            parts[k] = (t1 - t0, t2 - t1, t3 - t2, t4 - t3 - info.solve_time_s,
+                        info.solve_time_s, t0 + step_time - t4, info.solver_time_s)  # fmt: skip
+            if job is not None:  # the torque is out: start the worker
+                pending = executor.submit(*job)
+            lookahead.prefetch(k + 1)  # and evaluate the next chunk of the reference if due
             sample = trajectory.sample(t)
             # with a one-sample computation delay the torque computed now is applied next sample
             w_next = w if loop.delay_steps == 0 else w_computed
@@ -471,4 +564,7 @@ def run_closed_loop(
         message=message,
         trajectory_duration_s=float(trajectory.duration_s),
         wall_time_s=wall,
+        step_parts_s=dict(
+            zip((*STEP_PARTS, "qp_solver"), parts[: len(rec["t"])].T.copy(), strict=True)
+        ),
     )
