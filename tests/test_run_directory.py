@@ -140,6 +140,9 @@ def test_a_killed_run_reads_as_partial(tmp_path: Path) -> None:
     proc.wait(timeout=30)
     assert _status(out) == "running"
     assert not (out / "metrics.json").exists()
+    for command in (["report", str(out)], ["compare", str(out), str(out)],
+                    ["animate", str(out)]):  # fmt: skip
+        assert "partial run" in assert_one_line_error(runner.invoke(app, command))
     # and a new run replaces it only with --force
     again = runner.invoke(app, ["run", "paper", "--out", str(out), "--duration", "0.01"])
     assert "already exist" in assert_one_line_error(again)
@@ -185,6 +188,12 @@ def test_a_run_that_completes_without_doing_its_job_is_unhealthy(tmp_path: Path)
     assert metrics["torque_saturated_fraction"] > 0.9
     assert read_manifest(out)["health"] == "unhealthy"
     assert "unhealthy" in result.stderr
+    report = runner.invoke(app, ["report", str(out)])
+    assert report.exit_code == 0, report.output
+    page = (out / "report.html").read_text(encoding="utf-8")
+    assert 'class="badge bad">unhealthy' in page and "limits.joint_error_max_deg" in page
+    shown = runner.invoke(app, ["compare", str(out), str(out), "--json"])
+    assert [r["health"] for r in json.loads(shown.stdout)["runs"]] == ["unhealthy"] * 2
 
 
 def _fake_run(nis: np.ndarray, tau: np.ndarray, m: int = 4) -> SimpleNamespace:

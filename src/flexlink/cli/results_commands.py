@@ -136,6 +136,9 @@ def compare(
         grid.add_column("metric", style="bold")
         for r in p["runs"]:
             grid.add_column(r["label"], justify="right")
+        verdicts = [r["health"] or ("complete" if r["completed"] else "incomplete")
+                    for r in p["runs"]]  # fmt: skip
+        grid.add_row("verdict", *verdicts)
         for name, values in p["metrics"].items():
             grid.add_row(name, *(format_value(v) for v in values))
         console.print(grid)

@@ -26,6 +26,7 @@ from flexlink.errors import ConfigurationError
 from flexlink.mechanisms import build_mechanism
 from flexlink.params import load_parameter_set
 from flexlink.results.closed_loop_io import METRICS_FILE, RUN_FILE, read_closed_loop, read_metrics
+from flexlink.results.manifest import check_finished
 from flexlink.results.timeseries import erls_end_effector
 
 __all__ = [
@@ -94,6 +95,7 @@ def check_result_dir(path: str | os.PathLike[str]) -> Path:
         raise ConfigurationError(f"result directory {str(p)!r} does not exist")
     if not p.is_dir():
         raise ConfigurationError(f"{str(p)!r} is not a directory")
+    check_finished(p)
     missing = [name for name in (RUN_FILE, METRICS_FILE) if not (p / name).is_file()]
     if missing:
         raise ConfigurationError(
@@ -230,9 +232,10 @@ def compare_metrics(runs: Sequence[ResultRun]) -> dict[str, Any]:
     Returns
     -------
     dict
-        ``{"runs": [{"label", "path", "name", "completed"}, ...], "metrics": {flat_name: [value
-        per run, ...]}}``; a metric a run does not have is ``None`` in its column. Metric names
-        keep the order in which they first appear.
+        ``{"runs": [{"label", "path", "name", "completed", "health"}, ...], "metrics":
+        {flat_name: [value per run, ...]}}``; a metric a run does not have is ``None`` in its
+        column. Metric names keep the order in which they first appear. ``health`` is the run's
+        verdict (``healthy``, ``unhealthy``, or ``None``: not assessed).
     """
     flats = [flatten_metrics(r.metrics) for r in runs]
     names: list[str] = []
@@ -246,6 +249,7 @@ def compare_metrics(runs: Sequence[ResultRun]) -> dict[str, Any]:
                 "path": str(r.path),
                 "name": r.name,
                 "completed": bool(int(r.dataset.attrs.get("completed", 1))),
+                "health": r.metrics.get("health"),
             }
             for label, r in zip(labels, runs, strict=True)
         ],

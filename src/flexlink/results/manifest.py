@@ -22,7 +22,7 @@ from flexlink import __version__
 from flexlink.atomic import write_text_atomic
 from flexlink.errors import ConfigurationError
 
-__all__ = ["MANIFEST_FILE", "STATUSES", "read_manifest", "write_manifest"]
+__all__ = ["MANIFEST_FILE", "STATUSES", "check_finished", "read_manifest", "write_manifest"]
 
 MANIFEST_FILE = "manifest.json"
 """Name of the manifest in a run directory."""
@@ -94,3 +94,22 @@ def read_manifest(run_dir: str | os.PathLike[str]) -> dict[str, Any] | None:
     if not isinstance(data, dict) or data.get("status") not in STATUSES:
         raise ConfigurationError(f"{path}: not a valid manifest (no valid status)")
     return data
+
+
+def check_finished(run_dir: str | os.PathLike[str]) -> dict[str, Any] | None:
+    """The manifest of ``run_dir``; raise if it says the directory is still ``running``.
+
+    A run directory written before manifests existed has none (``None``).
+
+    Raises
+    ------
+    ConfigurationError
+        If the run was killed while it ran or wrote its files (or is still being written).
+    """
+    manifest = read_manifest(run_dir)
+    if manifest is not None and manifest["status"] == "running":
+        raise ConfigurationError(
+            f'{str(run_dir)!r} holds a partial run: its manifest still says "running" (the '
+            "run was killed, or is still being written); run it again with --force"
+        )
+    return manifest

@@ -47,6 +47,7 @@ from flexlink.results.closed_loop_io import (
     read_metrics,
 )
 from flexlink.results.compare import format_value
+from flexlink.results.manifest import check_finished
 
 __all__ = [
     "DEFAULT_MAX_POINTS",
@@ -568,6 +569,12 @@ def report_html(
         if completed
         else '<span class="badge bad">incomplete</span>'
     )
+    health = (metrics or {}).get("health")
+    reasons = (metrics or {}).get("health_reasons") or []
+    if health == "healthy":
+        badge += ' <span class="badge ok">healthy</span>'
+    elif health == "unhealthy":
+        badge += ' <span class="badge bad">unhealthy</span>'
     n = int(ds.sizes.get("time", 0))
     t = np.asarray(ds["time"].values, dtype=float)
     facts = [
@@ -602,6 +609,9 @@ def report_html(
         extra.append(f"<p>{html.escape(str(description))}</p>")
     if message:
         extra.append(f"<p><strong>Message:</strong> {html.escape(message)}</p>")
+    if reasons:
+        items = "".join(f"<li>{html.escape(str(r))}</li>" for r in reasons)
+        extra.append(f"<p><strong>Unhealthy:</strong></p><ul>{items}</ul>")
     return _PAGE.substitute(
         version=html.escape(__version__),
         title=html.escape(title),
@@ -640,6 +650,7 @@ def check_run_dir(run_dir: str | os.PathLike[str]) -> Path:
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise ConfigurationError(f"run directory {run_dir} does not exist or is not a directory")
+    check_finished(run_dir)
     if not (run_dir / RUN_FILE).is_file():
         raise ConfigurationError(f"{run_dir} is not a run directory: {RUN_FILE} is missing")
     return run_dir
