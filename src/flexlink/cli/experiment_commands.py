@@ -76,7 +76,7 @@ def _run(
     sets: list[str] | None = None,
 ) -> None:
     """Validate, run into ``out`` and report; exit codes as :mod:`flexlink.experiments.output`."""
-    from flexlink.experiments.output import check_run_dir, run_into
+    from flexlink.experiments.output import check_output_dir, run_into
     from flexlink.simulation.closed_loop import check_run_size
 
     with InterruptGuard() as guard:
@@ -86,7 +86,7 @@ def _run(
                 check_run_size(duration, config.controller.Ts_s,
                                config.simulation.integrator_step_s)  # fmt: skip
             if out is not None:
-                check_run_dir(out, force)
+                check_output_dir(out, force)
             with _Progress(quiet) as bar:
                 outcome = run_into(config, out, guard, duration, report=report, progress=bar)
         except FlexlinkError as exc:

@@ -30,9 +30,11 @@ def report(
 ) -> None:
     """Write one self-contained HTML file with settings, metrics and interactive plots."""
     from flexlink.atomic import check_writable_file
+    from flexlink.results.manifest import check_finished
     from flexlink.results.report import REPORT_FILE, REPORT_SUFFIXES, build_report, check_run_dir
 
     try:
+        check_finished(run_dir)  # a killed run first: its run.nc may be missing
         check_run_dir(run_dir)
         target = out if out is not None else run_dir / REPORT_FILE
         field = "--out" if out is not None else "the report"

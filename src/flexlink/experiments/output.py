@@ -43,7 +43,7 @@ from flexlink.results.health import assess_health
 from flexlink.results.manifest import MANIFEST_FILE, read_manifest, write_manifest
 from flexlink.results.metrics import compute_metrics
 
-__all__ = ["EXIT_DIVERGED", "EXIT_UNHEALTHY", "RunOutcome", "check_run_dir", "run_into"]
+__all__ = ["EXIT_DIVERGED", "EXIT_UNHEALTHY", "RunOutcome", "check_output_dir", "run_into"]
 
 EXIT_DIVERGED = 1
 """Exit code of a run that stopped early (diverged or could not go on)."""
@@ -64,7 +64,7 @@ def _outputs() -> tuple[str, ...]:
     return (RUN_FILE, *_figure_files(), REPORT_FILE, METRICS_FILE, MANIFEST_FILE)
 
 
-def check_run_dir(out: Path, force: bool) -> None:
+def check_output_dir(out: Path, force: bool) -> None:
     """Fail unless ``out`` can receive a run: writable, and no earlier run unless ``force``.
 
     Raises
@@ -127,7 +127,7 @@ def run_into(
     config
         The validated experiment.
     out
-        The result directory (checked beforehand with :func:`check_run_dir`), or ``None``.
+        The result directory (checked beforehand with :func:`check_output_dir`), or ``None``.
     guard
         The active signal guard of the command.
     duration_s

@@ -47,7 +47,6 @@ from flexlink.results.closed_loop_io import (
     read_metrics,
 )
 from flexlink.results.compare import format_value
-from flexlink.results.manifest import check_finished
 
 __all__ = [
     "DEFAULT_MAX_POINTS",
@@ -650,7 +649,6 @@ def check_run_dir(run_dir: str | os.PathLike[str]) -> Path:
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise ConfigurationError(f"run directory {run_dir} does not exist or is not a directory")
-    check_finished(run_dir)
     if not (run_dir / RUN_FILE).is_file():
         raise ConfigurationError(f"{run_dir} is not a run directory: {RUN_FILE} is missing")
     return run_dir
