@@ -123,7 +123,7 @@ def test_perfect_state_and_initial_offset_from_a_file() -> None:
     config = with_overrides(PAPER, {"estimator.perfect_state": True,
                                     "initial.q_offset_deg": [0.2, -0.1]})  # fmt: skip
     exp = build_experiment(config)
-    result = exp.run(duration_s=0.01)
+    result = exp.simulate(duration_s=0.01)
     q_true = exp.plant.split(result.x_true)[1]
     np.testing.assert_allclose(np.degrees(q_true[0] - exp.trajectory.sample(0.0).q), [0.2, -0.1])
     np.testing.assert_array_equal(result.x_hat, result.x_true)

@@ -15,9 +15,9 @@ from typer.testing import CliRunner
 import flexlink.cli.commands  # noqa: F401  (registers the commands)
 from conftest import assert_one_line_error
 from flexlink.cli import app
-from flexlink.cli.experiment_commands import _Progress
 from flexlink.experiments import load_experiment, paper_experiment_path, run_experiment
 from flexlink.plotting.animation import deformed_links
+from flexlink.progress import ProgressBar
 from flexlink.results.closed_loop_io import write_closed_loop
 from flexlink.results.compare import flatten_metrics, format_value
 from flexlink.results.metrics import compute_metrics
@@ -237,18 +237,18 @@ def test_deformed_links_follow_the_nodes_and_bend_between_them(five_bar_model) -
 def test_progress_bar_only_on_a_terminal_and_not_when_quiet(monkeypatch) -> None:
     monkeypatch.delenv("FORCE_COLOR", raising=False)
     monkeypatch.delenv("TTY_COMPATIBLE", raising=False)
-    with _Progress(quiet=False) as bar:  # pytest captures stderr: not a terminal
+    with ProgressBar(quiet=False) as bar:  # pytest captures stderr: not a terminal
         bar(0.5, 1.0)
         assert bar._bar is None
     monkeypatch.setenv("TTY_COMPATIBLE", "1")
     monkeypatch.setenv("FORCE_COLOR", "1")
-    with _Progress(quiet=False) as bar:
+    with ProgressBar(quiet=False) as bar:
         assert bar._bar is not None
         bar(0.25, 1.0)
         bar(0.5, 1.0)
         task = bar._bar.tasks[0]
         assert task.total == 1.0 and task.completed == 0.5
-    assert _Progress(quiet=True)._bar is None
+    assert ProgressBar(quiet=True)._bar is None
 
 
 def test_run_json_output_stays_one_json_object_with_or_without_quiet() -> None:

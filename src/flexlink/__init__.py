@@ -9,4 +9,29 @@ try:
 except PackageNotFoundError:  # pragma: no cover - running from a source tree without install
     __version__ = "0.0.0"
 
-__all__ = ["__version__"]
+__all__ = ["Experiment", "RunResult", "__version__", "run"]
+
+
+def __getattr__(name: str):  # the API is imported on first use: `flexlink --version` stays fast
+    if name == "Experiment":
+        from flexlink.experiments.runner import Experiment
+
+        return Experiment
+    if name == "RunResult":
+        from flexlink.experiments.result import RunResult
+
+        return RunResult
+    raise AttributeError(f"module 'flexlink' has no attribute {name!r}")
+
+
+def run(source, duration: float | None = None, progress: bool = False, **overrides):
+    """Run an experiment (a shipped name, a file or a configuration); return its RunResult.
+
+    ``flexlink.run("paper", duration=0.05)``; keyword arguments other than ``duration`` and
+    ``progress`` are overrides of dotted keys written with ``__``:
+    ``flexlink.run("paper", plant__mass_factor=1.1)``.
+    """
+    from flexlink.experiments.runner import Experiment
+
+    changes = {key.replace("__", "."): value for key, value in overrides.items()}
+    return Experiment.load(source, changes).run(duration=duration, progress=progress)

@@ -15,54 +15,9 @@ from flexlink.cli.catalog_commands import SetOption, load_with_sets
 from flexlink.errors import FlexlinkError
 from flexlink.experiments import load_experiment, paper_experiment_path
 from flexlink.interrupts import Interrupted, InterruptGuard
+from flexlink.progress import ProgressBar
 
 __all__ = ["bench_control", "paper", "poles", "robustness", "run"]
-
-
-class _Progress:
-    """Progress bar of the simulated time with an ETA, drawn with rich on stderr.
-
-    Active only when stderr is a terminal and ``quiet`` is false; otherwise calling it does
-    nothing. Use it as a context manager and pass it as the ``progress(t, t_end)`` callback.
-    """
-
-    def __init__(self, quiet: bool) -> None:
-        from rich.console import Console
-        from rich.progress import (
-            BarColumn,
-            Progress,
-            TaskProgressColumn,
-            TextColumn,
-            TimeElapsedColumn,
-            TimeRemainingColumn,
-        )
-
-        console = Console(stderr=True)
-        self._bar = None
-        self._task = None
-        if not quiet and console.is_terminal:
-            self._bar = Progress(
-                TextColumn("{task.description}"), BarColumn(), TaskProgressColumn(),
-                TextColumn("{task.completed:.3f} / {task.total:.3f} s simulated"),
-                TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(),
-                console=console, transient=True,
-            )  # fmt: skip
-
-    def __enter__(self) -> _Progress:
-        if self._bar is not None:
-            self._bar.start()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        if self._bar is not None:
-            self._bar.stop()
-
-    def __call__(self, t: float, t_end: float) -> None:
-        if self._bar is None:
-            return
-        if self._task is None:
-            self._task = self._bar.add_task("simulating", total=float(t_end))
-        self._bar.update(self._task, completed=min(float(t), float(t_end)))
 
 
 def _run(
@@ -87,7 +42,7 @@ def _run(
                                config.simulation.integrator_step_s)  # fmt: skip
             if out is not None:
                 check_output_dir(out, force)
-            with _Progress(quiet) as bar:
+            with ProgressBar(quiet) as bar:
                 outcome = run_into(config, out, guard, duration, report=report, progress=bar)
         except FlexlinkError as exc:
             fail(str(exc))

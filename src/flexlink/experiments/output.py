@@ -31,6 +31,7 @@ from typing import Any
 from flexlink.atomic import check_writable_directory
 from flexlink.errors import ConfigurationError, FlexlinkError, OutputError
 from flexlink.experiments.config import ExperimentConfig
+from flexlink.experiments.result import RunResult, run_metrics
 from flexlink.experiments.runner import build_experiment
 from flexlink.interrupts import Interrupted, InterruptGuard
 from flexlink.results.closed_loop_io import (
@@ -39,11 +40,16 @@ from flexlink.results.closed_loop_io import (
     closed_loop_dataset,
     write_metrics,
 )
-from flexlink.results.health import assess_health
 from flexlink.results.manifest import MANIFEST_FILE, read_manifest, write_manifest
-from flexlink.results.metrics import compute_metrics
 
-__all__ = ["EXIT_DIVERGED", "EXIT_UNHEALTHY", "RunOutcome", "check_output_dir", "run_into"]
+__all__ = [
+    "EXIT_DIVERGED",
+    "EXIT_UNHEALTHY",
+    "RunOutcome",
+    "check_output_dir",
+    "run_into",
+    "save_run",
+]
 
 EXIT_DIVERGED = 1
 """Exit code of a run that stopped early (diverged or could not go on)."""
@@ -177,27 +183,25 @@ def _run_and_write(
         _clear(out)
     exp = build_experiment(config)  # planning: a signal raises at once
     with guard.deferred():  # the loop: a signal ends it at the next sample
-        result = exp.run(duration_s=duration_s, progress=progress, stop=lambda: guard.requested)
+        result = exp.simulate(
+            duration_s=duration_s, progress=progress, stop=lambda: guard.requested
+        )
     if guard.requested and len(result.t) == 0:
         exc = guard.interrupted()
         reason = f"interrupted by {exc.signal_name} before the first sample"
         if out is not None:
             write_manifest(out, "interrupted", reason, [], exit_code=exc.exit_code, **common)
         return RunOutcome({}, "interrupted", reason, exc.exit_code, interrupted=exc)
-    c = config.controller
-    metrics = compute_metrics(result, exp.plant, exp.trajectory, c.Ts_s, c.Hp, c.Hc)
-    bounds = (c.torque_min_Nm, c.torque_max_Nm)
-    metrics.update(assess_health(result, metrics, config.limits.model_dump(), bounds))
+    metrics = run_metrics(exp, result)
     if guard.requested:
         status, code = "interrupted", guard.interrupted().exit_code
         result.message = result.message.replace(
             "interrupted", f"interrupted by {guard.interrupted().signal_name}", 1
         )
         metrics["message"] = result.message
-    elif not result.completed:
-        status, code = "incomplete", EXIT_DIVERGED
     else:
-        status, code = "complete", EXIT_UNHEALTHY if metrics["health"] == "unhealthy" else 0
+        status = metrics["status"]
+        code = _exit_code(status, metrics["health"])
     reason = result.message if status != "complete" else "; ".join(metrics["health_reasons"])
     metrics["status"] = status
     outcome = RunOutcome(metrics, status, reason, code,
@@ -214,6 +218,37 @@ def _run_and_write(
         write_manifest(out, outcome.status, outcome.reason, outcome.files,
                        health=metrics["health"], exit_code=outcome.exit_code, **common)  # fmt: skip
     return outcome
+
+
+def save_run(run: RunResult, out: Path, force: bool = False, report: bool = True) -> Path:
+    """Write the directory of a finished run (order as :func:`run_into`); returns ``out``."""
+    check_output_dir(out, force)
+    common = {"experiment": run.experiment.config.name}
+    out.mkdir(parents=True, exist_ok=True)
+    write_manifest(out, "running", **common)
+    try:
+        _clear(out)
+        _write_files(run.record, run.experiment, out, run.metrics, report)
+    except Exception as exc:
+        reason = str(exc) if isinstance(exc, FlexlinkError) else f"{type(exc).__name__}: {exc}"
+        _mark(out, "failed", reason, common)
+        raise
+    status = run.metrics.get("status", "complete")
+    code = _exit_code(status, run.metrics.get("health"))
+    reason = (
+        run.record.message
+        if status != "complete"
+        else "; ".join(run.metrics.get("health_reasons", []))
+    )
+    write_manifest(out, status, reason, _present(out), health=run.metrics.get("health"),
+                   exit_code=code, **common)  # fmt: skip
+    return out
+
+
+def _exit_code(status: str, health: str | None) -> int:
+    if status == "incomplete":
+        return EXIT_DIVERGED
+    return EXIT_UNHEALTHY if health == "unhealthy" else 0
 
 
 def _write_files(result, exp, out: Path, metrics: dict[str, Any], report: bool) -> None:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -23,6 +25,9 @@ from flexlink.simulation.closed_loop import (
 from flexlink.simulation.conditions import PlantConditions
 from flexlink.simulation.sensors import SensorSettings
 
+if TYPE_CHECKING:
+    from flexlink.experiments.result import RunResult
+
 __all__ = ["Experiment", "build_experiment", "run_experiment"]
 
 
@@ -40,7 +45,39 @@ class Experiment:
     loop: LoopSettings
     conditions: PlantConditions
 
-    def run(
+    @classmethod
+    def load(
+        cls, source: str | Path | ExperimentConfig, overrides: dict[str, Any] | None = None
+    ) -> Experiment:
+        """An experiment from a file, a shipped name or a configuration, with ``overrides``.
+
+        ``overrides`` are dotted keys (``{"plant.mass_factor": 1.1}``), validated like a file.
+        """
+        from flexlink.experiments.config import load_experiment, with_overrides
+
+        config = source if isinstance(source, ExperimentConfig) else load_experiment(source)
+        if overrides:
+            config = with_overrides(config, overrides)
+        return build_experiment(config)
+
+    def run(self, duration: float | None = None, progress: bool = False) -> RunResult:
+        """Run the closed loop; the recorded run, its metrics and health, as a RunResult.
+
+        Parameters
+        ----------
+        duration
+            Simulated time in s (default: the trajectory plus the settling time).
+        progress
+            Show a progress bar on stderr (when it is a terminal).
+        """
+        from flexlink.experiments.result import RunResult
+        from flexlink.progress import ProgressBar
+
+        with ProgressBar(quiet=not progress) as bar:
+            record = self.simulate(duration_s=duration, progress=bar)
+        return RunResult.from_record(self, record)
+
+    def simulate(
         self,
         duration_s: float | None = None,
         progress=None,
@@ -161,4 +198,4 @@ def run_experiment(
     ``progress`` and ``stop`` are passed to :func:`~flexlink.simulation.run_closed_loop`.
     """
     exp = build_experiment(config)
-    return exp, exp.run(duration_s=duration_s, progress=progress, stop=stop)
+    return exp, exp.simulate(duration_s=duration_s, progress=progress, stop=stop)

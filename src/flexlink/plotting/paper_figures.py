@@ -27,13 +27,13 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
 from flexlink.dynamics import ERLSModel
-from flexlink.errors import KinematicsError
+from flexlink.errors import ConfigurationError, KinematicsError
 from flexlink.planning import Trajectory
 from flexlink.plotting._save import save_png
 from flexlink.results.metrics import end_effector_true, penalised_outputs_true
 from flexlink.simulation.closed_loop import ClosedLoopResult
 
-__all__ = ["FIGURE_FILES", "paper_figures"]
+__all__ = ["FIGURE_FILES", "FIGURE_KINDS", "paper_figure", "paper_figures"]
 
 FIGURE_FILES = {
     "3a": "fig3a_cartesian_path.png",
@@ -68,6 +68,134 @@ def _sensitivity(plant: ERLSModel, q: np.ndarray) -> np.ndarray:
     return out
 
 
+FIGURE_KINDS = {
+    "path": "3a",
+    "joints": "3b",
+    "elastic": "4a",
+    "torques": "4b",
+    "sensitivity": "5a",
+    "end_effector_error": "5b",
+}
+"""Names of the figures (for :meth:`RunResult.plot`), by the paper's figure number."""
+
+
+class _RunData:
+    """The arrays of a run the figures draw, computed once."""
+
+    def __init__(self, result: ClosedLoopResult, plant: ERLSModel, trajectory: Trajectory):
+        self.result, self.plant, self.trajectory = result, plant, trajectory
+        self.t = np.asarray(result.t, dtype=float)
+        n, self.n_q = self.t.size, plant.n_q
+        self.t_end = float(trajectory.duration_s)
+        x = np.asarray(result.x_true, dtype=float).reshape(n, plant.n_x)
+        self.q_true = plant.split(x)[1]
+        self.q_ref = np.asarray(result.q_ref, dtype=float).reshape(n, self.n_q)
+        self.tau = np.asarray(result.tau, dtype=float).reshape(n, self.n_q)
+        self.ee_true = end_effector_true(result, plant)
+        self.ee_ref = (
+            np.asarray(trajectory.end_effector(self.t), dtype=float).reshape(-1, 2)
+            if n
+            else np.zeros((0, 2))
+        )
+        self.suffix = "" if result.completed else " (incomplete run)"
+
+    def finish(self, ax: Axes, ylabel: str, title: str) -> None:
+        """Label a single panel against time, mark the end of the motion, legend and title."""
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel(ylabel)
+        _mark_end(ax, self.t_end, self.t)
+        ax.legend(loc="best")
+        ax.set_title(title + self.suffix)
+
+
+def _fig3a(d: _RunData) -> Figure:
+    fig, ax = plt.subplots(figsize=(6, 6), layout="constrained")
+    path = np.asarray(d.trajectory.end_effector(np.linspace(0.0, d.t_end, 400)), dtype=float)
+    ax.plot(1e3 * path[:, 0], 1e3 * path[:, 1], "k--", lw=1.0, label="planned path")
+    ax.plot(1e3 * d.ee_true[:, 0], 1e3 * d.ee_true[:, 1], lw=1.2, label="true end-effector")
+    ax.set_xlabel("x [mm]")
+    ax.set_ylabel("y [mm]")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best")
+    ax.set_title("Fig. 3a: end-effector path" + d.suffix)
+    return fig
+
+
+def _fig3b(d: _RunData) -> Figure:
+    fig, (ax_q, ax_e) = plt.subplots(2, 1, sharex=True, figsize=(7.5, 6), layout="constrained")
+    for j in range(d.n_q):
+        (line,) = ax_q.plot(d.t, np.degrees(d.q_ref[:, j]), "--", lw=1.0, label=f"q{j + 1} planned")
+        ax_q.plot(d.t, np.degrees(d.q_true[:, j]), color=line.get_color(), label=f"q{j + 1} true")
+        ax_e.plot(d.t, np.degrees(d.q_ref[:, j] - d.q_true[:, j]), label=f"e{j + 1}")
+    ax_q.set_ylabel("crank angle [deg]")
+    ax_e.set_ylabel("joint error (planned − true) [deg]")
+    ax_e.set_xlabel("time [s]")
+    for ax in (ax_q, ax_e):
+        _mark_end(ax, d.t_end, d.t)
+        ax.legend(loc="best")
+    fig.suptitle("Fig. 3b: joint angles and joint errors" + d.suffix)
+    return fig
+
+
+def _fig4a(d: _RunData) -> Figure:
+    fig, ax = plt.subplots(figsize=(7.5, 4), layout="constrained")
+    for name, values in penalised_outputs_true(d.result, d.plant).items():
+        ax.plot(d.t, 1e3 * values, label=name)
+    d.finish(
+        ax, "elastic displacement [mm]", "Fig. 4a: penalised elastic displacements (true plant)"
+    )
+    return fig
+
+
+def _fig4b(d: _RunData) -> Figure:
+    fig, ax = plt.subplots(figsize=(7.5, 4), layout="constrained")
+    for j in range(d.n_q):
+        ax.step(d.t, d.tau[:, j], where="post", label=f"τ{j + 1}")
+    d.finish(ax, "motor torque [N m]", "Fig. 4b: input torques")
+    return fig
+
+
+def _fig5a(d: _RunData) -> Figure:
+    fig, ax = plt.subplots(figsize=(7.5, 4), layout="constrained")
+    s_c = _sensitivity(d.plant, d.q_true)
+    for i, axis in enumerate("xy"):
+        for j in range(d.n_q):
+            ax.plot(d.t, s_c[:, i, j], label=f"∂C{axis}/∂q{j + 1}")
+    d.finish(ax, "S_C coefficient [m/rad]", "Fig. 5a: end-effector sensitivity S_C(q)")
+    return fig
+
+
+def _fig5b(d: _RunData) -> Figure:
+    fig, ax = plt.subplots(figsize=(7.5, 4), layout="constrained")
+    err_mm = 1e3 * (d.ee_ref - d.ee_true)
+    ax.plot(d.t, err_mm[:, 0], label="x")
+    ax.plot(d.t, err_mm[:, 1], label="y")
+    ax.plot(d.t, np.linalg.norm(err_mm, axis=1), "k", lw=1.0, label="norm")
+    d.finish(ax, "planned − true position [mm]", "Fig. 5b: end-effector position error")
+    return fig
+
+
+_BUILDERS = {"3a": _fig3a, "3b": _fig3b, "4a": _fig4a, "4b": _fig4b, "5a": _fig5a, "5b": _fig5b}
+
+
+def paper_figure(
+    kind: str, result: ClosedLoopResult, plant: ERLSModel, trajectory: Trajectory
+) -> Figure:
+    """One figure of a run: ``kind`` is a name of :data:`FIGURE_KINDS` or a figure number.
+
+    Raises
+    ------
+    ConfigurationError
+        For an unknown ``kind``.
+    """
+    number = FIGURE_KINDS.get(kind, kind)
+    if number not in _BUILDERS:
+        valid = ", ".join([*FIGURE_KINDS, *_BUILDERS])
+        raise ConfigurationError(f"figure kind {kind!r} is unknown; valid: {valid}")
+    return _BUILDERS[number](_RunData(result, plant, trajectory))
+
+
 def paper_figures(
     result: ClosedLoopResult,
     plant: ERLSModel,
@@ -94,88 +222,5 @@ def paper_figures(
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    t = np.asarray(result.t, dtype=float)
-    n, n_q = t.size, plant.n_q
-    t_end = float(trajectory.duration_s)
-    q_true = plant.split(np.asarray(result.x_true, dtype=float).reshape(n, plant.n_x))[1]
-    q_ref = np.asarray(result.q_ref, dtype=float).reshape(n, n_q)
-    tau = np.asarray(result.tau, dtype=float).reshape(n, n_q)
-    ee_true = end_effector_true(result, plant)
-    ee_ref = (
-        np.asarray(trajectory.end_effector(t), dtype=float).reshape(-1, 2)
-        if n
-        else np.zeros((0, 2))
-    )
-    suffix = "" if result.completed else " (incomplete run)"
-    written: list[Path] = []
-
-    def _finish(ax: Axes, ylabel: str, title: str) -> None:
-        """Label a single panel against time, mark the end of the motion, legend and title."""
-        ax.set_xlabel("time [s]")
-        ax.set_ylabel(ylabel)
-        _mark_end(ax, t_end, t)
-        ax.legend(loc="best")
-        ax.set_title(title + suffix)
-
-    # Fig. 3a: Cartesian path
-    fig, ax = plt.subplots(figsize=(6, 6), layout="constrained")
-    path = np.asarray(trajectory.end_effector(np.linspace(0.0, t_end, 400)), dtype=float)
-    ax.plot(1e3 * path[:, 0], 1e3 * path[:, 1], "k--", lw=1.0, label="planned path")
-    ax.plot(1e3 * ee_true[:, 0], 1e3 * ee_true[:, 1], lw=1.2, label="true end-effector")
-    ax.set_xlabel("x [mm]")
-    ax.set_ylabel("y [mm]")
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="best")
-    ax.set_title("Fig. 3a: end-effector path" + suffix)
-    written.append(_save(fig, out / FIGURE_FILES["3a"]))
-
-    # Fig. 3b: joint angles and errors
-    fig, (ax_q, ax_e) = plt.subplots(2, 1, sharex=True, figsize=(7.5, 6), layout="constrained")
-    for j in range(n_q):
-        (line,) = ax_q.plot(t, np.degrees(q_ref[:, j]), "--", lw=1.0, label=f"q{j + 1} planned")
-        ax_q.plot(t, np.degrees(q_true[:, j]), color=line.get_color(), label=f"q{j + 1} true")
-        ax_e.plot(t, np.degrees(q_ref[:, j] - q_true[:, j]), label=f"e{j + 1}")
-    ax_q.set_ylabel("crank angle [deg]")
-    ax_e.set_ylabel("joint error (planned − true) [deg]")
-    ax_e.set_xlabel("time [s]")
-    for ax in (ax_q, ax_e):
-        _mark_end(ax, t_end, t)
-        ax.legend(loc="best")
-    fig.suptitle("Fig. 3b: joint angles and joint errors" + suffix)
-    written.append(_save(fig, out / FIGURE_FILES["3b"]))
-
-    # Fig. 4a: penalised elastic displacements
-    fig, ax = plt.subplots(figsize=(7.5, 4), layout="constrained")
-    for name, values in penalised_outputs_true(result, plant).items():
-        ax.plot(t, 1e3 * values, label=name)
-    _finish(
-        ax, "elastic displacement [mm]", "Fig. 4a: penalised elastic displacements (true plant)"
-    )
-    written.append(_save(fig, out / FIGURE_FILES["4a"]))
-
-    # Fig. 4b: torques
-    fig, ax = plt.subplots(figsize=(7.5, 4), layout="constrained")
-    for j in range(n_q):
-        ax.step(t, tau[:, j], where="post", label=f"τ{j + 1}")
-    _finish(ax, "motor torque [N m]", "Fig. 4b: input torques")
-    written.append(_save(fig, out / FIGURE_FILES["4b"]))
-
-    # Fig. 5a: S_C coefficients
-    fig, ax = plt.subplots(figsize=(7.5, 4), layout="constrained")
-    s_c = _sensitivity(plant, q_true)
-    for i, axis in enumerate("xy"):
-        for j in range(n_q):
-            ax.plot(t, s_c[:, i, j], label=f"∂C{axis}/∂q{j + 1}")
-    _finish(ax, "S_C coefficient [m/rad]", "Fig. 5a: end-effector sensitivity S_C(q)")
-    written.append(_save(fig, out / FIGURE_FILES["5a"]))
-
-    # Fig. 5b: end-effector position error
-    fig, ax = plt.subplots(figsize=(7.5, 4), layout="constrained")
-    err_mm = 1e3 * (ee_ref - ee_true)
-    ax.plot(t, err_mm[:, 0], label="x")
-    ax.plot(t, err_mm[:, 1], label="y")
-    ax.plot(t, np.linalg.norm(err_mm, axis=1), "k", lw=1.0, label="norm")
-    _finish(ax, "planned − true position [mm]", "Fig. 5b: end-effector position error")
-    written.append(_save(fig, out / FIGURE_FILES["5b"]))
-    return written
+    data = _RunData(result, plant, trajectory)
+    return [_save(build(data), out / FIGURE_FILES[number]) for number, build in _BUILDERS.items()]

@@ -1,0 +1,143 @@
+"""A run and everything it carries: the experiment, the recorded signals, metrics and health.
+
+``flexlink.run("paper", duration=0.2)`` or ``Experiment.load("paper").run()`` returns a
+:class:`RunResult`: ``.metrics`` (with the health verdict), ``.dataset`` (labelled signals with
+units, CF conventions), ``.plot(kind)``, ``.report(path)``, ``.save(directory)`` and an HTML
+summary for notebooks.
+"""
+
+from __future__ import annotations
+
+import html
+import os
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from flexlink.results.health import assess_health
+from flexlink.results.metrics import compute_metrics
+from flexlink.simulation.closed_loop import ClosedLoopResult
+
+if TYPE_CHECKING:
+    import xarray as xr
+    from matplotlib.figure import Figure
+
+    from flexlink.experiments.runner import Experiment
+
+__all__ = ["RunResult", "run_metrics"]
+
+
+def run_metrics(experiment: Experiment, record: ClosedLoopResult) -> dict[str, Any]:
+    """The metrics of a recorded run of ``experiment``, with its health verdict."""
+    c = experiment.config.controller
+    metrics = compute_metrics(record, experiment.plant, experiment.trajectory, c.Ts_s, c.Hp, c.Hc)
+    bounds = (c.torque_min_Nm, c.torque_max_Nm)
+    metrics.update(assess_health(record, metrics, experiment.config.limits.model_dump(), bounds))
+    metrics["status"] = "complete" if record.completed else "incomplete"
+    return metrics
+
+
+@dataclass
+class RunResult:
+    """One closed-loop run of an experiment.
+
+    Attributes
+    ----------
+    experiment : Experiment
+        The built experiment that ran (settings, models, trajectory).
+    record : ClosedLoopResult
+        Every recorded signal, one row per sample.
+    metrics : dict
+        The performance figures on the true plant and the health verdict (JSON-ready).
+    """
+
+    experiment: Experiment
+    record: ClosedLoopResult
+    metrics: dict[str, Any] = field(default_factory=dict)
+
+    @classmethod
+    def from_record(cls, experiment: Experiment, record: ClosedLoopResult) -> RunResult:
+        """The result of ``record``, its metrics computed."""
+        return cls(experiment, record, run_metrics(experiment, record))
+
+    @property
+    def completed(self) -> bool:
+        """Whether the run reached its end (it did not diverge or stop early)."""
+        return bool(self.record.completed)
+
+    @property
+    def health(self) -> str | None:
+        """``"healthy"``, ``"unhealthy"`` (see :attr:`metrics` ``health_reasons``) or ``None``."""
+        return self.metrics.get("health")
+
+    @cached_property
+    def dataset(self) -> xr.Dataset:
+        """The recorded signals as a labelled xarray dataset (the content of ``run.nc``)."""
+        from flexlink.results.closed_loop_io import closed_loop_dataset
+
+        exp = self.experiment
+        settings = exp.config.model_dump(mode="json")
+        return closed_loop_dataset(self.record, exp.plant, exp.prediction, settings, self.metrics)
+
+    def to_xarray(self) -> xr.Dataset:
+        """The same as :attr:`dataset`."""
+        return self.dataset
+
+    def plot(self, kind: str = "joints") -> Figure:
+        """One figure of the run: ``path``, ``joints``, ``elastic``, ``torques``,
+        ``sensitivity`` or ``end_effector_error`` (the paper's Figs. 3a–5b)."""
+        from flexlink.plotting.paper_figures import paper_figure
+
+        exp = self.experiment
+        return paper_figure(kind, self.record, exp.plant, exp.trajectory)
+
+    def report(self, path: str | os.PathLike[str]) -> Path:
+        """Write the self-contained HTML report of the run to ``path`` (atomically)."""
+        from flexlink.atomic import write_text_atomic
+        from flexlink.results.report import report_html
+
+        page = report_html(self.dataset, self.metrics, source=self.experiment.config.name)
+        return write_text_atomic(page, Path(path))
+
+    def save(
+        self, directory: str | os.PathLike[str], force: bool = False, report: bool = True
+    ) -> Path:
+        """Write the run's directory as ``flexlink run --out`` does (manifest, files, metrics).
+
+        Raises
+        ------
+        OutputError, ConfigurationError
+            If the directory cannot be written, or holds an earlier run and ``force`` is false.
+        """
+        from flexlink.experiments.output import save_run
+
+        return save_run(self, Path(directory), force=force, report=report)
+
+    def _repr_html_(self) -> str:
+        m = self.metrics
+        rows = [
+            ("experiment", self.experiment.config.name),
+            ("status", m.get("status") or ("complete" if self.completed else "incomplete")),
+            ("health", m.get("health") or "not assessed"),
+            ("joint error max [deg]", m.get("joint_error_max_deg")),
+            ("end-effector error max [mm]", m.get("cartesian_error_max_mm")),
+            ("residual vibration [mm]", m.get("residual_vibration_mm")),
+            ("simulated [s]", m.get("simulated_s")),
+        ]
+        rows += [("unhealthy", reason) for reason in m.get("health_reasons", [])]
+        if self.record.message:
+            rows.append(("message", self.record.message))
+        body = "".join(
+            f"<tr><th style='text-align:left'>{html.escape(k)}</th>"
+            f"<td>{html.escape(str(v))}</td></tr>"
+            for k, v in rows
+        )
+        return f"<table><caption>flexlink run</caption>{body}</table>"
+
+    def __repr__(self) -> str:
+        m = self.metrics
+        return (
+            f"RunResult({self.experiment.config.name!r}, status={m.get('status')!r}, "
+            f"health={m.get('health')!r}, joint_error_max_deg={m.get('joint_error_max_deg')})"
+        )
