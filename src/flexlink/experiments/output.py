@@ -119,6 +119,7 @@ def run_into(
     duration_s: float | None = None,
     report: bool = True,
     progress: Callable[[float, float], None] | None = None,
+    figures: bool = True,
 ) -> RunOutcome:
     """Run ``config`` and, with ``out``, write its result directory (order in the module doc).
 
@@ -136,6 +137,8 @@ def run_into(
         Write ``report.html`` too.
     progress
         ``progress(t, t_end)``, called during the run.
+    figures
+        Write the paper's figures too (sweeps skip them: they cost more than a short run).
 
     Returns
     -------
@@ -147,7 +150,7 @@ def run_into(
         out.mkdir(parents=True, exist_ok=True)
         write_manifest(out, "running", **common)
     try:
-        return _run_and_write(config, out, guard, duration_s, report, progress, common)
+        return _run_and_write(config, out, guard, duration_s, report, progress, common, figures)
     except Interrupted as exc:  # before the loop: planning, compiling, clearing
         _mark(out, "interrupted", f"interrupted by {exc.signal_name}", common, exc.exit_code)
         raise
@@ -172,6 +175,7 @@ def _run_and_write(
     report: bool,
     progress: Callable[[float, float], None] | None,
     common: dict[str, Any],
+    figures: bool = True,
 ) -> RunOutcome:
     if out is not None:
         _clear(out)
@@ -205,7 +209,7 @@ def _run_and_write(
     if out is None:
         return outcome
     try:
-        _write_files(result, exp, out, metrics, report)
+        _write_files(result, exp, out, metrics, report, figures)
     except Interrupted as exc:
         outcome.status, outcome.exit_code, outcome.interrupted = "interrupted", exc.exit_code, exc
         outcome.reason = f"interrupted by {exc.signal_name} while writing the results"
@@ -216,7 +220,9 @@ def _run_and_write(
     return outcome
 
 
-def _write_files(result, exp, out: Path, metrics: dict[str, Any], report: bool) -> None:
+def _write_files(
+    result, exp, out: Path, metrics: dict[str, Any], report: bool, figures: bool = True
+) -> None:
     """``run.nc``, the figures, the report, and ``metrics.json`` last, each atomically."""
     from flexlink.plotting.paper_figures import paper_figures
     from flexlink.results.report import build_report
@@ -225,7 +231,8 @@ def _write_files(result, exp, out: Path, metrics: dict[str, Any], report: bool) 
     settings = exp.config.model_dump(mode="json")
     write_dataset(closed_loop_dataset(result, exp.plant, exp.prediction, settings, metrics),
                   out / RUN_FILE)  # fmt: skip
-    paper_figures(result, exp.plant, exp.trajectory, out)
+    if figures:
+        paper_figures(result, exp.plant, exp.trajectory, out)
     if report:
         build_report(out)
     write_metrics(metrics, out)

@@ -1,0 +1,152 @@
+"""The aggregate outputs of a sweep directory: ``sweep.nc`` and ``summary.json``, from the index.
+
+``sweep.nc`` holds every run of the sweep along one ``run`` dimension: ``run_id``, the swept keys
+(named as in the sweep file, e.g. ``plant.stiffness_factor``), ``seed``, ``replicate``,
+``status`` and ``health`` are coordinates, every scalar metric is a variable (NaN where a run has
+no value). ``summary.json`` counts the runs per outcome (``completed``, ``diverged``,
+``unhealthy``, ``failed``, ``interrupted``, ``pending``) and gives min, median, p95 and max per
+metric over the completed runs (diverged runs stop early; their metrics would mix horizons).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from flexlink.atomic import write_text_atomic
+from flexlink.studies.index import STATUS_COLUMNS
+
+__all__ = [
+    "SUMMARY_FILE",
+    "SWEEP_FILE",
+    "metric_columns",
+    "summarize",
+    "sweep_dataset",
+    "write_aggregates",
+]
+
+SWEEP_FILE = "sweep.nc"
+"""Name of the sweep's dataset in its directory."""
+SUMMARY_FILE = "summary.json"
+"""Name of the sweep's summary in its directory."""
+
+_IGNORED = {"task_s"}
+
+
+def metric_columns(rows: Sequence[Mapping[str, Any]], axes: Sequence[str]) -> list[str]:
+    """The scalar metric columns of the index rows, in first-seen order."""
+    skip = {*STATUS_COLUMNS, *axes}
+    names: dict[str, None] = {}
+    for row in rows:
+        names.update((k, None) for k in row if k not in skip)
+    return list(names)
+
+
+def _floats(rows: Sequence[Mapping[str, Any]], name: str) -> np.ndarray:
+    values = []
+    for row in rows:
+        v = row.get(name)
+        values.append(float(v) if isinstance(v, (int, float)) and v is not None else math.nan)
+    return np.array(values, dtype=float)
+
+
+def summarize(rows: Sequence[Mapping[str, Any]], axes: Sequence[str]) -> dict[str, Any]:
+    """The counts per outcome and min / median / p95 / max per metric over completed runs.
+
+    Parameters
+    ----------
+    rows
+        The index rows.
+    axes
+        The swept keys.
+
+    Returns
+    -------
+    dict
+        ``n_runs``, ``counts`` and ``metrics`` (``name -> {n, min, median, p95, max}``).
+    """
+    status = [r.get("status") for r in rows]
+    counts = {
+        "completed": status.count("complete"),
+        "healthy": sum(
+            1 for r in rows if r.get("status") == "complete" and r.get("health") == "healthy"
+        ),
+        "unhealthy": sum(
+            1 for r in rows if r.get("status") == "complete" and r.get("health") == "unhealthy"
+        ),
+        "diverged": status.count("diverged"),
+        "failed": status.count("failed"),
+        "interrupted": status.count("interrupted"),
+        "pending": status.count("pending") + status.count("running"),
+    }
+    completed = [r for r in rows if r.get("status") == "complete"]
+    metrics: dict[str, Any] = {}
+    for name in metric_columns(rows, axes):
+        values = _floats(completed, name)
+        values = values[np.isfinite(values)]
+        if values.size == 0:
+            metrics[name] = {"n": 0, "min": None, "median": None, "p95": None, "max": None}
+            continue
+        metrics[name] = {
+            "n": int(values.size),
+            "min": float(values.min()),
+            "median": float(np.median(values)),
+            "p95": float(np.percentile(values, 95)),
+            "max": float(values.max()),
+        }
+    return {"n_runs": len(rows), "axes": list(axes), "counts": counts, "metrics": metrics}
+
+
+def _coordinate(values: list[Any]) -> np.ndarray:
+    if all(isinstance(v, bool) for v in values if v is not None):
+        return np.array(["" if v is None else str(v) for v in values], dtype=object)
+    if all(isinstance(v, (int, float)) for v in values if v is not None):
+        return np.array([math.nan if v is None else float(v) for v in values])
+    return np.array(["" if v is None else str(v) for v in values], dtype=object)
+
+
+def sweep_dataset(rows: Sequence[Mapping[str, Any]], axes: Sequence[str]) -> Any:
+    """The index as an :class:`xarray.Dataset` over ``run`` (layout in the module doc)."""
+    import xarray as xr
+
+    coords: dict[str, Any] = {
+        "run_id": ("run", np.array([r["run_id"] for r in rows], dtype=object))
+    }
+    for key in (*axes, "seed", "replicate"):
+        if key not in coords:
+            coords[key] = ("run", _coordinate([r.get(key) for r in rows]))
+    for key in ("status", "health", "error"):
+        coords[key] = ("run", np.array([str(r.get(key) or "") for r in rows], dtype=object))
+    data = {name: ("run", _floats(rows, name)) for name in metric_columns(rows, axes)
+            if name not in _IGNORED}  # fmt: skip
+    ds = xr.Dataset(data, coords=coords)
+    ds.attrs["axes"] = json.dumps(list(axes))
+    ds.attrs["description"] = "flexlink sweep: one entry per run; metrics NaN where a run has none"
+    return ds
+
+
+def write_aggregates(
+    out: Path, rows: Sequence[Mapping[str, Any]], axes: Sequence[str], report: bool = True
+) -> dict[str, Any]:
+    """Write ``sweep.nc``, ``summary.json`` and (``report``) the HTML sweep report into ``out``.
+
+    Returns
+    -------
+    dict
+        The summary.
+    """
+    from flexlink.results.timeseries import write_dataset
+
+    summary = summarize(rows, axes)
+    write_dataset(sweep_dataset(rows, axes), out / SWEEP_FILE)
+    write_text_atomic(json.dumps(summary, indent=2) + "\n", out / SUMMARY_FILE)
+    if report:
+        from flexlink.studies.report import write_sweep_report
+
+        write_sweep_report(out, rows, axes, summary)
+    return summary

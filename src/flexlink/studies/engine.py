@@ -1,0 +1,172 @@
+"""The study engine: Dask distributed runs experiments on workers that write their own results.
+
+By default a :class:`distributed.LocalCluster` of worker processes (one thread each, BLAS pinned
+to one thread by the nanny) is started for the call; with a scheduler address an existing
+cluster is used. Every worker loads flexlink, and so compiles or loads the numba kernels, once:
+:class:`WarmUp` runs a two-sample closed loop when the worker starts. A task
+(:func:`execute_run`) applies its overrides to the base experiment, runs it into its own run
+directory with :func:`flexlink.experiments.output.run_into` (no figures, no report) and returns
+only a small dict: status, health, the scalar metrics and its own duration. The results go to
+disk on the worker, never back through the scheduler, so the coordinator's and the scheduler's
+memory stay bounded whatever the number of runs. A worker must see the same file system as the
+coordinator (a shared ``--out``) and import the same flexlink.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import socket
+import time
+import uuid
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from distributed import WorkerPlugin
+
+from flexlink.errors import ConfigurationError, FlexlinkError
+from flexlink.experiments.config import ExperimentConfig
+
+__all__ = ["RunTask", "WarmUp", "dask_client", "execute_run", "task_key", "warm_up"]
+
+
+@dataclass(frozen=True)
+class RunTask:
+    """What a worker needs for one run (small, pickled to the worker)."""
+
+    run_id: str
+    base: ExperimentConfig
+    overrides: dict[str, Any]
+    run_dir: str
+    duration_s: float | None
+    source: str
+
+
+def _one_line(text: str) -> str:
+    return " ".join(text.split())
+
+
+def execute_run(task: RunTask) -> dict[str, Any]:
+    """Run one experiment into ``task.run_dir`` (on a worker) and return its small summary.
+
+    Parameters
+    ----------
+    task
+        The run.
+
+    Returns
+    -------
+    dict
+        ``run_id``, ``status`` (``complete``, ``diverged``, ``interrupted`` or ``failed``),
+        ``health``, ``error`` (why it is not complete, one line), ``metrics`` (its scalar
+        metrics), ``task_s`` (wall time of the task) and ``worker`` (host:pid).
+    """
+    from flexlink.experiments import with_overrides
+    from flexlink.experiments.output import run_into
+    from flexlink.interrupts import InterruptGuard
+    from flexlink.studies.index import scalar_metrics
+
+    start = time.perf_counter()
+    summary: dict[str, Any] = {"run_id": task.run_id, "worker": f"{socket.gethostname()}:"
+                               f"{os.getpid()}", "health": None, "metrics": {}}  # fmt: skip
+    try:
+        config = with_overrides(task.base, task.overrides, source=task.source)
+        # Not entered: a worker thread gets no signals; the coordinator stops the sweep.
+        outcome = run_into(config, Path(task.run_dir), InterruptGuard(), task.duration_s,
+                           report=False, figures=False)  # fmt: skip
+    except Exception as exc:  # any failure of one run is that run's result, not the sweep's
+        reason = str(exc) if isinstance(exc, FlexlinkError) else f"{type(exc).__name__}: {exc}"
+        summary.update(status="failed", error=_one_line(reason))
+    else:
+        status = {"incomplete": "diverged"}.get(outcome.status, outcome.status)
+        summary.update(status=status, health=outcome.metrics.get("health"),
+                       error=_one_line(outcome.reason) if status != "complete" else "",
+                       metrics=scalar_metrics(outcome.metrics))  # fmt: skip
+    summary["task_s"] = time.perf_counter() - start
+    return summary
+
+
+def warm_up() -> float:
+    """Load flexlink and its compiled kernels in this process; return the seconds it took."""
+    from flexlink.experiments import build_experiment, load_experiment
+
+    start = time.perf_counter()
+    exp = build_experiment(load_experiment("paper"))
+    exp.run(duration_s=2 * exp.config.controller.Ts_s)
+    return time.perf_counter() - start
+
+
+class WarmUp(WorkerPlugin):
+    """Worker plugin: :func:`warm_up` once when a worker starts (before it takes tasks)."""
+
+    name = "flexlink-warm-up"
+    idempotent = True  # a second coordinator on the same cluster does not warm up again
+
+    def setup(self, worker: Any) -> None:
+        """Called by the worker when the plugin is registered or the worker starts."""
+        warm_up()
+
+    def teardown(self, worker: Any) -> None:
+        """Nothing to release."""
+
+
+def task_key(run_id: str, attempt: int) -> str:
+    """A Dask key unique to this call, so two coordinators never share a task."""
+    return f"flexlink-run-{run_id}-a{attempt}-{uuid.uuid4().hex[:8]}"
+
+
+@contextmanager
+def dask_client(
+    workers: int | None = None, scheduler: str | None = None, processes: bool = True
+) -> Iterator[Any]:
+    """A :class:`distributed.Client`: to ``scheduler``, or to a new local cluster of ``workers``.
+
+    Parameters
+    ----------
+    workers
+        Worker processes of the local cluster (default: the machine's cores).
+    scheduler
+        Address of a running scheduler (``tcp://host:port``); its workers are used as they are.
+    processes
+        Local workers as processes (threads only for tests that share this process's kernels).
+
+    Yields
+    ------
+    distributed.Client
+        A client whose workers have been warmed up.
+
+    Raises
+    ------
+    ConfigurationError
+        If the scheduler cannot be reached.
+    """
+    from distributed import Client, LocalCluster
+
+    if scheduler is not None:
+        try:
+            client = Client(scheduler, timeout="20s")
+        except (OSError, TimeoutError) as exc:
+            raise ConfigurationError(
+                _one_line(f"--scheduler {scheduler}: cannot connect ({exc})")
+            ) from None
+        try:
+            client.register_plugin(WarmUp())
+            yield client
+        finally:
+            client.close()
+        return
+    n = workers or os.cpu_count() or 1
+    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=processes,
+                           dashboard_address=None, silence_logs=logging.ERROR)  # fmt: skip
+    try:
+        client = Client(cluster)
+        try:
+            client.register_plugin(WarmUp())
+            yield client
+        finally:
+            client.close()
+    finally:
+        cluster.close()

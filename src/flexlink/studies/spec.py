@@ -1,0 +1,379 @@
+"""Sweep files: their schema, their validation, and their expansion into runs with stable ids.
+
+A sweep file names a base experiment and the axes to vary::
+
+    base = "paper"                 # a shipped experiment name, or a path relative to this file
+
+    [sweep]
+    seed = 0                       # every run's seed and every random sample derive from it
+    duration_s = 0.5               # optional: simulated time per run (default: the whole run)
+    replicates = 1                 # optional: runs per parameter point, each with its own seed
+
+    [[sweep.grid]]                 # a grid axis: these values, in this order
+    key = "plant.stiffness_factor"
+    values = [0.9, 1.0, 1.1]
+
+    [[sweep.random]]               # a random axis; random axes are drawn jointly, sample by sample
+    key = "sensors.gauge_noise_m"
+    distribution = "lognormal"     # "uniform" (low, high) | "normal" (mean, std)
+    median = 1e-6                  #   | "lognormal" (median, sigma: the std of its log)
+    sigma = 0.5
+    samples = 4
+
+The runs are the Cartesian product of the grid axes (in file order, the last axis fastest) with
+the random samples, times the replicates. Sample ``i`` of the random axes is drawn from a generator
+seeded with ``(seed, i)``, so adding samples keeps the earlier ones. Unless an axis sets ``seed``
+itself, a run's experiment seed is derived from the sweep seed, its parameters and its replicate.
+A run's id is a short hash of the base experiment's settings, its overrides (seed included) and
+its duration: the same file gives the same runs with the same ids, which is how a rerun finds
+the runs already done.
+
+Every error is one line naming the file and the key path, like the experiment files' errors; an
+axis value that the experiment rejects is reported with the axis and the experiment key.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import tomllib
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from flexlink.errors import ConfigurationError, FlexlinkError
+from flexlink.experiments.config import (
+    ExperimentConfig,
+    load_experiment,
+    with_overrides,
+)
+
+__all__ = [
+    "MAX_RUNS",
+    "GridAxis",
+    "LognormalAxis",
+    "NormalAxis",
+    "RandomAxis",
+    "RunSpec",
+    "SweepFile",
+    "SweepSettings",
+    "SweepSpec",
+    "UniformAxis",
+    "derive_seed",
+    "expand_runs",
+    "load_sweep",
+    "parse_table",
+    "read_toml",
+    "resolve_base",
+    "run_id",
+    "shipped_sweeps",
+    "sweep_path",
+]
+
+MAX_RUNS = 100_000
+"""Largest number of runs one sweep may expand to (a typo in ``samples`` fails fast)."""
+
+
+class _Table(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
+
+
+_Key = Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z0-9_]+)*$")]
+
+
+class GridAxis(_Table):
+    """A grid axis: an experiment key and the values it takes, in order."""
+
+    key: _Key
+    values: list[Any] = Field(min_length=1)
+
+    @model_validator(mode="after")
+    def _distinct(self) -> GridAxis:
+        seen = [json.dumps(v, sort_keys=True) for v in self.values]
+        if len(set(seen)) != len(seen):
+            raise ValueError(f"values of {self.key} must be distinct")
+        return self
+
+
+class _RandomBase(_Table):
+    key: _Key
+    samples: int = Field(ge=1, le=MAX_RUNS)
+
+    def draw(self, rng: np.random.Generator) -> float:
+        """One value of this axis from ``rng``."""
+        raise NotImplementedError
+
+
+class UniformAxis(_RandomBase):
+    """Uniform on ``[low, high)``."""
+
+    distribution: Literal["uniform"]
+    low: float
+    high: float
+
+    @model_validator(mode="after")
+    def _order(self) -> UniformAxis:
+        if not self.low < self.high:
+            raise ValueError(f"low ({self.low}) must be < high ({self.high})")
+        return self
+
+    def draw(self, rng: np.random.Generator) -> float:
+        return float(rng.uniform(self.low, self.high))
+
+
+class NormalAxis(_RandomBase):
+    """Normal with ``mean`` and standard deviation ``std``."""
+
+    distribution: Literal["normal"]
+    mean: float
+    std: float = Field(gt=0.0)
+
+    def draw(self, rng: np.random.Generator) -> float:
+        return float(rng.normal(self.mean, self.std))
+
+
+class LognormalAxis(_RandomBase):
+    """Log-normal with ``median`` and ``sigma``, the standard deviation of the value's log."""
+
+    distribution: Literal["lognormal"]
+    median: float = Field(gt=0.0)
+    sigma: float = Field(gt=0.0)
+
+    def draw(self, rng: np.random.Generator) -> float:
+        return float(self.median * np.exp(rng.normal(0.0, self.sigma)))
+
+
+RandomAxis = Annotated[
+    UniformAxis | NormalAxis | LognormalAxis, Field(discriminator="distribution")
+]
+
+
+class SweepSettings(_Table):
+    """The ``[sweep]`` table."""
+
+    seed: int = Field(ge=0)
+    duration_s: float | None = Field(None, gt=0.0)
+    replicates: int = Field(1, ge=1, le=MAX_RUNS)
+    grid: list[GridAxis] = Field(default_factory=list)
+    random: list[RandomAxis] = Field(default_factory=list)
+
+    @model_validator(mode="after")
+    def _axes(self) -> SweepSettings:
+        keys = [a.key for a in (*self.grid, *self.random)]
+        for key in keys:
+            if keys.count(key) > 1:
+                raise ValueError(f"{key} is swept by more than one axis")
+        if self.random and len({a.samples for a in self.random}) > 1:
+            raise ValueError(
+                "every [[sweep.random]] axis must have the same samples (they are drawn jointly)"
+            )
+        n = self.replicates * (self.random[0].samples if self.random else 1)
+        for axis in self.grid:
+            n *= len(axis.values)
+        if n > MAX_RUNS:
+            raise ValueError(f"the sweep expands to {n} runs; at most {MAX_RUNS}")
+        return self
+
+
+class SweepFile(_Table):
+    """A whole sweep file."""
+
+    base: str = Field(min_length=1)
+    sweep: SweepSettings
+
+
+def read_toml(path: Path, what: str) -> dict:
+    """The TOML document of ``path``; one-line :class:`ConfigurationError` otherwise."""
+    if not path.is_file():
+        raise ConfigurationError(f"{what} {path} does not exist")
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigurationError(_one_line(f"{path}: not valid TOML ({exc})")) from None
+    except OSError as exc:
+        raise ConfigurationError(_one_line(f"cannot read {path}: {exc.strerror}")) from None
+
+
+def _one_line(text: str) -> str:
+    return "".join(ch if ch.isprintable() else repr(ch)[1:-1] for ch in text)
+
+
+def _loc(loc: tuple) -> str:
+    parts: list[str] = []
+    for part in loc:
+        if isinstance(part, int):
+            parts[-1:] = [f"{parts[-1]}[{part}]" if parts else f"[{part}]"]
+        elif isinstance(part, str) and part in ("uniform", "normal", "lognormal") and parts:
+            continue  # the member of the discriminated union
+        elif isinstance(part, str) and ("[" in part or "-" in part):
+            continue
+        else:
+            parts.append(str(part))
+    return ".".join(parts) or "(top level)"
+
+
+def parse_table(model: type[BaseModel], data: dict, source: str) -> Any:
+    """Validate ``data`` with ``model``; a one-line error naming ``source`` and the key path."""
+    try:
+        return model.model_validate(data)
+    except ValidationError as exc:
+        error = exc.errors()[0]
+        message = error["msg"].removeprefix("Value error, ")
+        if error["type"] == "extra_forbidden":
+            message = "unknown key"
+        elif error["type"] == "missing":
+            message = "missing required key"
+        elif error["type"] == "union_tag_invalid":
+            message = "distribution must be 'uniform', 'normal' or 'lognormal'"
+        message = message.replace("Input should be", "must be")
+        more = f" (and {exc.error_count() - 1} more)" if exc.error_count() > 1 else ""
+        text = f"{source}: {_loc(error['loc'])}: {message}{more}"
+        raise ConfigurationError(_one_line(text)) from None
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run of a sweep: its id, its place, and the experiment keys it overrides."""
+
+    run_id: str
+    index: int
+    overrides: dict[str, Any]
+    replicate: int
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """A validated sweep: the file, its settings, the base experiment and every run."""
+
+    path: Path
+    settings: SweepSettings
+    base: ExperimentConfig
+    base_name: str
+    runs: tuple[RunSpec, ...]
+
+    @property
+    def axes(self) -> list[str]:
+        """The swept experiment keys, grid axes first, in file order."""
+        return [a.key for a in (*self.settings.grid, *self.settings.random)]
+
+    @property
+    def duration_s(self) -> float | None:
+        """Simulated time per run (``None``: the experiment's own)."""
+        return self.settings.duration_s
+
+
+def _digest(payload: Any) -> str:
+    text = json.dumps(payload, sort_keys=True, separators=(",", ":"), default=str)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def derive_seed(sweep_seed: int, parameters: dict[str, Any], replicate: int) -> int:
+    """The experiment seed of a run: a hash of the sweep seed, its parameters and replicate."""
+    return int(_digest([sweep_seed, parameters, replicate])[:8], 16) & 0x7FFFFFFF
+
+
+def run_id(base: ExperimentConfig, overrides: dict[str, Any], duration_s: float | None) -> str:
+    """The stable id of a run: 12 hex digits of a hash of everything that defines it."""
+    return _digest([base.model_dump(mode="json"), overrides, duration_s])[:12]
+
+
+def expand_runs(settings: SweepSettings, base: ExperimentConfig) -> tuple[RunSpec, ...]:
+    """Every run of the sweep, in order (grid product, then random samples, then replicates)."""
+    grids = [[(a.key, v) for v in a.values] for a in settings.grid]
+    n_samples = settings.random[0].samples if settings.random else 1
+    samples = []
+    for i in range(n_samples):
+        rng = np.random.default_rng([settings.seed, i])
+        samples.append([(a.key, a.draw(rng)) for a in settings.random])
+    swept = {a.key for a in (*settings.grid, *settings.random)}
+    runs = []
+    for point in itertools.product(*grids, samples):
+        parameters = dict(itertools.chain(point[:-1], point[-1]))
+        for rep in range(settings.replicates):
+            overrides = dict(parameters)
+            if "seed" not in swept:
+                overrides["seed"] = derive_seed(settings.seed, parameters, rep)
+            rid = run_id(base, overrides, settings.duration_s)
+            runs.append(RunSpec(rid, len(runs), overrides, rep))
+    return tuple(runs)
+
+
+def _check_axes(settings: SweepSettings, base: ExperimentConfig, source: str,
+                runs: tuple[RunSpec, ...]) -> None:  # fmt: skip
+    """Apply each grid value, and the extremes of each random axis, to the base experiment."""
+    from flexlink.simulation.closed_loop import check_run_size
+
+    checks: list[tuple[str, str, Any]] = []
+    for i, axis in enumerate(settings.grid):
+        checks += [(f"sweep.grid[{i}]", axis.key, v) for v in axis.values]
+    for i, axis in enumerate(settings.random):
+        drawn = [r.overrides[axis.key] for r in runs]
+        checks += [(f"sweep.random[{i}]", axis.key, v) for v in {min(drawn), max(drawn)}]
+    for where, key, value in checks:
+        with_overrides(base, {key: value}, source=f"{source}: {where}")
+    if settings.duration_s is not None:
+        try:
+            check_run_size(settings.duration_s, base.controller.Ts_s,
+                           base.simulation.integrator_step_s)  # fmt: skip
+        except FlexlinkError as exc:
+            raise ConfigurationError(_one_line(f"{source}: sweep.duration_s: {exc}")) from None
+
+
+def resolve_base(name: str, folder: Path, source: str) -> tuple[ExperimentConfig, str]:
+    """The base experiment named in a study file (a path relative to ``folder``, or shipped)."""
+    from flexlink.experiments.config import _experiment_path
+
+    path = _experiment_path(name, folder)
+    if not path.is_file():
+        path = _experiment_path(name)
+    try:
+        return load_experiment(path), str(path)
+    except ConfigurationError as exc:
+        raise ConfigurationError(_one_line(f"{source}: base: {exc}")) from None
+
+
+def shipped_sweeps() -> list[str]:
+    """Names of the sweep files shipped with flexlink (``robustness-quick``)."""
+    folder = resources.files("flexlink.studies") / "data"
+    return sorted(p.name.removesuffix(".toml") for p in folder.iterdir()
+                  if p.name.endswith(".toml"))  # fmt: skip
+
+
+def sweep_path(name: str | Path) -> Path:
+    """The file of a study given by path or by the name of a shipped one."""
+    path = Path(name)
+    if not path.is_file() and str(name) in shipped_sweeps():
+        path = Path(str(resources.files("flexlink.studies") / "data" / f"{name}.toml"))
+    return path
+
+
+def load_sweep(path: str | Path) -> SweepSpec:
+    """Load and validate a sweep file and expand it into its runs.
+
+    Parameters
+    ----------
+    path
+        The sweep TOML file, or the name of a shipped one.
+
+    Returns
+    -------
+    SweepSpec
+        The validated sweep with every run.
+
+    Raises
+    ------
+    ConfigurationError
+        One line naming the file and the key path.
+    """
+    path = sweep_path(path)
+    data = read_toml(path, "sweep file")
+    spec = parse_table(SweepFile, data, str(path))
+    base, base_name = resolve_base(spec.base, path.parent, str(path))
+    runs = expand_runs(spec.sweep, base)
+    _check_axes(spec.sweep, base, str(path), runs)
+    return SweepSpec(path, spec.sweep, base, base_name, runs)

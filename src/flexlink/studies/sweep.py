@@ -1,0 +1,305 @@
+"""Run a sweep into a directory: skip what is done, claim what runs, record each run as it ends.
+
+Layout of ``DIR``::
+
+    runs/<run id>/   manifest.json, run.nc, metrics.json of each run (written on its worker)
+    index.parquet    one row per run: parameters, status, every scalar metric (see ``index``)
+    sweep.nc         the index as xarray: a ``run`` dimension, the axes as coordinates
+    summary.json     counts and min / median / p95 / max per metric
+    report.html      the sweep report (histograms, metric against parameter, worst runs)
+
+One coordinator process owns ``DIR`` during a call. Order of work (:func:`run_sweep`):
+
+1. every run's directory is read: one whose manifest says ``complete`` or ``incomplete``
+   (diverged) beside its ``metrics.json`` is done and skipped, with its metrics taken from there;
+   every other run (never started, failed, interrupted, or left ``running`` by a killed call) is
+   to do;
+2. the index is written with the runs to do as ``pending``; a run is marked ``running`` (claimed)
+   when it is submitted, at most a few per worker at a time;
+3. each finished run's row is written to the index at once (atomically); a failed run (an
+   exception, or a worker that died under it more often than Dask allows) is submitted again up
+   to ``retries`` times in this call;
+4. the aggregates are written from the index.
+
+A run is therefore never run twice once done; a SIGKILL loses at most the runs in flight, which
+the next call redoes. Ctrl-C (SIGINT) or SIGTERM stops the submission, cancels the runs in flight
+(their rows say ``interrupted``), writes the aggregates of what is done and returns.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from collections.abc import Callable
+from contextlib import nullcontext
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+from flexlink.atomic import check_writable_directory
+from flexlink.errors import ConfigurationError
+from flexlink.interrupts import Interrupted, InterruptGuard
+from flexlink.results.closed_loop_io import METRICS_FILE, read_metrics
+from flexlink.results.manifest import read_manifest
+from flexlink.studies.engine import RunTask, dask_client, execute_run, task_key
+from flexlink.studies.index import (
+    INDEX_FILE,
+    read_index,
+    scalar_metrics,
+    utc_now,
+    write_index,
+)
+from flexlink.studies.spec import RunSpec, SweepSpec
+
+__all__ = ["RUNS_DIR", "SweepOutcome", "run_sweep", "sweep_rows"]
+
+RUNS_DIR = "runs"
+"""Folder of the run directories in a sweep directory."""
+
+
+@dataclass
+class SweepOutcome:
+    """What a call of :func:`run_sweep` did."""
+
+    n_runs: int
+    n_done: int
+    n_skipped: int
+    n_failed: int
+    n_diverged: int
+    n_unhealthy: int
+    n_interrupted: int
+    n_redone: int
+    wall_time_s: float
+    out: str
+    interrupted: Interrupted | None = None
+
+    def payload(self) -> dict[str, Any]:
+        """The JSON summary printed by ``flexlink sweep --json``."""
+        data = asdict(self)
+        data.pop("interrupted")
+        data["interrupted"] = self.interrupted is not None
+        return data
+
+
+def _done_row(run_dir: Path) -> dict[str, Any] | None:
+    """The status, health and metrics of a finished run directory, or ``None`` if not done."""
+    try:
+        manifest = read_manifest(run_dir)
+    except ConfigurationError:
+        return None
+    if manifest is None or manifest["status"] not in ("complete", "incomplete"):
+        return None
+    if not (run_dir / METRICS_FILE).is_file():
+        return None
+    try:
+        metrics = read_metrics(run_dir)
+    except (ConfigurationError, OSError, ValueError):
+        return None
+    status = "complete" if manifest["status"] == "complete" else "diverged"
+    error = "" if status == "complete" else str(manifest.get("reason", ""))
+    return {"status": status, "health": metrics.get("health"), "error": error,
+            **scalar_metrics(metrics)}  # fmt: skip
+
+
+def _base_row(run: RunSpec, axes: list[str]) -> dict[str, Any]:
+    row: dict[str, Any] = {"run_id": run.run_id, "index": run.index, "replicate": run.replicate}
+    row.update({key: run.overrides[key] for key in axes})
+    row["seed"] = run.overrides.get("seed")
+    return row
+
+
+def sweep_rows(spec: SweepSpec, out: Path) -> tuple[list[dict[str, Any]], list[int]]:
+    """The index rows of every run of ``spec`` in ``out`` as found on disk, and those to do.
+
+    Returns
+    -------
+    rows, todo
+        One row per run, in sweep order; the positions of the runs that are not done.
+    """
+    previous = {row["run_id"]: row for row in read_index(out / INDEX_FILE)}
+    rows, todo = [], []
+    for run in spec.runs:
+        row = _base_row(run, spec.axes)
+        old = previous.get(run.run_id, {})
+        row["attempts"] = int(old.get("attempts") or 0)
+        row["worker"], row["task_s"] = old.get("worker"), old.get("task_s")
+        done = _done_row(out / RUNS_DIR / run.run_id)
+        if done is not None:
+            row.update(done)
+            row["updated_utc"] = old.get("updated_utc")
+        else:
+            row.update(status="pending", health=None, error=old.get("error") or "",
+                       updated_utc=old.get("updated_utc"))  # fmt: skip
+            todo.append(run.index)
+        rows.append(row)
+    return rows, todo
+
+
+def run_sweep(
+    spec: SweepSpec,
+    out: Path,
+    guard: InterruptGuard,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    retries: int = 2,
+    client: Any = None,
+    progress: Callable[[int, int], None] | None = None,
+    report: bool = True,
+) -> SweepOutcome:
+    """Run every run of ``spec`` that is not done into ``out`` (order of work in the module doc).
+
+    Parameters
+    ----------
+    spec
+        The validated sweep.
+    out
+        The sweep directory (created if missing).
+    guard
+        The active signal guard of the command.
+    workers
+        Worker processes of the local cluster (default: the machine's cores).
+    scheduler
+        Address of an existing Dask scheduler instead of a local cluster.
+    retries
+        Times a failed run is submitted again in this call.
+    client
+        An existing :class:`distributed.Client` to use (tests, tuning); overrides the two above.
+    progress
+        ``progress(n_finished, n_runs)``, called as runs finish.
+    report
+        Write ``report.html`` with the other aggregates.
+
+    Returns
+    -------
+    SweepOutcome
+        Counts of this call and of the whole sweep.
+    """
+    from flexlink.studies.aggregate import write_aggregates
+
+    start = time.perf_counter()
+    check_writable_directory(out, "--out")
+    if retries < 0:
+        raise ConfigurationError(f"--retries must be >= 0, got {retries}")
+    rows, todo = sweep_rows(spec, out)
+    n_redone = sum(1 for i in todo if rows[i]["attempts"])
+    index_path = out / INDEX_FILE
+    write_index(rows, index_path)
+    n_skipped = len(rows) - len(todo)
+    if progress is not None:
+        progress(n_skipped, len(rows))
+    stopped: Interrupted | None = None
+    if todo:
+        context = nullcontext(client) if client is not None else dask_client(workers, scheduler)
+        with context as active:
+            stopped = _run_todo(spec, out, guard, active, rows, todo, retries, progress, n_skipped)
+    with guard.deferred():
+        write_aggregates(out, rows, spec.axes, report=report)
+    counts = {s: sum(1 for r in rows if r["status"] == s) for s in
+              ("complete", "diverged", "failed", "interrupted")}  # fmt: skip
+    return SweepOutcome(
+        n_runs=len(rows),
+        n_done=counts["complete"] + counts["diverged"] - n_skipped,
+        n_skipped=n_skipped,
+        n_failed=counts["failed"],
+        n_diverged=counts["diverged"],
+        n_unhealthy=sum(
+            1 for r in rows if r["status"] == "complete" and r.get("health") == "unhealthy"
+        ),
+        n_interrupted=counts["interrupted"],
+        n_redone=n_redone,
+        wall_time_s=time.perf_counter() - start,
+        out=str(out),
+        interrupted=stopped,
+    )
+
+
+def _run_todo(
+    spec: SweepSpec,
+    out: Path,
+    guard: InterruptGuard,
+    client: Any,
+    rows: list[dict[str, Any]],
+    todo: list[int],
+    retries: int,
+    progress: Callable[[int, int], None] | None,
+    n_finished: int,
+) -> Interrupted | None:
+    """Submit the runs to do, a few per worker at a time, and record each as it finishes."""
+    from distributed import wait
+
+    index_path = out / INDEX_FILE
+    queue = deque((i, 0) for i in todo)
+    in_flight: dict[Any, tuple[int, int]] = {}
+    threads = sum(client.nthreads().values()) or 1
+    window = max(2, 2 * threads)
+    source = str(spec.path)
+
+    def submit() -> None:
+        changed = False
+        while queue and len(in_flight) < window:
+            i, tries = queue.popleft()
+            run = spec.runs[i]
+            rows[i].update(status="running", attempts=rows[i]["attempts"] + 1,
+                           updated_utc=utc_now())  # fmt: skip
+            task = RunTask(run.run_id, spec.base, run.overrides,
+                           str(out / RUNS_DIR / run.run_id), spec.duration_s, source)  # fmt: skip
+            future = client.submit(execute_run, task, key=task_key(run.run_id, tries), pure=False)
+            in_flight[future] = (i, tries)
+            changed = True
+        if changed:
+            write_index(rows, index_path)
+
+    with guard.deferred():
+        submit()
+        while in_flight and not guard.requested:
+            try:
+                done, _ = wait(list(in_flight), timeout=0.5, return_when="FIRST_COMPLETED")
+            except TimeoutError:  # nothing finished: poll the stop request
+                done = set()
+            for future in done:
+                i, tries = in_flight.pop(future)
+                summary = _summary(future)
+                if summary["status"] == "failed" and tries < retries:
+                    queue.append((i, tries + 1))
+                    rows[i].update(status="pending", error=summary["error"])
+                else:
+                    _record(rows[i], summary)
+                    n_finished += 1
+                future.release()
+            if done:
+                write_index(rows, index_path)
+                if progress is not None:
+                    progress(n_finished, len(rows))
+            if not guard.requested:
+                submit()
+    if not guard.requested:
+        return None
+    client.cancel(list(in_flight))
+    for i, _ in in_flight.values():
+        rows[i].update(status="interrupted", error="stopped by the coordinator",
+                       updated_utc=utc_now())  # fmt: skip
+    for i, _ in queue:
+        rows[i]["status"] = "pending"
+    with guard.deferred():
+        write_index(rows, index_path)
+    return guard.interrupted()
+
+
+def _summary(future: Any) -> dict[str, Any]:
+    """The task's summary, or a failed one when the task raised or its workers died."""
+    if future.status == "finished":
+        return future.result()
+    try:
+        exc = future.exception(timeout=5)
+    except Exception as err:  # cancelled or lost
+        exc = err
+    text = " ".join(f"{type(exc).__name__}: {exc}".split())
+    return {"status": "failed", "error": text, "health": None, "metrics": {}, "worker": None,
+            "task_s": None}  # fmt: skip
+
+
+def _record(row: dict[str, Any], summary: dict[str, Any]) -> None:
+    row.update(status=summary["status"], health=summary.get("health"),
+               error=summary.get("error") or "", worker=summary.get("worker"),
+               task_s=summary.get("task_s"), updated_utc=utc_now())  # fmt: skip
+    row.update(summary.get("metrics") or {})
