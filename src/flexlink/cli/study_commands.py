@@ -1,0 +1,248 @@
+"""Commands on studies: ``sweep``, ``tune`` and ``bench sweep``."""
+
+from __future__ import annotations
+
+import statistics
+import tempfile
+import time
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from flexlink.cli import app, bench_app, emit, fail
+from flexlink.errors import FlexlinkError
+from flexlink.interrupts import Interrupted, InterruptGuard
+
+__all__ = ["bench_sweep", "sweep", "tune"]
+
+
+class _RunProgress:
+    """Progress bar of finished runs with an ETA, drawn with rich on stderr (terminals only)."""
+
+    def __init__(self, quiet: bool, what: str = "runs") -> None:
+        from rich.console import Console
+        from rich.progress import (
+            BarColumn,
+            MofNCompleteColumn,
+            Progress,
+            TextColumn,
+            TimeElapsedColumn,
+            TimeRemainingColumn,
+        )
+
+        console = Console(stderr=True)
+        self._bar = None
+        self._task = None
+        self._what = what
+        if not quiet and console.is_terminal:
+            self._bar = Progress(
+                TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(),
+                console=console, transient=True,
+            )  # fmt: skip
+
+    def __enter__(self) -> _RunProgress:
+        if self._bar is not None:
+            self._bar.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._bar is not None:
+            self._bar.stop()
+
+    def __call__(self, done: int, total: int) -> None:
+        if self._bar is None:
+            return
+        if self._task is None:
+            # the ETA counts the runs of this call only, not those found done
+            self._task = self._bar.add_task(self._what, total=total, completed=done)
+        self._bar.update(self._task, completed=done, total=total)
+
+
+_Json = Annotated[bool, typer.Option("--json", help="Print the outcome as one JSON object.")]
+_Workers = Annotated[
+    int | None,
+    typer.Option("--workers", help="Worker processes of the local cluster (default: cores)."),
+]
+_Scheduler = Annotated[
+    str | None,
+    typer.Option("--scheduler", help="Address of a running Dask scheduler, tcp://HOST:PORT."),
+]
+_Quiet = Annotated[bool, typer.Option("--quiet", help="No progress bar.")]
+
+
+def _check_engine(workers: int | None, scheduler: str | None) -> None:
+    if workers is not None and scheduler is not None:
+        fail("give --workers or --scheduler, not both (a scheduler brings its own workers)")
+    if workers is not None and workers < 1:
+        fail(f"--workers must be >= 1, got {workers}")
+
+
+@app.command()
+def sweep(
+    file: Annotated[Path, typer.Argument(help="Sweep TOML file, or a shipped sweep's name.")],
+    out: Annotated[Path, typer.Option("--out", help="Sweep directory (resumed if it exists).")],
+    workers: _Workers = None,
+    scheduler: _Scheduler = None,
+    retries: Annotated[
+        int, typer.Option("--retries", help="Times a failed run is retried in this call.")
+    ] = 2,
+    as_json: _Json = False,
+    no_report: Annotated[bool, typer.Option("--no-report", help="Skip report.html.")] = False,
+    quiet: _Quiet = False,
+) -> None:
+    """Run a sweep or Monte Carlo of an experiment on Dask; rerun the same command to resume.
+
+    Exit codes: 0 every run has its result (diverged and unhealthy runs included); 1 some runs
+    failed after their retries; 2 bad input; 130 / 143 interrupted (rerun to resume).
+    """
+    from flexlink.studies import load_sweep, run_sweep
+
+    _check_engine(workers, scheduler)
+    if retries < 0:
+        fail(f"--retries must be >= 0, got {retries}")
+    with InterruptGuard() as guard:
+        try:
+            spec = load_sweep(file)
+            with _RunProgress(quiet or as_json) as bar:
+                outcome = run_sweep(spec, out, guard, workers, scheduler, retries,
+                                    progress=bar, report=not no_report)  # fmt: skip
+        except FlexlinkError as exc:
+            fail(str(exc))
+        except Interrupted as exc:
+            typer.echo(f"error: interrupted by {exc.signal_name}; rerun to resume", err=True)
+            raise typer.Exit(code=exc.exit_code) from None
+
+    def human(p: dict[str, Any]) -> None:
+        typer.echo(f"{p['n_runs']} runs: {p['n_done']} done now, {p['n_skipped']} found done, "
+                   f"{p['n_failed']} failed, {p['n_diverged']} diverged, "
+                   f"{p['n_unhealthy']} unhealthy in {p['wall_time_s']:.1f} s")  # fmt: skip
+        typer.echo(f"index, sweep.nc, summary.json and report.html in {p['out']}")
+
+    emit(outcome.payload(), as_json, human)
+    if outcome.interrupted is not None:
+        name, stopped = outcome.interrupted.signal_name, outcome.n_interrupted
+        typer.echo(f"error: interrupted by {name}; {stopped} run(s) stopped, rerun to resume",
+                   err=True)  # fmt: skip
+        raise typer.Exit(code=outcome.interrupted.exit_code)
+    if outcome.n_failed:
+        typer.echo(f"error: {outcome.n_failed} run(s) failed; see {out}/index.parquet", err=True)
+        raise typer.Exit(code=1)
+
+
+@app.command()
+def tune(
+    file: Annotated[Path, typer.Argument(help="Tuning TOML file.")],
+    out: Annotated[Path, typer.Option("--out", help="Tuning directory (resumed if it exists).")],
+    workers: _Workers = None,
+    scheduler: _Scheduler = None,
+    as_json: _Json = False,
+    quiet: _Quiet = False,
+) -> None:
+    """Tune experiment keys with Optuna (TPE) on the Dask engine; rerun to resume.
+
+    Writes DIR/study.db (the Optuna study), DIR/trials/<n>/ (each trial's runs), DIR/best.toml
+    (an experiment file for ``flexlink run``) and DIR/history.png.
+    """
+    from flexlink.studies.tune import load_tuning, run_tuning
+
+    _check_engine(workers, scheduler)
+    with InterruptGuard() as guard:
+        try:
+            spec = load_tuning(file)
+            with _RunProgress(quiet or as_json, "trials") as bar:
+                outcome = run_tuning(spec, out, guard, workers, scheduler, progress=bar)
+        except FlexlinkError as exc:
+            fail(str(exc))
+        except Interrupted as exc:
+            typer.echo(f"error: interrupted by {exc.signal_name}; rerun to resume", err=True)
+            raise typer.Exit(code=exc.exit_code) from None
+
+    def human(p: dict[str, Any]) -> None:
+        typer.echo(f"{p['n_trials']} trials ({p['n_complete']} complete, {p['n_failed']} failed)")
+        if p["best_value"] is not None:
+            typer.echo(f"best objective {p['best_value']:.6g} at {p['best_params']}")
+            typer.echo(f"best experiment: {p['best_file']}  (flexlink run {p['best_file']})")
+
+    emit(outcome, as_json, human)
+    if outcome.get("interrupted"):
+        raise typer.Exit(code=130)
+
+
+@bench_app.command("sweep")
+def bench_sweep(
+    runs: Annotated[int, typer.Option("--runs", help="Runs of the Monte Carlo.")] = 64,
+    workers: Annotated[int, typer.Option("--workers", help="Worker processes.")] = 2,
+    duration: Annotated[
+        float | None, typer.Option("--duration", help="Simulated time per run, s (default all).")
+    ] = None,
+    serial_runs: Annotated[
+        int, typer.Option("--serial-runs", help="Runs timed serially in this process.")
+    ] = 4,
+    as_json: _Json = False,
+) -> None:
+    """Parallel efficiency of a Monte Carlo of ``paper`` (seeds only) against serial runs.
+
+    The serial per-run time is the median of --serial-runs runs of the same task in this process
+    (after warm-up); the sweep runs on a local cluster of --workers processes (warmed up before
+    timing) and its wall time includes the index and aggregate writes. Efficiency =
+    runs × serial per-run time / (workers × sweep wall time); overhead per run =
+    workers × wall / runs − serial per-run time.
+    """
+    from flexlink.experiments import load_experiment
+    from flexlink.studies.engine import RunTask, dask_client, execute_run, warm_up
+    from flexlink.studies.spec import SweepSettings, SweepSpec, expand_runs
+    from flexlink.studies.sweep import run_sweep
+
+    if runs < 1 or workers < 1 or serial_runs < 1:
+        fail("--runs, --workers and --serial-runs must be >= 1")
+    if duration is not None and not duration > 0:
+        fail(f"--duration must be > 0 s, got {duration}")
+    base = load_experiment("paper")
+    settings = SweepSettings(seed=0, duration_s=duration, replicates=runs)
+    spec = SweepSpec(Path("bench"), settings, base, "paper", expand_runs(settings, base))
+    with tempfile.TemporaryDirectory(prefix="flexlink-bench-sweep-") as tmp, \
+            InterruptGuard() as guard:  # fmt: skip
+        warm_up()
+        serial = []
+        for run in spec.runs[:serial_runs]:
+            task = RunTask(run.run_id, base, run.overrides, f"{tmp}/serial/{run.run_id}",
+                           duration, "bench")  # fmt: skip
+            start = time.perf_counter()
+            summary = execute_run(task)
+            serial.append(time.perf_counter() - start)
+            if summary["status"] not in ("complete", "diverged"):
+                fail(f"serial run failed: {summary['error']}")
+        per_run = statistics.median(serial)
+        with dask_client(workers) as client:
+            start = time.perf_counter()
+            outcome = run_sweep(spec, Path(tmp) / "sweep", guard, client=client, report=False)
+            wall = time.perf_counter() - start
+        from flexlink.studies.index import INDEX_FILE, read_index
+
+        task_s = [r["task_s"] for r in read_index(Path(tmp) / "sweep" / INDEX_FILE)
+                  if r.get("task_s") is not None]  # fmt: skip
+    payload = {
+        "runs": runs,
+        "workers": workers,
+        "duration_s": duration,
+        "serial_per_run_s": per_run,
+        "serial_total_s": per_run * runs,
+        "sweep_wall_s": wall,
+        "parallel_per_run_s": wall / runs,
+        "efficiency": per_run * runs / (workers * wall),
+        "overhead_per_run_ms": 1e3 * (workers * wall / runs - per_run),
+        "task_median_s": statistics.median(task_s) if task_s else None,
+        "n_failed": outcome.n_failed,
+    }
+
+    def human(p: dict[str, Any]) -> None:
+        typer.echo(f"serial per run      {p['serial_per_run_s']:.3f} s (median of {serial_runs})")
+        typer.echo(f"sweep of {runs} runs  {p['sweep_wall_s']:.1f} s on {workers} workers "
+                   f"({p['parallel_per_run_s']:.3f} s per run)")  # fmt: skip
+        typer.echo(f"task on a worker    {p['task_median_s']:.3f} s (median)")
+        typer.echo(f"efficiency          {100 * p['efficiency']:.1f} %")
+        typer.echo(f"overhead per run    {p['overhead_per_run_ms']:.1f} ms")
+
+    emit(payload, as_json, human)
