@@ -230,7 +230,8 @@ def parse_table(model: type[BaseModel], data: dict, source: str) -> Any:
             message = "missing required key"
         elif error["type"] == "union_tag_invalid":
             message = "distribution must be 'uniform', 'normal' or 'lognormal'"
-        message = message.replace("Input should be", "must be")
+        elif error["type"] == "literal_error":
+            message = message.replace("Input should be", "must be")
         more = f" (and {exc.error_count() - 1} more)" if exc.error_count() > 1 else ""
         text = f"{source}: {_loc(error['loc'])}: {message}{more}"
         raise ConfigurationError(_one_line(text)) from None
