@@ -43,7 +43,7 @@ HEADLINE_METRICS = (
     "torque_max_Nm_1",
     "nis_mean",
 )
-"""Metrics plotted (those present); the table lists every metric."""
+"""Metrics plotted (those with a value in some run); the table lists every metric."""
 
 RANKING_METRIC = "cartesian_error_max_mm"
 """Metric that ranks the worst runs (after failed and diverged runs)."""
@@ -196,7 +196,8 @@ def sweep_report_html(
     """
     import plotly.offline
 
-    present = metric_columns(rows, axes)
+    present = [m for m in metric_columns(rows, axes)
+               if any(math.isfinite(_value(r, m)) for r in rows)]  # fmt: skip
     metrics = [m for m in HEADLINE_METRICS if m in present] or present[:6]
     counts = _table(["outcome", "runs"], [[k, str(v)] for k, v in summary["counts"].items()])
     worst_body = []
