@@ -1,0 +1,95 @@
+"""Figures of studies: a tuning's history, and a sweep's metric against a swept key."""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+from flexlink.plotting._save import save_png
+
+__all__ = ["plot_sweep_metric", "plot_tuning_history"]
+
+
+def plot_tuning_history(
+    numbers: Sequence[int],
+    values: Sequence[float | None],
+    direction: str,
+    objective: str,
+    target: str | os.PathLike[str],
+) -> Path:
+    """Objective per trial (failed trials marked at the top) and the best so far, as a PNG.
+
+    Parameters
+    ----------
+    numbers
+        Trial numbers.
+    values
+        Objective values (``None`` for a failed trial).
+    direction
+        ``"minimize"`` or ``"maximize"``.
+    objective
+        The objective expression (the axis label).
+    target
+        The PNG file.
+    """
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(7.0, 4.0), layout="constrained")
+    ax = fig.add_subplot()
+    ok = [(n, v) for n, v in zip(numbers, values, strict=True) if v is not None]
+    failed = [n for n, v in zip(numbers, values, strict=True) if v is None]
+    if ok:
+        xs, ys = zip(*ok, strict=True)
+        ax.plot(xs, ys, "o", color="#1565c0", label="trial")
+        best, line = (math.inf if direction == "minimize" else -math.inf), []
+        for y in ys:
+            best = min(best, y) if direction == "minimize" else max(best, y)
+            line.append(best)
+        ax.step(xs, line, where="post", color="#2e7d32", label="best so far")
+    if failed:
+        top = max((v for _, v in ok), default=1.0)
+        ax.plot(failed, [top] * len(failed), "x", color="#c62828", label="failed (diverged)")
+    ax.set_xlabel("trial")
+    ax.set_ylabel(objective)
+    ax.grid(alpha=0.3)
+    if ok or failed:
+        ax.legend()
+    return save_png(fig, target, dpi=120)
+
+
+def plot_sweep_metric(
+    x: Sequence[float],
+    y: Sequence[float],
+    status: Sequence[str],
+    xlabel: str,
+    ylabel: str,
+    target: str | os.PathLike[str],
+    limit: float | None = None,
+) -> Path:
+    """One marker per run of a sweep: a metric against a swept key, coloured by outcome.
+
+    Runs without a value of the metric (diverged early, failed) are drawn at the top.
+    """
+    from matplotlib.figure import Figure
+
+    colours = {"complete": "#1565c0", "diverged": "#c62828", "failed": "#6a1b9a"}
+    fig = Figure(figsize=(7.0, 4.0), layout="constrained")
+    ax = fig.add_subplot()
+    finite = [v for v in y if v is not None and math.isfinite(v)]
+    top = max(finite, default=1.0) * 1.1
+    for outcome, colour in colours.items():
+        pts = [(a, b if b is not None and math.isfinite(b) else top)
+               for a, b, s in zip(x, y, status, strict=True) if s == outcome]  # fmt: skip
+        if pts:
+            xs, ys = zip(*pts, strict=True)
+            ax.plot(xs, ys, "o" if outcome == "complete" else "x", color=colour, label=outcome,
+                    alpha=0.8)  # fmt: skip
+    if limit is not None:
+        ax.axhline(limit, color="#666", ls="--", lw=1, label="limit")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    return save_png(fig, target, dpi=120)
