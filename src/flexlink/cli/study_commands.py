@@ -188,7 +188,9 @@ def bench_sweep(
     (after warm-up); the sweep runs on a local cluster of --workers processes (warmed up before
     timing) and its wall time includes the index and aggregate writes. Efficiency =
     runs × serial per-run time / (workers × sweep wall time); overhead per run =
-    workers × wall / runs − serial per-run time.
+    workers × wall / runs − serial per-run time. On a machine shared with other work both
+    depend on the load; the engine's own overhead is also given as the worker time spent
+    outside tasks per run (workers × wall − Σ task times) / runs.
     """
     from flexlink.experiments import load_experiment
     from flexlink.studies.engine import RunTask, dask_client, execute_run, warm_up
@@ -234,6 +236,8 @@ def bench_sweep(
         "efficiency": per_run * runs / (workers * wall),
         "overhead_per_run_ms": 1e3 * (workers * wall / runs - per_run),
         "task_median_s": statistics.median(task_s) if task_s else None,
+        "worker_busy_fraction": sum(task_s) / (workers * wall),
+        "engine_overhead_per_run_ms": 1e3 * (workers * wall - sum(task_s)) / runs,
         "n_failed": outcome.n_failed,
     }
 
@@ -243,6 +247,10 @@ def bench_sweep(
                    f"({p['parallel_per_run_s']:.3f} s per run)")  # fmt: skip
         typer.echo(f"task on a worker    {p['task_median_s']:.3f} s (median)")
         typer.echo(f"efficiency          {100 * p['efficiency']:.1f} %")
-        typer.echo(f"overhead per run    {p['overhead_per_run_ms']:.1f} ms")
+        typer.echo(
+            f"overhead per run    {p['overhead_per_run_ms']:.1f} ms against the serial "
+            f"time; {p['engine_overhead_per_run_ms']:.1f} ms of worker time outside tasks "
+            f"(workers busy {100 * p['worker_busy_fraction']:.1f} %)"
+        )
 
     emit(payload, as_json, human)
