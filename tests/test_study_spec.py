@@ -70,7 +70,7 @@ def test_replicates_and_an_explicit_seed_axis(tmp_path: Path) -> None:
 
 
 def test_the_shipped_sweep_loads() -> None:
-    assert "robustness-quick" in shipped_sweeps()
+    assert {"robustness", "robustness-quick"} <= set(shipped_sweeps())
     spec = load_sweep("robustness-quick")
     assert len(spec.runs) == 20 and spec.duration_s == 0.3
 

@@ -287,3 +287,31 @@ def test_an_existing_scheduler_gives_the_same_results(tmp_path: Path, client) ->
     assert result.exit_code == 0, result.output
     assert json.loads(result.stdout)["n_done"] == 2
     assert _results(tmp_path / "remote") == _results(tmp_path / "local")
+
+
+@pytest.mark.slow
+def test_ctrl_c_stops_cleanly_and_a_rerun_finishes(tmp_path: Path) -> None:
+    path = _sweep_file(tmp_path, samples=3, duration=0.05)
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-c", "from flexlink.cli import main; main()", "sweep", str(path),
+           "--out", str(out), "--workers", "1", "--json", "--no-report"]  # fmt: skip
+    proc = subprocess.Popen(cmd, env=_env(), start_new_session=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    try:
+        _wait_for(lambda: len(_complete(out)) >= 1 or proc.poll() is not None, 240, "1 run")
+        os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C in a terminal does: the whole group
+        _, stderr = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.communicate()
+    assert proc.returncode == 130, stderr
+    assert "rerun to resume" in stderr and "Traceback" not in stderr
+    rows = read_index(out / INDEX_FILE)
+    assert not [r for r in rows if r["status"] == "running"]
+    assert not list(out.rglob(".*.tmp")) and not list(out.glob(".*.parquet"))
+    done = _complete(out)
+    rerun = subprocess.run(cmd, env=_env(), capture_output=True, text=True, timeout=300)
+    assert rerun.returncode == 0, rerun.stderr
+    payload = json.loads(rerun.stdout)
+    assert payload["n_skipped"] == len(done) and payload["n_done"] == 6 - len(done)

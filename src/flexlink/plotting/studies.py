@@ -67,20 +67,23 @@ def plot_sweep_metric(
     ylabel: str,
     target: str | os.PathLike[str],
     limit: float | None = None,
+    log: bool = False,
 ) -> Path:
     """One marker per run of a sweep: a metric against a swept key, coloured by outcome.
 
-    Runs without a value of the metric (diverged early, failed) are drawn at the top.
+    Runs that diverged or failed are drawn at the top (crosses); ``limit`` draws a dashed line,
+    ``log`` a logarithmic metric axis. Returns the PNG written to ``target``.
     """
     from matplotlib.figure import Figure
 
     colours = {"complete": "#1565c0", "diverged": "#c62828", "failed": "#6a1b9a"}
     fig = Figure(figsize=(7.0, 4.0), layout="constrained")
     ax = fig.add_subplot()
-    finite = [v for v in y if v is not None and math.isfinite(v)]
-    top = max(finite, default=1.0) * 1.1
+    finite = [v for v, st in zip(y, status, strict=True)
+              if st == "complete" and v is not None and math.isfinite(v)]  # fmt: skip
+    top = max(finite, default=1.0) * (2.0 if log else 1.1)
     for outcome, colour in colours.items():
-        pts = [(a, b if b is not None and math.isfinite(b) else top)
+        pts = [(a, b if outcome == "complete" and b is not None and math.isfinite(b) else top)
                for a, b, s in zip(x, y, status, strict=True) if s == outcome]  # fmt: skip
         if pts:
             xs, ys = zip(*pts, strict=True)
@@ -88,8 +91,10 @@ def plot_sweep_metric(
                     alpha=0.8)  # fmt: skip
     if limit is not None:
         ax.axhline(limit, color="#666", ls="--", lw=1, label="limit")
+    if log:
+        ax.set_yscale("log")
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
-    ax.grid(alpha=0.3)
+    ax.grid(alpha=0.3, which="both")
     ax.legend()
     return save_png(fig, target, dpi=120)
