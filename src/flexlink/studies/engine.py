@@ -136,14 +136,15 @@ def dask_client(
     Yields
     ------
     distributed.Client
-        A client whose workers have been warmed up.
+        A client whose workers have been warmed up (with threads, BLAS is held at one thread
+        for the whole block, so that concurrent runs stay deterministic).
 
     Raises
     ------
     ConfigurationError
         If the scheduler cannot be reached.
     """
-    from distributed import Client, LocalCluster
+    from distributed import Client
 
     if scheduler is not None:
         try:
@@ -159,6 +160,21 @@ def dask_client(
             client.close()
         return
     n = workers or os.cpu_count() or 1
+    if not processes:
+        # Worker threads share this process's BLAS: its thread count must not change under a
+        # run (a run's own limit ends while another's goes on), or the results differ in the
+        # last digits. Worker processes get one BLAS thread from the nanny.
+        from threadpoolctl import threadpool_limits
+
+        with threadpool_limits(limits=1, user_api="blas"):
+            yield from _local(n, processes)
+        return
+    yield from _local(n, processes)
+
+
+def _local(n: int, processes: bool) -> Iterator[Any]:
+    from distributed import Client, LocalCluster
+
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=processes,
                            dashboard_address=None, silence_logs=logging.ERROR)  # fmt: skip
     try:
