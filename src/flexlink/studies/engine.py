@@ -9,7 +9,8 @@ directory with :func:`flexlink.experiments.output.run_into` (no figures, no repo
 only a small dict: status, health, the scalar metrics and its own duration. The results go to
 disk on the worker, never back through the scheduler, so the coordinator's and the scheduler's
 memory stay bounded whatever the number of runs. A worker must see the same file system as the
-coordinator (a shared ``--out``) and import the same flexlink.
+coordinator (a shared ``--out``) and import the same flexlink. A worker process runs one run at
+a time whatever its threads (HDF5 is not thread-safe): start workers with one thread each.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from __future__ import annotations
 import logging
 import os
 import socket
+import threading
 import time
 import uuid
 from collections.abc import Iterator
@@ -49,6 +51,12 @@ def _one_line(text: str) -> str:
     return " ".join(text.split())
 
 
+_ONE_RUN_PER_PROCESS = threading.Lock()
+"""Held by a task while it runs: HDF5, under NetCDF, is not thread-safe (two threads writing
+their ``run.nc`` at once crash the process), so a worker with several threads runs one run at a
+time. Parallelism comes from worker processes (one thread each by default)."""
+
+
 def execute_run(task: RunTask) -> dict[str, Any]:
     """Run one experiment into ``task.run_dir`` (on a worker) and return its small summary.
 
@@ -73,10 +81,11 @@ def execute_run(task: RunTask) -> dict[str, Any]:
     summary: dict[str, Any] = {"run_id": task.run_id, "worker": f"{socket.gethostname()}:"
                                f"{os.getpid()}", "health": None, "metrics": {}}  # fmt: skip
     try:
-        config = with_overrides(task.base, task.overrides, source=task.source)
-        # Not entered: a worker thread gets no signals; the coordinator stops the sweep.
-        outcome = run_into(config, Path(task.run_dir), InterruptGuard(), task.duration_s,
-                           report=False, figures=False)  # fmt: skip
+        with _ONE_RUN_PER_PROCESS:
+            config = with_overrides(task.base, task.overrides, source=task.source)
+            # Not entered: a worker thread gets no signals; the coordinator stops the sweep.
+            outcome = run_into(config, Path(task.run_dir), InterruptGuard(), task.duration_s,
+                               report=False, figures=False)  # fmt: skip
     except Exception as exc:  # any failure of one run is that run's result, not the sweep's
         reason = str(exc) if isinstance(exc, FlexlinkError) else f"{type(exc).__name__}: {exc}"
         summary.update(status="failed", error=_one_line(reason))
