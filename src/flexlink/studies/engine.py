@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import logging
 import os
+import signal
 import socket
 import threading
 import time
@@ -181,11 +182,27 @@ def dask_client(
     yield from _local(n, processes)
 
 
+@contextmanager
+def _sigint_ignored() -> Iterator[None]:
+    """SIGINT ignored in this block (main thread only), so that processes started here
+    inherit the ignored disposition (Python then installs no KeyboardInterrupt handler)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 def _local(n: int, processes: bool) -> Iterator[Any]:
     from distributed import Client, LocalCluster
 
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=processes,
-                           dashboard_address=None, silence_logs=logging.ERROR)  # fmt: skip
+    with _sigint_ignored():  # the workers inherit it: Ctrl-C stops the coordinator, which
+        # cancels the runs and closes the cluster, instead of killing workers mid-write
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=processes,
+                               dashboard_address=":0", silence_logs=logging.ERROR)  # fmt: skip
     try:
         client = Client(cluster)
         try:
