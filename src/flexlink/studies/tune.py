@@ -260,6 +260,8 @@ def run_tuning(
                    if f"stale_{t.number}" not in stale)  # fmt: skip
 
     n_scenarios = len(expand_runs(spec.settings.scenarios(), spec.base))
+    if finished() >= spec.settings.trials:  # nothing to do: no engine to start
+        return _write_outputs(spec, out, study, finished(), time.perf_counter() - start, False)
     context = nullcontext(client) if client is not None else dask_client(workers, scheduler)
     with context as active, ThreadPoolExecutor(max_workers=8) as pool, guard.deferred():
         threads = sum(active.nthreads().values()) or 1
@@ -302,11 +304,21 @@ def _toml_value(value: Any) -> str:
     return json.dumps(str(value))
 
 
+def _base_reference(path: str) -> str:
+    """A shipped experiment by its name (it survives a reinstall), any other by absolute path."""
+    from flexlink.experiments.config import paper_experiment_path
+
+    resolved = Path(path).resolve()
+    if resolved.parent == paper_experiment_path().resolve().parent:
+        return resolved.stem
+    return str(resolved)
+
+
 def best_experiment_toml(spec: TuneSpec, values: dict[str, Any], objective: float) -> str:
     """An experiment file: ``base`` the tuned experiment, with the best values."""
     lines = [f"# Tuned by flexlink tune from {spec.path}: {spec.settings.objective} = "
              f"{objective:.6g} ({spec.settings.direction})",
-             f"base = {json.dumps(str(Path(spec.base_name).resolve()))}",
+             f"base = {json.dumps(_base_reference(spec.base_name))}",
              f"name = {json.dumps(spec.base.name + '-tuned')}"]  # fmt: skip
     tables: dict[str, list[str]] = {}
     for key, value in values.items():
