@@ -118,7 +118,8 @@ def sweep(
         typer.echo(f"{p['n_runs']} runs: {p['n_done']} done now, {p['n_skipped']} found done, "
                    f"{p['n_failed']} failed, {p['n_diverged']} diverged, "
                    f"{p['n_unhealthy']} unhealthy in {p['wall_time_s']:.1f} s")  # fmt: skip
-        typer.echo(f"index, sweep.nc, summary.json and report.html in {p['out']}")
+        report = "" if no_report else " and report.html"
+        typer.echo(f"index.parquet, sweep.nc, summary.json{report} in {p['out']}")
 
     emit(outcome.payload(), as_json, human)
     if outcome.interrupted is not None:

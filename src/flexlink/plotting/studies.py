@@ -51,6 +51,9 @@ def plot_tuning_history(
     if failed:
         top = max((v for _, v in ok), default=1.0)
         ax.plot(failed, [top] * len(failed), "x", color="#c62828", label="failed (diverged)")
+    from matplotlib.ticker import MaxNLocator
+
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_xlabel("trial")
     ax.set_ylabel(objective)
     ax.grid(alpha=0.3)
