@@ -105,7 +105,7 @@ def warm_up() -> float:
 
     start = time.perf_counter()
     exp = build_experiment(load_experiment("paper"))
-    exp.run(duration_s=2 * exp.config.controller.Ts_s)
+    exp.simulate(duration_s=2 * exp.config.controller.Ts_s)
     return time.perf_counter() - start
 
 
