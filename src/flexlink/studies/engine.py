@@ -117,6 +117,10 @@ class WarmUp(WorkerPlugin):
 
     def setup(self, worker: Any) -> None:
         """Called by the worker when the plugin is registered or the worker starts."""
+        # xarray locks NetCDF writes with a distributed semaphore on a worker; when Ctrl-C
+        # closes the cluster in the middle of a write, its release fails and would log a
+        # traceback, though the write itself is abandoned cleanly (atomic, redone next call)
+        logging.getLogger("distributed.semaphore").setLevel(logging.CRITICAL)
         warm_up()
 
     def teardown(self, worker: Any) -> None:
