@@ -1,4 +1,4 @@
-"""A progress bar of the simulated time, with an ETA, for commands and :meth:`Experiment.run`."""
+"""A progress bar with an ETA on stderr: simulated time of a run, or finished runs of a study."""
 
 from __future__ import annotations
 
@@ -6,16 +6,26 @@ __all__ = ["ProgressBar"]
 
 
 class ProgressBar:
-    """Progress bar of the simulated time with an ETA, drawn with rich on stderr.
+    """Progress bar with an ETA, drawn with rich on stderr.
 
     Active only when stderr is a terminal and ``quiet`` is false; otherwise calling it does
-    nothing. Use it as a context manager and pass it as the ``progress(t, t_end)`` callback.
+    nothing. Use it as a context manager and pass it as the ``progress(done, total)`` callback.
+
+    Parameters
+    ----------
+    quiet
+        Draw nothing.
+    what
+        The description: ``"simulating"`` (the default) counts simulated seconds; anything else
+        (``"runs"``, ``"trials"``) counts items, and the ETA covers those of this call only
+        (the first call's ``done`` are items found finished).
     """
 
-    def __init__(self, quiet: bool) -> None:
+    def __init__(self, quiet: bool, what: str = "simulating") -> None:
         from rich.console import Console
         from rich.progress import (
             BarColumn,
+            MofNCompleteColumn,
             Progress,
             TaskProgressColumn,
             TextColumn,
@@ -26,10 +36,15 @@ class ProgressBar:
         console = Console(stderr=True)
         self._bar = None
         self._task = None
+        self._what = what
         if not quiet and console.is_terminal:
+            count = (
+                (TaskProgressColumn(), TextColumn("{task.completed:.3f} / {task.total:.3f} s"))
+                if what == "simulating"
+                else (MofNCompleteColumn(),)
+            )
             self._bar = Progress(
-                TextColumn("{task.description}"), BarColumn(), TaskProgressColumn(),
-                TextColumn("{task.completed:.3f} / {task.total:.3f} s simulated"),
+                TextColumn("{task.description}"), BarColumn(), *count,
                 TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(),
                 console=console, transient=True,
             )  # fmt: skip
@@ -43,9 +58,9 @@ class ProgressBar:
         if self._bar is not None:
             self._bar.stop()
 
-    def __call__(self, t: float, t_end: float) -> None:
+    def __call__(self, done: float, total: float) -> None:
         if self._bar is None:
             return
         if self._task is None:
-            self._task = self._bar.add_task("simulating", total=float(t_end))
-        self._bar.update(self._task, completed=min(float(t), float(t_end)))
+            self._task = self._bar.add_task(self._what, total=total, completed=min(done, total))
+        self._bar.update(self._task, completed=min(done, total), total=total)

@@ -13,51 +13,9 @@ import typer
 from flexlink.cli import app, bench_app, emit, fail
 from flexlink.errors import FlexlinkError
 from flexlink.interrupts import Interrupted, InterruptGuard
+from flexlink.progress import ProgressBar
 
 __all__ = ["bench_sweep", "sweep", "tune"]
-
-
-class _RunProgress:
-    """Progress bar of finished runs with an ETA, drawn with rich on stderr (terminals only)."""
-
-    def __init__(self, quiet: bool, what: str = "runs") -> None:
-        from rich.console import Console
-        from rich.progress import (
-            BarColumn,
-            MofNCompleteColumn,
-            Progress,
-            TextColumn,
-            TimeElapsedColumn,
-            TimeRemainingColumn,
-        )
-
-        console = Console(stderr=True)
-        self._bar = None
-        self._task = None
-        self._what = what
-        if not quiet and console.is_terminal:
-            self._bar = Progress(
-                TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-                TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(),
-                console=console, transient=True,
-            )  # fmt: skip
-
-    def __enter__(self) -> _RunProgress:
-        if self._bar is not None:
-            self._bar.start()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        if self._bar is not None:
-            self._bar.stop()
-
-    def __call__(self, done: int, total: int) -> None:
-        if self._bar is None:
-            return
-        if self._task is None:
-            # the ETA counts the runs of this call only, not those found done
-            self._task = self._bar.add_task(self._what, total=total, completed=done)
-        self._bar.update(self._task, completed=done, total=total)
 
 
 _Json = Annotated[bool, typer.Option("--json", help="Print the outcome as one JSON object.")]
@@ -105,7 +63,7 @@ def sweep(
     with InterruptGuard() as guard:
         try:
             spec = load_sweep(file)
-            with _RunProgress(quiet or as_json) as bar:
+            with ProgressBar(quiet or as_json, "runs") as bar:
                 outcome = run_sweep(spec, out, guard, workers, scheduler, retries,
                                     progress=bar, report=not no_report)  # fmt: skip
         except FlexlinkError as exc:
@@ -152,7 +110,7 @@ def tune(
     with InterruptGuard() as guard:
         try:
             spec = load_tuning(file)
-            with _RunProgress(quiet or as_json, "trials") as bar:
+            with ProgressBar(quiet or as_json, "trials") as bar:
                 outcome = run_tuning(spec, out, guard, workers, scheduler, progress=bar)
         except FlexlinkError as exc:
             fail(str(exc))
