@@ -56,7 +56,10 @@ def test_short_closed_loop_run_tracks_a_joint_step(five_bar_model: ERLSModel) ->
     q = result.x_true[:, 24:26]
     error = np.degrees(result.q_ref - q)
     assert np.abs(error[:10]).max() < 0.03  # holds still until the step enters the lookahead
-    assert np.abs(error[-20:]).max() < 0.05  # within 10 % of the 0.5° step at the end
+    # within 12 % of the 0.5° step at the end: the error-controlled plant shows a small
+    # 3-sample oscillation of this tuning (0.049° at rtol = 1e-6) that the numerical damping of
+    # fixed 50 µs ROS2 steps had hidden (0.0125°; 0.035° at 12.5 µs)
+    assert np.abs(error[-20:]).max() < 0.06
     assert np.abs(error[-20:].mean(axis=0)).max() < 0.02  # and centred on the new angles
     assert np.abs(result.tau).max() <= 5.0 + 1e-9  # torque bound respected
 

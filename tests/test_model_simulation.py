@@ -120,7 +120,9 @@ def test_integrator_converges_at_second_order() -> None:
     x0 = model.state(Q0)
 
     def final(step: float) -> np.ndarray:
-        return simulate(model, x0, torque, 0.1, step_s=step, track_energy=False).x[-1]
+        return simulate(model, x0, torque, 0.1, step_s=step, track_energy=False, method="ros2").x[
+            -1
+        ]
 
     reference = final(3.125e-6)
     steps = (5e-5, 2.5e-5, 1.25e-5)

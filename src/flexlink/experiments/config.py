@@ -19,6 +19,7 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from flexlink.errors import ConfigurationError, FlexlinkError
+from flexlink.simulation import rosw
 from flexlink.simulation.sensors import DEFAULT_GAUGES
 
 __all__ = ["ExperimentConfig", "load_experiment", "paper_experiment_path", "shipped_experiments"]
@@ -131,7 +132,10 @@ class ControllerSection(_Section):
 class SimulationSection(_Section):
     """Plant integration and run length."""
 
-    integrator_step_s: float = Field(5e-5, gt=0.0)
+    integrator_step_s: float = Field(5e-5, gt=0.0)  # fixed-step methods only
+    method: Literal["ros34pw2", "ros2", "trapezoidal"] = "ros34pw2"
+    rtol: float = Field(rosw.DEFAULT_RTOL, gt=0.0, lt=1.0)
+    atol: float = Field(rosw.DEFAULT_ATOL, gt=0.0)
     settle_s: float = Field(0.3, ge=0.0)
     max_elastic_m: float = Field(0.02, gt=0.0)
 

@@ -43,8 +43,9 @@ from flexlink.dynamics import ERLSModel, _kernels
 from flexlink.errors import ParameterError, SimulationError
 from flexlink.estimation import EKFSettings, ExtendedKalmanFilter
 from flexlink.planning import Trajectory
+from flexlink.simulation import rosw
 from flexlink.simulation.integrator import advance_interval
-from flexlink.simulation.plant import DEFAULT_STEP_S, PlantSimulator
+from flexlink.simulation.plant import DEFAULT_METHOD, DEFAULT_STEP_S, PlantSimulator
 from flexlink.simulation.sensors import Sensors, SensorSettings
 from flexlink.validation import non_negative, positive
 
@@ -81,6 +82,9 @@ class LoopSettings:
     settle_s: float = 0.3
     delay_steps: int = 0
     integrator_step_s: float = DEFAULT_STEP_S
+    integrator_method: str = DEFAULT_METHOD
+    integrator_rtol: float = rosw.DEFAULT_RTOL
+    integrator_atol: float = rosw.DEFAULT_ATOL
     max_elastic_m: float = 0.02
     penalised_outputs: tuple[str, ...] = ("L2_mid_transverse", "L3_mid_transverse")
     ekf_substeps: int = 4
@@ -304,7 +308,10 @@ def run_closed_loop(
         prediction, Ts, sensor_settings.gauges, loop.penalised_outputs, loop.ekf_substeps,
         loop.elastic_output_unit_m,
     )  # fmt: skip
-    sim = PlantSimulator(plant, loop.integrator_step_s)
+    sim = PlantSimulator(
+        plant, loop.integrator_step_s, method=loop.integrator_method,
+        rtol=loop.integrator_rtol, atol=loop.integrator_atol,
+    )  # fmt: skip
     q0 = trajectory.sample(0.0).q
     x_true = plant.state(q0)
     x0_hat = prediction.state(q0)

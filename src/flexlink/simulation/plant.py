@@ -9,13 +9,29 @@ import numpy as np
 
 from flexlink.dynamics import ERLSModel, _kernels
 from flexlink.errors import ParameterError
-from flexlink.simulation.integrator import METHODS, advance_interval
+from flexlink.simulation import rosw
+from flexlink.simulation.integrator import METHODS as FIXED_METHODS
+from flexlink.simulation.integrator import advance_interval
 from flexlink.validation import finite_array, positive
 
-__all__ = ["OpenLoopResult", "PiecewiseConstant", "PlantSimulator", "simulate"]
+__all__ = [
+    "DEFAULT_METHOD",
+    "DEFAULT_STEP_S",
+    "METHODS",
+    "OpenLoopResult",
+    "PiecewiseConstant",
+    "PlantSimulator",
+    "simulate",
+]
 
 DEFAULT_STEP_S = 5e-5
-"""Integrator step: 50 µs (step-size convergence is shown in the tests)."""
+"""Step of the fixed-step methods: 50 µs (step-size convergence is shown in the tests)."""
+
+DEFAULT_METHOD = "ros34pw2"
+"""The default integrator: error-controlled ROS34PW2 (see :mod:`flexlink.simulation.rosw`)."""
+
+METHODS = (DEFAULT_METHOD, *FIXED_METHODS)
+"""Integration methods: ``"ros34pw2"`` (adaptive), ``"ros2"`` and ``"trapezoidal"`` (fixed step)."""
 
 
 @dataclass(frozen=True)
@@ -41,19 +57,33 @@ TorqueInput = np.ndarray | list[float] | Callable[[float], np.ndarray] | Piecewi
 class PlantSimulator:
     """Advances the ERLS plant over intervals with the torque held (zero-order hold).
 
-    The Jacobian of the W-method is evaluated exactly at the start of every interval.
+    The default method, ROS34PW2, controls the local error of every step to ``rtol`` and
+    ``atol`` and chooses its steps inside each interval (:mod:`flexlink.simulation.rosw`); its
+    Jacobian, iteration matrix and step proposal carry over from one interval to the next, so
+    the interval length sets when the torque changes, not the accuracy. The fixed-step methods
+    evaluate the exact Jacobian at the start of every interval and take steps of ``step_s``.
 
     Parameters
     ----------
     model
         The plant model.
     step_s
-        Integrator step in seconds.
+        Step of the fixed-step methods in seconds (unused by ROS34PW2).
     track_energy
         Accumulate the work of the torques and the energy dissipated by damping.
     method
-        ``"ros2"`` (L-stable, default) or ``"trapezoidal"`` (non-dissipative), see
-        :mod:`flexlink.simulation.integrator`.
+        ``"ros34pw2"`` (error-controlled, L-stable, default), ``"ros2"`` (fixed step, L-stable)
+        or ``"trapezoidal"`` (fixed step, non-dissipative), see :mod:`flexlink.simulation.rosw`
+        and :mod:`flexlink.simulation.integrator`.
+    rtol, atol
+        Relative and absolute tolerances of the local error of ROS34PW2 (``atol`` in m or rad
+        for the displacements and angles, ``atol`` per ms for the crank speeds).
+
+    Attributes
+    ----------
+    stats
+        Counters of ROS34PW2 since construction: accepted and rejected steps, right-hand-side
+        evaluations, Jacobians and factorisations of the iteration matrix.
     """
 
     def __init__(
@@ -61,7 +91,9 @@ class PlantSimulator:
         model: ERLSModel,
         step_s: float = DEFAULT_STEP_S,
         track_energy: bool = False,
-        method: str = "ros2",
+        method: str = DEFAULT_METHOD,
+        rtol: float = rosw.DEFAULT_RTOL,
+        atol: float = rosw.DEFAULT_ATOL,
     ) -> None:
         if method not in METHODS:
             raise ParameterError(
@@ -71,11 +103,26 @@ class PlantSimulator:
         self.step_s = positive(step_s, "integrator step_s")
         self.track_energy = bool(track_energy)
         self.method = method
+        self.rtol = positive(rtol, "integrator rtol")
+        self.atol = positive(atol, "integrator atol")
+        self._workspace = rosw.new_workspace(model.n_x)
+        self._stats = np.zeros(len(rosw.STAT_FIELDS), dtype=np.int64)
+
+    @property
+    def stats(self) -> dict[str, int]:
+        """Counters of the error-controlled integrator (see the class docstring)."""
+        return {k: int(v) for k, v in zip(rosw.STAT_FIELDS, self._stats, strict=True)}
 
     def advance(
         self, x: np.ndarray, tau: np.ndarray, duration: float
     ) -> tuple[np.ndarray, float, float]:
         """State after ``duration`` s under the constant torque ``tau``; work and dissipation."""
+        if self.method == DEFAULT_METHOD:
+            return rosw.advance_adaptive(
+                np.asarray(x, dtype=float), np.asarray(tau, dtype=float), float(duration),
+                self.model.data, self._workspace, self.rtol, self.atol,
+                rosw.DEFAULT_JAC_DQ_RAD, float(duration), self.track_energy, self._stats,
+            )  # fmt: skip
         n = max(1, round(duration / self.step_s))
         h = duration / n
         return advance_interval(
@@ -127,13 +174,17 @@ def simulate(
     step_s: float = DEFAULT_STEP_S,
     track_energy: bool = True,
     max_elastic_m: float | None = None,
-    method: str = "ros2",
+    method: str = DEFAULT_METHOD,
+    rtol: float = rosw.DEFAULT_RTOL,
+    atol: float = rosw.DEFAULT_ATOL,
 ) -> OpenLoopResult:
     """Simulate the plant from ``x0`` for ``duration`` s; outputs every ``sample_s`` s.
 
     ``torque`` is a constant (one value per actuator), a function of time, or
     :class:`PiecewiseConstant` samples; it is sampled at the start of each output interval and
-    held over it. ``method`` selects the integrator (see :class:`PlantSimulator`). The run
+    held over it. ``method``, ``rtol``, ``atol`` and ``step_s`` select the integrator (see
+    :class:`PlantSimulator`); with the default error-controlled method ``sample_s`` sets only
+    the output times and the torque's sampling, not the accuracy. The run
     stops early, marked incomplete, if the state becomes non-finite or an
     elastic displacement exceeds ``max_elastic_m`` (default: a tenth of the shortest link).
     """
@@ -145,7 +196,7 @@ def simulate(
     if max_elastic_m is None:
         max_elastic_m = 0.1 * min(k.length_m for k in model.mechanism.links)
     n = max(1, round(duration / sample_s))
-    plant = PlantSimulator(model, step_s, track_energy, method)
+    plant = PlantSimulator(model, step_s, track_energy, method, rtol, atol)
     ts, xs, taus, kin, ela, work, diss = [0.0], [x], [], [], [], [0.0], [0.0]
     completed, message = True, ""
     for i in range(n):

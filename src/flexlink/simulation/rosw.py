@@ -1,0 +1,273 @@
+"""Error-controlled, L-stable Rosenbrock W-method ROS34PW2 for the stiff ERLS plant.
+
+ROS34PW2 (Rang & Angermann 2005) has four stages, order 3 with an embedded order-2 solution,
+is L-stable and stiffly accurate, and keeps its order for *any* approximation ``J`` of the
+Jacobian (a W-method). With ``W = I/(hγ) − J`` and the stage variables ``U_i = Σ_j Γ_ij k_j`` a
+step is (Hairer & Wanner's transformed form: one right-hand side and one solve with ``W`` per
+stage, no product with ``J``)::
+
+    W U_i = f(x + Σ_{j<i} a_ij U_j) + Σ_{j<i} (c_ij / h) U_j
+    x_new = x + Σ m_i U_i,      error estimate  e = Σ (m_i − m̂_i) U_i
+
+The exact Jacobian is evaluated only when it is needed — at the start, when the crank angles
+have moved by more than ``jac_dq_rad`` since it was taken, and when a step is rejected — and
+``W`` is refactored only when ``h`` or ``J`` changes: each zero-order-hold interval is cut into
+equal steps no longer than the controller's proposal, and a proposal grows only by a factor
+≥ 1.25, so that intervals of equal length reuse the factorisation.
+
+The Jacobian of the ERLS state equations has the form ``[[0, I], [A21, A22]]``; the solve with
+``W`` reduces to one with the half-size matrix ``c² I − c A22 − A21`` (``c = 1/(hγ)``).
+
+Error norm: the largest over the displacements and angles ``[u, q]`` of
+``|e_i| / (atol + rtol·max(|x_i|, |x_new_i|))``, and over the crank speeds with
+``atol / TIME_SCALE_S`` in place of ``atol`` (:data:`TIME_SCALE_S` = 1 ms: a speed error acting
+for a millisecond moves the crank by ``atol``). The elastic velocities are left out: their error
+shows in the displacements one step later, weighted by ``1/ω`` as it should be for what a user
+measures (angles, deflections, the end-effector), whereas counting it would make kHz axial
+modes of nanometre amplitude set the step. The estimate is filtered by ``(I − hγJ)⁻¹``, because
+the embedded solution is not L-stable (``R̂(∞) ≈ −0.48``): unfiltered, a damped, unresolved stiff
+component would count as an error.
+
+Default tolerances (``rtol = 1e-4``, ``atol = 1e-7``): from rest under constant torques, over
+0.06 s, against the same method at ``rtol = 1e-8``, the crank angles were within 6e-5° (damped)
+and 4e-4° (undamped) and the end-effector within 0.03 µm, at about 7 steps per millisecond on
+the damped five-bar; ``rtol = 1e-3, atol = 1e-6`` took half the steps but was 0.003° off
+undamped.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from flexlink.dynamics import _kernels
+
+__all__ = [
+    "DEFAULT_ATOL",
+    "DEFAULT_JAC_DQ_RAD",
+    "DEFAULT_RTOL",
+    "GAMMA_W",
+    "STAT_FIELDS",
+    "TABLEAU",
+    "TIME_SCALE_S",
+    "advance_adaptive",
+    "new_workspace",
+    "transformed_coefficients",
+]
+
+DEFAULT_RTOL = 1e-4
+"""Default relative tolerance of the local error (see :mod:`flexlink.simulation.rosw`)."""
+
+DEFAULT_ATOL = 1e-7
+"""Default absolute tolerance (m or rad) of the local error of the displacements and angles."""
+
+TIME_SCALE_S = 1e-3
+"""Velocities' absolute tolerance is ``atol / TIME_SCALE_S`` (m/s or rad/s)."""
+
+DEFAULT_JAC_DQ_RAD = 0.01
+"""Crank-angle change (rad) after which the Jacobian of the W-method is re-evaluated."""
+
+GAMMA_W = 0.435866521508459
+"""Diagonal ``γ`` of ROS34PW2."""
+
+TABLEAU = {
+    "gamma": GAMMA_W,
+    "alpha": np.array(
+        [
+            [0.0, 0.0, 0.0, 0.0],
+            [0.871733043016918, 0.0, 0.0, 0.0],
+            [0.844570600153694, -0.112990642364842, 0.0, 0.0],
+            [0.0, 0.0, 1.0, 0.0],
+        ]
+    ),
+    "gamma_offdiag": np.array(
+        [
+            [0.0, 0.0, 0.0, 0.0],
+            [-0.871733043016918, 0.0, 0.0, 0.0],
+            [-0.903380570130441, 0.054180672388095, 0.0, 0.0],
+            [0.242123807060953, -1.223250583904515, 0.545260255335102, 0.0],
+        ]
+    ),
+    "b": np.array([0.242123807060953, -1.223250583904515, 1.545260255335102, 0.435866521508459]),
+    "b_hat": np.array([0.378109031458194, -0.096042292212423, 0.5, 0.217933260754230]),
+}
+"""ROS34PW2 in the standard Rosenbrock form: ``α``, ``Γ − γI``, weights ``b`` and ``b̂``."""
+
+STAT_FIELDS = ("steps", "rejected", "rhs_calls", "jacobians", "factorizations")
+"""Counters returned by :func:`advance_adaptive`, in this order."""
+
+
+def transformed_coefficients(tableau: dict) -> tuple[np.ndarray, ...]:
+    """``(a, c, m, e)`` of the transformed form from a tableau ``(α, Γ, b, b̂)``.
+
+    ``a = α Γ⁻¹``, ``c = diag(1/γ) − Γ⁻¹``, ``m = b Γ⁻¹``, ``e = (b − b̂) Γ⁻¹``.
+    """
+    s = tableau["b"].size
+    gam = tableau["gamma_offdiag"] + tableau["gamma"] * np.eye(s)
+    gi = np.linalg.inv(gam)
+    a = tableau["alpha"] @ gi
+    c = np.diag(1.0 / np.diag(gam)) - gi
+    m = tableau["b"] @ gi
+    e = (tableau["b"] - tableau["b_hat"]) @ gi
+    return a, c, m, e
+
+
+_A, _C, _M, _E = transformed_coefficients(TABLEAU)
+
+
+def new_workspace(n_x: int) -> tuple[np.ndarray, ...]:
+    """Arrays an integrator carries from one interval to the next (Jacobian, ``W``, control).
+
+    ``(a21, a22, r_inv, ctrl, x_jac)``: the lower blocks of the last Jacobian, the inverse of the
+    reduced iteration matrix, ``ctrl = [h proposal at the end of the last interval, c of r_inv
+    (0: none), Jacobian valid, first accepted h of the last interval]`` and the state the
+    Jacobian was taken at.
+    """
+    nr = n_x // 2
+    return (
+        np.zeros((nr, nr)),
+        np.zeros((nr, nr)),
+        np.zeros((nr, nr)),
+        np.zeros(4),
+        np.zeros(n_x),
+    )
+
+
+@njit(cache=True, nogil=True)
+def _refresh_jacobian(x, tau, data, a21, a22):
+    A, _ = _kernels.jacobian(x, tau, data)
+    nr = a21.shape[0]
+    a21[:, :] = A[nr:, :nr]
+    a22[:, :] = A[nr:, nr:]
+
+
+@njit(cache=True, nogil=True)
+def _factor(a21, a22, c, r_inv):
+    nr = a21.shape[0]
+    r = -c * a22 - a21
+    for i in range(nr):
+        r[i, i] += c * c
+    r_inv[:, :] = np.linalg.inv(r)
+
+
+@njit(cache=True, nogil=True)
+def _solve(a22, r_inv, c, rhs):
+    """``(cI − J)⁻¹ rhs`` with ``J = [[0, I], [A21, A22]]``."""
+    nr = a22.shape[0]
+    r1 = rhs[:nr]
+    v = rhs[nr:] + c * r1 - a22 @ r1
+    out = np.empty(2 * nr)
+    lo = r_inv @ v
+    out[:nr] = lo
+    out[nr:] = c * lo - r1
+    return out
+
+
+@njit(cache=True, nogil=True)
+def advance_adaptive(
+    x, tau, duration, data, ws, rtol, atol, jac_dq_rad, h_max, track_energy, stats
+):
+    """Advance ``x`` by ``duration`` s under the held torque ``tau`` with error control.
+
+    ``ws`` is a workspace of :func:`new_workspace`, updated in place (the Jacobian, the
+    factorised iteration matrix and the step proposal carry over to the next interval);
+    ``stats`` (int64, :data:`STAT_FIELDS`) is incremented. Returns ``(x, work, dissipated)``
+    like the fixed-step integrators; ``work`` and ``dissipated`` are trapezoidal sums over the
+    accepted steps when ``track_energy``.
+    """
+    a21, a22, r_inv, ctrl, x_jac = ws
+    n_x = x.size
+    nr = n_x // 2
+    n_u = nr - tau.size
+    scale_abs = np.empty(n_x)
+    scale_abs[:nr] = atol
+    scale_abs[nr:] = atol / TIME_SCALE_S
+    work = 0.0
+    dissipated = 0.0
+    if track_energy:
+        p_in, p_d = _kernels.power_terms(x, tau, data)
+    moved = 0.0
+    for a in range(n_u, nr):
+        moved = max(moved, abs(x[a] - x_jac[a]))
+    if ctrl[2] == 0.0 or moved > jac_dq_rad:
+        _refresh_jacobian(x, tau, data, a21, a22)
+        x_jac[:] = x
+        ctrl[1] = 0.0
+        ctrl[2] = 1.0
+        stats[3] += 1
+    # an interval starts with a torque step: begin with the step that worked after the last one
+    h_prop = min(ctrl[0], ctrl[3]) if ctrl[0] > 0.0 else min(duration, h_max, 1e-4)
+    first = True
+    t = 0.0
+    fresh = False  # the Jacobian was taken at the current x
+    rejected_here = 0
+    n_st = _M.size
+    U = np.empty((n_st, n_x))
+    while duration - t > 1e-12 * duration:
+        remaining = duration - t
+        n_left = np.ceil(remaining / min(h_prop, h_max) * (1.0 - 1e-9))
+        h = remaining / max(n_left, 1.0)
+        c = 1.0 / (h * GAMMA_W)
+        if ctrl[1] <= 0.0 or not 0.8 <= c / ctrl[1] <= 1.25:
+            _factor(a21, a22, c, r_inv)
+            ctrl[1] = c
+            stats[4] += 1
+        c_w = ctrl[1]  # W = c_w I − J is W = I/(hγ) − J̃ with J̃ = J + (c − c_w) I: a W-method
+        for i in range(n_st):
+            xi = x.copy()
+            for j in range(i):
+                if _A[i, j] != 0.0:
+                    xi += _A[i, j] * U[j]
+            g = _kernels.rhs(xi, tau, data)
+            for j in range(i):
+                if _C[i, j] != 0.0:
+                    g += (_C[i, j] / h) * U[j]
+            U[i] = _solve(a22, r_inv, c_w, g)
+        stats[2] += n_st
+        x_new = x.copy()
+        err_vec = np.zeros(n_x)
+        for i in range(n_st):
+            x_new += _M[i] * U[i]
+            err_vec += _E[i] * U[i]
+        # (I − hγJ)⁻¹ e: the embedded solution is not L-stable (R̂(∞) ≈ −0.48); filtered, the
+        # estimate of a damped, unresolved stiff component vanishes as it should
+        err_vec = _solve(a22, r_inv, c_w, err_vec) * c_w
+        err = 0.0
+        for kk in range(nr + tau.size):  # displacements, angles and crank speeds
+            k = kk if kk < nr else kk + n_u
+            sc = scale_abs[k] + rtol * max(abs(x[k]), abs(x_new[k]))
+            err = max(err, abs(err_vec[k]) / sc)
+        if not np.isfinite(err):
+            err = 1e10
+        fac = 0.9 * (max(err, 1e-10) ** (-1.0 / 3.0))
+        if err <= 1.0:
+            stats[0] += 1
+            t += h
+            if first:
+                ctrl[3] = h
+                first = False
+            if track_energy:
+                p_in1, p_d1 = _kernels.power_terms(x_new, tau, data)
+                work += 0.5 * h * (p_in + p_in1)
+                dissipated += 0.5 * h * (p_d + p_d1)
+                p_in, p_d = p_in1, p_d1
+            x = x_new
+            fresh = False
+            rejected_here = 0
+            # grow only by a clear factor, so that W is refactored rarely
+            h_prop = h * min(fac, 4.0) if fac >= 1.25 else max(h_prop, h)
+        else:
+            stats[1] += 1
+            h_prop = h * max(fac, 0.2)
+            rejected_here += 1
+            if not fresh and rejected_here >= 2:  # a stale Jacobian may be the cause
+                _refresh_jacobian(x, tau, data, a21, a22)
+                x_jac[:] = x
+                ctrl[1] = 0.0
+                stats[3] += 1
+                fresh = True
+            if h_prop < 1e-12:
+                x = np.full(n_x, np.nan)
+                break
+    ctrl[0] = h_prop
+    return x, work, dissipated
