@@ -38,7 +38,16 @@ from flexlink.mechanisms import (
 )
 from flexlink.params import load_parameter_set
 from flexlink.results.timeseries import erls_end_effector
-from flexlink.simulation import DEFAULT_STEP_S, OpenLoopResult, simulate
+from flexlink.simulation import (
+    DEFAULT_STEP_S,
+    METHODS,
+    OpenLoopResult,
+    PlantSimulator,
+    kernels_cached,
+    rosw,
+    simulate,
+    warm_up,
+)
 
 __all__ = [
     "DEFAULT_PARAMETER_SETS",
@@ -81,6 +90,15 @@ _JSON_HELP = "Print one JSON object on stdout instead of a table."
 
 
 # ---------------------------------------------------------------------------------- helpers
+def _warm_up_visibly(as_json: bool) -> None:
+    """Compile (or load) the kernels first, saying so on stderr when it compiles."""
+    if not kernels_cached():
+        typer.echo("compiling the model kernels, first run only ...", err=True)
+        report = warm_up()
+        if not as_json or report.compiled:
+            typer.echo(f"compiled in {report.seconds:.1f} s", err=True)
+
+
 @contextlib.contextmanager
 def _errors() -> Iterator[None]:
     """Turn a project error into the one-line ``error: ...`` message with exit code 2."""
@@ -281,8 +299,33 @@ def simulate_command(
     sample: Annotated[
         str, typer.Option("--sample", metavar="S", help="Output sample period in seconds.")
     ] = "0.001",
+    method: Annotated[
+        str,
+        typer.Option(
+            "--method",
+            metavar="NAME",
+            help="Integrator: ros34pw2 (error-controlled, L-stable; default), ros2 (fixed "
+            "step, L-stable) or trapezoidal (fixed step, non-dissipative).",
+        ),
+    ] = "ros34pw2",
+    rtol: Annotated[
+        str,
+        typer.Option(
+            "--rtol", metavar="R", help="Relative tolerance of the local error (ros34pw2)."
+        ),
+    ] = str(rosw.DEFAULT_RTOL),
+    atol: Annotated[
+        str,
+        typer.Option(
+            "--atol",
+            metavar="A",
+            help="Absolute tolerance of the local error (ros34pw2): m or rad for the "
+            "displacements and angles, per ms for the crank speeds.",
+        ),
+    ] = str(rosw.DEFAULT_ATOL),
     step: Annotated[
-        str, typer.Option("--step", metavar="S", help="Integrator step in seconds.")
+        str,
+        typer.Option("--step", metavar="S", help="Step in seconds of ros2 and trapezoidal."),
     ] = str(DEFAULT_STEP_S),
     out: Annotated[
         Path | None,
@@ -315,6 +358,14 @@ def simulate_command(
         for value, option in ((sample_s, "--sample"), (step_s, "--step")):
             if value <= 0:
                 fail(f"{option} must be > 0 s, got {value:g}")
+        if method not in METHODS:
+            fail(f"--method must be one of {', '.join(METHODS)}, got {method!r}")
+        rtol_v, atol_v = _number(rtol, "--rtol"), _number(atol, "--atol")
+        if not 0 < rtol_v < 1:
+            fail(f"--rtol must be in (0, 1), got {rtol_v:g}")
+        if atol_v <= 0:
+            fail(f"--atol must be > 0, got {atol_v:g}")
+        _warm_up_visibly(as_json)
         n_el = _integer(elements, "--elements")
         model = _model(mechanism, n_el, damping=not no_damping)
         tau = parse_floats(torque, "--torque", model.n_q)
@@ -335,8 +386,14 @@ def simulate_command(
             sample_s=min(sample_s, t_end),
             step_s=step_s,
             track_energy=True,
+            method=method,
+            rtol=rtol_v,
+            atol=atol_v,
         )
         payload = _simulate_payload(model, result)
+        payload["integrator"] = {"method": method, "rtol": rtol_v, "atol": atol_v}
+        if method != "ros34pw2":
+            payload["integrator"] = {"method": method, "step_s": step_s}
         if out is not None:
             _write_outputs(model, result, files, out, mechanism, config, tau, t_end, no_damping)
             payload["files"] = {k: str(v) for k, v in files.items()}
@@ -524,6 +581,36 @@ def _bench_torque(t: float) -> np.ndarray:
     return np.array([s, -s])
 
 
+def _bench_run(model: ERLSModel, sim_s: float, n_rep: int, method: str) -> dict:
+    """Median wall time of an open-loop run with the bench torque, and the integrator's work."""
+    x0 = model.state(inverse_kinematics(model.linkage, DEFAULT_POINT_M["five-bar"]))
+    plant = PlantSimulator(model, method=method)
+    simulate(model, x0, _bench_torque, 0.002, track_energy=False, method=method)  # compile
+    walls, run = [], None
+    for _ in range(n_rep):
+        start = time.perf_counter()
+        run = simulate(model, x0, _bench_torque, sim_s, track_energy=False, method=method)
+        walls.append(time.perf_counter() - start)
+    assert run is not None
+    t = 0.0
+    while t < sim_s - 1e-12:  # the same run once more, through a simulator that counts
+        x0, _, _ = plant.advance(x0, _bench_torque(t), 1e-3)
+        t += 1e-3
+    wall = statistics.median(walls)
+    out = {
+        "elements_per_link": model.mechanism.links[0].n_elements,
+        "n_states": model.n_x,
+        "simulated_s": float(run.t[-1]),
+        "median_wall_s": wall,
+        "sim_s_per_wall_s": float(run.t[-1]) / wall,
+        "completed": bool(run.completed),
+    }
+    if method == "ros34pw2":
+        ms = 1e3 * sim_s
+        out.update({f"{k}_per_ms": v / ms for k, v in plant.stats.items()})
+    return out
+
+
 @bench_app.command("model")
 def bench_model(
     repeat: Annotated[
@@ -539,7 +626,10 @@ def bench_model(
 
     Reports medians of repeated runs, after warm-up (numba compile time excluded): one
     f(x, τ) called from Python and called inside a compiled loop (µs), one exact linearisation
-    (µs), and simulated seconds per wall second of an open-loop run without energy tracking.
+    (µs), and simulated seconds per wall second of open-loop runs without energy tracking:
+    the default error-controlled integrator at 2 and 8 elements per link, and fixed 50 µs ROS2
+    steps at 2 (with the integrator's steps, rejections, right-hand sides, Jacobians and
+    factorisations per simulated ms). Targets: 10x real time at 2 elements, 2x at 8.
     """
     with _errors():
         n_rep = _integer(repeat, "--repeat")
@@ -576,16 +666,16 @@ def bench_model(
             f_py = _median_per_call(f_python, 2000, n_rep)
             f_jit = _median_per_call(lambda n: _rhs_loop(x, tau, data, n), 2000, n_rep)
             jac = _median_per_call(jac_python, 50, n_rep)
-            walls = []
-            run = None
-            for _ in range(n_rep):
-                start = time.perf_counter()
-                run = simulate(model, model.state(q), _bench_torque, sim_s, track_energy=False)
-                walls.append(time.perf_counter() - start)
-        assert run is not None
-        if not run.completed:
-            fail(f"benchmark run did not complete: {run.message}")
-        wall = statistics.median(walls)
+            runs = {
+                "adaptive": _bench_run(model, sim_s, n_rep, "ros34pw2"),
+                "ros2_fixed": _bench_run(model, sim_s, n_rep, "ros2"),
+            }
+            fine = _model("five-bar", 8)
+            fine_s = min(sim_s, 0.2)
+            runs["adaptive_8_elements"] = _bench_run(fine, fine_s, max(1, n_rep // 2), "ros34pw2")
+        for name, r in runs.items():
+            if not r["completed"]:
+                fail(f"benchmark run {name} did not complete")
         payload = {
             "mechanism": "five-bar",
             "n_elastic": model.n_u,
@@ -594,18 +684,26 @@ def bench_model(
             "f_median_us_python_call": 1e6 * f_py,
             "f_median_us_in_compiled_loop": 1e6 * f_jit,
             "linearization_median_us_python_call": 1e6 * jac,
-            "simulation_simulated_s": float(run.t[-1]),
-            "simulation_median_wall_s": wall,
-            "simulation_sim_s_per_wall_s": float(run.t[-1]) / wall,
+            "simulation_simulated_s": runs["adaptive"]["simulated_s"],
+            "simulation_median_wall_s": runs["adaptive"]["median_wall_s"],
+            "simulation_sim_s_per_wall_s": runs["adaptive"]["sim_s_per_wall_s"],
+            "open_loop": runs,
+            "targets_sim_s_per_wall_s": {"2_elements": 10.0, "8_elements": 2.0},
+            "adaptive_over_ros2_speed": runs["adaptive"]["sim_s_per_wall_s"]
+            / runs["ros2_fixed"]["sim_s_per_wall_s"],
             "simulation_settings": {
                 "sample_s": 1e-3,
-                "step_s": DEFAULT_STEP_S,
+                "method": "ros34pw2",
+                "rtol": rosw.DEFAULT_RTOL,
+                "atol": rosw.DEFAULT_ATOL,
+                "ros2_step_s": DEFAULT_STEP_S,
                 "track_energy": False,
                 "torque": "+-0.02 N m sine at 2 Hz, cranks in opposition",
             },
             "blas_threads": 1,
             "machine": {
                 "cpu_count": os.cpu_count(),
+                "load_average_1min": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
                 "python": platform.python_version(),
                 "numba": numba.__version__,
                 "numpy": np.__version__,
@@ -622,7 +720,11 @@ def bench_model(
                     f"{p['f_median_us_in_compiled_loop']:.2f}",
                 ),
                 ("linearisation A, B [µs]", f"{p['linearization_median_us_python_call']:.1f}"),
-                ("open-loop run [simulated s / wall s]", f"{p['simulation_sim_s_per_wall_s']:.2f}"),
+                *[
+                    (f"open loop, {k} [simulated s / wall s]", f"{r['sim_s_per_wall_s']:.2f}")
+                    for k, r in p["open_loop"].items()
+                ],
+                ("ros34pw2 / ros2 speed", f"{p['adaptive_over_ros2_speed']:.2f}"),
             ],
         )
 

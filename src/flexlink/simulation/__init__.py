@@ -2,19 +2,28 @@
 
 from flexlink.simulation.integrator import GAMMA, integrate_steps
 from flexlink.simulation.plant import (
+    DEFAULT_METHOD,
     DEFAULT_STEP_S,
+    METHODS,
     OpenLoopResult,
     PiecewiseConstant,
     PlantSimulator,
     simulate,
 )
+from flexlink.simulation.warmup import COMPILING_MESSAGE, WarmUp, kernels_cached, warm_up
 
 __all__ = [
+    "COMPILING_MESSAGE",
+    "DEFAULT_METHOD",
     "DEFAULT_STEP_S",
     "GAMMA",
+    "METHODS",
     "OpenLoopResult",
     "PiecewiseConstant",
     "PlantSimulator",
+    "WarmUp",
     "integrate_steps",
+    "kernels_cached",
     "simulate",
+    "warm_up",
 ]

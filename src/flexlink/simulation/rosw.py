@@ -18,21 +18,23 @@ equal steps no longer than the controller's proposal, and a proposal grows only 
 The Jacobian of the ERLS state equations has the form ``[[0, I], [A21, A22]]``; the solve with
 ``W`` reduces to one with the half-size matrix ``c² I − c A22 − A21`` (``c = 1/(hγ)``).
 
-Error norm: the largest over the displacements and angles ``[u, q]`` of
-``|e_i| / (atol + rtol·max(|x_i|, |x_new_i|))``, and over the crank speeds with
-``atol / TIME_SCALE_S`` in place of ``atol`` (:data:`TIME_SCALE_S` = 1 ms: a speed error acting
-for a millisecond moves the crank by ``atol``). The elastic velocities are left out: their error
-shows in the displacements one step later, weighted by ``1/ω`` as it should be for what a user
-measures (angles, deflections, the end-effector), whereas counting it would make kHz axial
-modes of nanometre amplitude set the step. The estimate is filtered by ``(I − hγJ)⁻¹``, because
-the embedded solution is not L-stable (``R̂(∞) ≈ −0.48``): unfiltered, a damped, unresolved stiff
-component would count as an error.
+Error norm: the largest over the displacements ``u`` of
+``|e_i| / (atol + rtol·max(|x_i|, |x_new_i|))``, over the crank angles of ``|e_i| / atol`` (an
+angle's size depends on where it is measured from, so ``rtol`` does not apply), and over the
+crank speeds as over ``u`` with ``atol / TIME_SCALE_S`` in place of ``atol``
+(:data:`TIME_SCALE_S` = 1 ms: a speed error acting for a millisecond moves the crank by
+``atol``). The elastic velocities are left out: their error shows in the displacements one step
+later, weighted by ``1/ω`` as it should be for what a user measures (angles, deflections, the
+end-effector), whereas counting it would make kHz axial modes of nanometre amplitude set the
+step. The estimate is filtered by ``(I − hγJ)⁻¹``, because the embedded solution is not
+L-stable (``R̂(∞) ≈ −0.48``): unfiltered, a damped, unresolved stiff component would count as
+an error.
 
 Default tolerances (``rtol = 1e-4``, ``atol = 1e-7``): from rest under constant torques, over
-0.06 s, against the same method at ``rtol = 1e-8``, the crank angles were within 6e-5° (damped)
-and 4e-4° (undamped) and the end-effector within 0.03 µm, at about 7 steps per millisecond on
-the damped five-bar; ``rtol = 1e-3, atol = 1e-6`` took half the steps but was 0.003° off
-undamped.
+0.12 s, against the same method at ``rtol = 1e-8`` (itself within 2e-6° of fixed ROS2 steps of
+1.25 µs), the crank angles were within 1e-4° (damped) and 6e-4° (undamped) and the
+end-effector within 0.2 µm, at about 8 (damped) and 80 (undamped) steps per millisecond on the
+two-element five-bar; ``rtol = 1e-3`` or ``atol = 3e-7`` was 0.0012° off undamped.
 """
 
 from __future__ import annotations
@@ -64,8 +66,14 @@ DEFAULT_ATOL = 1e-7
 TIME_SCALE_S = 1e-3
 """Velocities' absolute tolerance is ``atol / TIME_SCALE_S`` (m/s or rad/s)."""
 
-DEFAULT_JAC_DQ_RAD = 0.01
-"""Crank-angle change (rad) after which the Jacobian of the W-method is re-evaluated."""
+DEFAULT_JAC_DQ_RAD = 1e-3
+"""Crank-angle change (rad) after which the Jacobian of the W-method is re-evaluated.
+
+The order of a W-method holds for any Jacobian, but its error estimate does not see all of the
+error a stale one causes: on the stiffened five-bar (E × 1e4, a large rigid motion), the crank
+angles drifted from a separate rigid-body model by 1.6e-4, 1.3e-5 and 1.3e-6 rad with refreshes
+every 0.01, 0.001 and 0.0001 rad, at the same tolerances.
+"""
 
 GAMMA_W = 0.435866521508459
 """Diagonal ``γ`` of ROS34PW2."""
@@ -235,7 +243,9 @@ def advance_adaptive(
         err = 0.0
         for kk in range(nr + tau.size):  # displacements, angles and crank speeds
             k = kk if kk < nr else kk + n_u
-            sc = scale_abs[k] + rtol * max(abs(x[k]), abs(x_new[k]))
+            sc = scale_abs[k]
+            if k < n_u or k >= nr:  # not the angles: their size depends on the origin
+                sc += rtol * max(abs(x[k]), abs(x_new[k]))
             err = max(err, abs(err_vec[k]) / sc)
         if not np.isfinite(err):
             err = 1e10
