@@ -32,6 +32,7 @@ def _run(
 ) -> None:
     """Validate, run into ``out`` and report; exit codes as :mod:`flexlink.experiments.output`."""
     from flexlink.experiments.output import check_output_dir, run_into
+    from flexlink.simulation import COMPILING_MESSAGE, kernels_cached, warm_up
     from flexlink.simulation.closed_loop import check_run_size
 
     with InterruptGuard() as guard:
@@ -42,6 +43,9 @@ def _run(
                                config.simulation.integrator_step_s)  # fmt: skip
             if out is not None:
                 check_output_dir(out, force)
+            if not kernels_cached():  # say why the first run pauses; its wall time excludes it
+                typer.echo(f"{COMPILING_MESSAGE} ...", err=True)
+                typer.echo(f"compiled in {warm_up().seconds:.1f} s", err=True)
             with ProgressBar(quiet) as bar:
                 outcome = run_into(config, out, guard, duration, report=report, progress=bar)
         except FlexlinkError as exc:
