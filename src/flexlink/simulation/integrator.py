@@ -9,12 +9,12 @@ ROS2 (Verwer, Spee, Blom & Hundsdorfer 1999), with ``γ = 1 + 1/√2`` and ``W =
 It is second order for any Jacobian approximation ``J`` (a W-method), so ``J`` is frozen over an
 interval of steps, and L-stable with the exact Jacobian: the kHz axial modes that a torque step
 excites are damped instead of resolved. The price is numerical dissipation: a mode of angular
-frequency ``ω`` loses a fraction ≈ 8.5 (ωh)⁴ of its energy per step (|R(iy)|² = (1 + 5.83y²) /
-(1 + 2.91y²)²), about 1 %/s at 40 Hz and 100 %/s at 160 Hz with h = 50 µs — below the paper's
-Rayleigh damping up to ≈ 600 Hz.
+frequency ``ω`` loses a fraction ≈ 8.5 (ωh)⁴ of its energy per step
+(``|R(iy)|² = (1 + 5.83y²) / (1 + 2.91y²)²``), about 1 %/s at 40 Hz and 100 %/s at 160 Hz with
+h = 50 µs — below the paper's Rayleigh damping up to ≈ 600 Hz.
 
 The linearly implicit trapezoidal rule ``(I − h/2 J)(x_{n+1} − x_n) = h f(x_n)`` is offered for
-energy studies: A-stable and non-dissipative (|R(iy)| = 1), second order with the exact
+energy studies: A-stable and non-dissipative (``|R(iy)| = 1``), second order with the exact
 Jacobian, but it does not damp unresolved stiff modes.
 """
 
