@@ -56,7 +56,6 @@ from flexlink.mechanisms import (
 from flexlink.params import load_parameter_set
 from flexlink.results.timeseries import erls_end_effector
 from flexlink.simulation import (
-    DEFAULT_METHOD,
     DEFAULT_STEP_S,
     METHODS,
     OpenLoopResult,
@@ -399,9 +398,8 @@ def simulate_command(
         model = _model(mechanism, n_el, damping=not no_damping)
         tau = parse_floats(torque, "--torque", model.n_q, MAX_ABS_TORQUE_N_M, " N m")
         sample_s = min(sample_s, t_end)
-        # the adaptive method takes its own steps, about one or more per output sample
-        fixed = method != DEFAULT_METHOD
-        _check_simulation_size(model.n_x, t_end, sample_s, step_s if fixed else sample_s)
+        # the adaptive method's cost is about that of 50 µs ROS2 steps (fewer steps, more stages)
+        _check_simulation_size(model.n_x, t_end, sample_s, step_s)
         config = _configuration(model, q, None)
         files: dict[str, Path] = {}
         if out is not None:
