@@ -149,6 +149,13 @@ CASES: list[tuple[list[str], str | None, st.SearchStrategy[str]]] = [
     (_SIM, "--q", _bad_list(2, MAX_ABS_ANGLE_DEG)),
     (_SIM, "--elements", _bad_integer(1, MAX_ELEMENTS_PER_LINK)),
     (_SIM, "--out", _unwritable("flexlink-sim")),
+    (_SIM, "--method", _BAD_NAME),
+    (
+        _SIM,
+        "--rtol",
+        st.one_of(_NOT_A_NUMBER, _NON_FINITE, _outside(0.0, 1.0), st.sampled_from(["0", "1"])),
+    ),
+    (_SIM, "--atol", _bad_positive()),
     (["linearize", "five-bar", "--out", "OUT/m.npz"], "--ts", _bad_number(MIN_TS_S, MAX_TS_S)),
     (["linearize", "five-bar", "--out", "OUT/m.npz"], "--outputs", _BAD_NAME),
     (["linearize", "five-bar", "--out", "OUT/m.npz"], "--q", _bad_list(2, MAX_ABS_ANGLE_DEG)),

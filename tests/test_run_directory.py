@@ -205,7 +205,8 @@ def test_a_run_that_completes_without_doing_its_job_is_unhealthy(tmp_path: Path)
 
 
 def _fake_run(nis: np.ndarray, tau: np.ndarray, m: int = 4) -> SimpleNamespace:
-    return SimpleNamespace(nis=nis, tau=tau, y_names=tuple(f"y{i}" for i in range(m)),
+    return SimpleNamespace(nis=nis, tau=tau, t=1e-3 * np.arange(nis.size),
+                           y_names=tuple(f"y{i}" for i in range(m)),
                            completed=True)  # fmt: skip
 
 
@@ -226,6 +227,8 @@ def test_health_reads_the_nis_against_chi_square_intervals() -> None:
     assert inflated["health"] == "unhealthy"  # 20 % over-confident is caught by the strict test
     low, high = nis_interval("mean", 0.99, 4, 2000)
     assert low < 4.0 < high and high - low < 0.5
+    short = assess_health(_fake_run(100 * consistent[:80], tau[:80]), good, limits, (-5, 5))
+    assert short["health"] == "healthy" and short["nis_interval"] is None  # 30 samples after 50 ms
     switched_off = {**limits, "nis_band": False}
     assert assess_health(_fake_run(100 * consistent, tau), good, switched_off,
                          (-5, 5))["health"] == "healthy"  # fmt: skip

@@ -294,6 +294,7 @@ class LimitsSection(_Section):
     saturated_fraction_max: _Fraction | Literal[False] = 0.05
     nis_band: Literal["sample", "mean", False] = "sample"
     nis_probability: float = Field(0.99, gt=0.0, lt=1.0)
+    nis_from_s: float = Field(0.05, ge=0.0)  # the filter's start-up transient is left out
 
 
 class ExperimentConfig(_Section):

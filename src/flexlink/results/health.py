@@ -12,7 +12,9 @@ error of tens of degrees, or an estimator whose innovations are far from consist
   the interval of one sample's NIS, χ²(m) for m measurements: a check of gross inconsistency
   (an estimator that ignores its sensors or trusts them blindly). ``"mean"`` takes that of the
   mean of N independent samples, χ²(N m) / N: the textbook consistency test, strict because
-  real innovations are correlated in time.
+  real innovations are correlated in time. The NIS of the filter's start-up transient (before
+  ``nis_from_s``, default 50 ms) is left out, and a run with fewer than
+  :data:`MIN_NIS_SAMPLES` samples after it is not judged on its NIS.
 """
 
 from __future__ import annotations
@@ -25,7 +27,10 @@ from scipy.stats import chi2
 
 from flexlink.simulation.closed_loop import ClosedLoopResult
 
-__all__ = ["assess_health", "nis_interval", "saturated_fraction"]
+__all__ = ["MIN_NIS_SAMPLES", "assess_health", "nis_interval", "saturated_fraction"]
+
+MIN_NIS_SAMPLES = 50
+"""Fewest samples whose mean NIS is judged (a shorter mean says little)."""
 
 _AT_BOUND = 1e-6
 """A torque within this fraction of the bound range of a bound counts as saturated."""
@@ -98,10 +103,11 @@ def assess_health(
     reasons: list[str] = []
     saturated = saturated_fraction(result.tau, *torque_bounds_Nm)
     nis = np.asarray(result.nis, dtype=float)
-    nis = nis[np.isfinite(nis)]
+    t = np.asarray(result.t, dtype=float)
+    nis = nis[np.isfinite(nis) & (t >= limits.get("nis_from_s", 0.0))]
     band = limits.get("nis_band", False)
     interval = None
-    if band and nis.size:
+    if band and nis.size >= MIN_NIS_SAMPLES:
         interval = nis_interval(band, limits["nis_probability"], len(result.y_names), nis.size)
 
     def exceeds(value: float | None, key: str, what: str, unit: str) -> None:
