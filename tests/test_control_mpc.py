@@ -280,7 +280,7 @@ def test_closed_loop_tracks_step_with_bounds_and_disturbance(terminal):
 def test_closed_loop_mass_spring_paper_horizon_needs_terminal_cost():
     """A lightly damped 20 Hz mass-spring at Ts = 1 ms with the paper's Hp = Hc = 5.
 
-    With this input weight the 5 ms horizon is too short (DESIGN §7) and the loop diverges; the
+    With this input weight the 5 ms horizon is too short and the loop diverges; the
     Riccati terminal cost makes the same tuning track the step.
     """
     Ts, wn, zeta = 1e-3, 2 * np.pi * 20, 0.01

@@ -246,6 +246,24 @@ class DevToolsPipe:
                 return reply.get("result", {})
             self.events.append(reply)
 
+    def open_page(self, url: str, width: int = 1280, height: int = 900) -> str:
+        """Open ``url`` in a new tab of that size, wait until it has loaded; its session id."""
+        target = self.send("Target.createTarget", {"url": "about:blank"})["targetId"]
+        session = self.send("Target.attachToTarget", {"targetId": target, "flatten": True})[
+            "sessionId"
+        ]
+        for domain in ("Runtime", "Log", "Page", "Network"):
+            self.send(f"{domain}.enable", session=session)
+        self.set_viewport(session, width, height)
+        self.send("Page.navigate", {"url": url}, session=session)
+        self.wait_event("Page.loadEventFired", timeout_s=60)
+        return session
+
+    def set_viewport(self, session: str, width: int, height: int) -> None:
+        """Emulate a ``width`` × ``height`` CSS-pixel window for the tab of ``session``."""
+        metrics = {"width": width, "height": height, "deviceScaleFactor": 1, "mobile": False}
+        self.send("Emulation.setDeviceMetricsOverride", metrics, session=session)
+
     def wait_event(self, method: str, timeout_s: float) -> None:
         deadline = time.monotonic() + timeout_s
         while not any(e.get("method") == method for e in self.events):
@@ -284,17 +302,7 @@ def test_report_opens_in_headless_chromium(run_dir: Path, tmp_path: Path) -> Non
     profile.mkdir()
     browser = DevToolsPipe(exe, profile)
     try:
-        target = browser.send("Target.createTarget", {"url": "about:blank"})["targetId"]
-        session = browser.send("Target.attachToTarget", {"targetId": target, "flatten": True})[
-            "sessionId"
-        ]
-        for domain in ("Runtime", "Log", "Page", "Network"):
-            browser.send(f"{domain}.enable", session=session)
-        metrics = {"width": 1280, "height": 900, "deviceScaleFactor": 1, "mobile": False}
-        browser.send("Emulation.setDeviceMetricsOverride", metrics, session=session)
-        url = (run_dir / REPORT_FILE).resolve().as_uri()
-        browser.send("Page.navigate", {"url": url}, session=session)
-        browser.wait_event("Page.loadEventFired", timeout_s=60)
+        session = browser.open_page((run_dir / REPORT_FILE).resolve().as_uri())
 
         def plot_state() -> list[dict[str, Any]]:
             value = browser.send(
@@ -314,8 +322,7 @@ def test_report_opens_in_headless_chromium(run_dir: Path, tmp_path: Path) -> Non
 
         # full-page screenshot
         size = browser.send("Page.getLayoutMetrics", session=session)["cssContentSize"]
-        metrics["height"] = int(np.ceil(size["height"]))
-        browser.send("Emulation.setDeviceMetricsOverride", metrics, session=session)
+        browser.set_viewport(session, 1280, int(np.ceil(size["height"])))
         time.sleep(0.5)  # let the responsive plots settle at the new viewport
         shot = browser.send(
             "Page.captureScreenshot", {"format": "png", "captureBeyondViewport": True},

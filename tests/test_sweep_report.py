@@ -91,17 +91,7 @@ def test_the_sweep_report_opens_in_headless_chromium(sweep_dir: Path, tmp_path: 
     profile.mkdir()
     browser = DevToolsPipe(exe, profile)
     try:
-        target = browser.send("Target.createTarget", {"url": "about:blank"})["targetId"]
-        session = browser.send("Target.attachToTarget", {"targetId": target, "flatten": True})[
-            "sessionId"
-        ]
-        for domain in ("Runtime", "Log", "Page", "Network"):
-            browser.send(f"{domain}.enable", session=session)
-        metrics = {"width": 1280, "height": 900, "deviceScaleFactor": 1, "mobile": False}
-        browser.send("Emulation.setDeviceMetricsOverride", metrics, session=session)
-        url = (sweep_dir / SWEEP_REPORT_FILE).resolve().as_uri()
-        browser.send("Page.navigate", {"url": url}, session=session)
-        browser.wait_event("Page.loadEventFired", timeout_s=60)
+        session = browser.open_page((sweep_dir / SWEEP_REPORT_FILE).resolve().as_uri())
 
         def evaluate(expression: str) -> Any:
             reply = browser.send("Runtime.evaluate",
@@ -120,8 +110,7 @@ def test_the_sweep_report_opens_in_headless_chromium(sweep_dir: Path, tmp_path: 
             "JSON.stringify([...document.querySelectorAll('#worst a')].map(a => a.href))"
         ))  # fmt: skip
         size = browser.send("Page.getLayoutMetrics", session=session)["cssContentSize"]
-        metrics["height"] = int(size["height"]) + 1
-        browser.send("Emulation.setDeviceMetricsOverride", metrics, session=session)
+        browser.set_viewport(session, 1280, int(size["height"]) + 1)
         time.sleep(0.5)
         shot = browser.send("Page.captureScreenshot",
                             {"format": "png", "captureBeyondViewport": True},

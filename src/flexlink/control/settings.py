@@ -79,7 +79,7 @@ class MPCSettings:
         step's cost by ``e_aᵀ P e_a`` with ``P`` the stabilising solution of the discrete algebraic
         Riccati equation of the augmented model (state weight ``C_aᵀ Q C_a``, input weight ``R``)
         and ``e_a = x_a(k+Hp) − [0; r(k+Hp)]``: the infinite-horizon cost-to-go of the
-        unconstrained problem, a remedy for the short horizon (DESIGN §7).
+        unconstrained problem, a remedy for the short horizon.
     terminal_factor : float
         Scale of the last step's output weight for ``terminal="output"``, ≥ 0. Default 1.
     solver : {"daqp", "quadprog"}

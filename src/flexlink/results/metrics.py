@@ -1,4 +1,4 @@
-"""Performance figures of a closed-loop run, measured on the **true plant** (issue 4, point 6).
+"""Performance figures of a closed-loop run, measured on the **true plant**.
 
 Definitions (sample ``k`` at ``t_k``; ``x_true`` is the plant state ``[u, q, u̇, q̇]``):
 
