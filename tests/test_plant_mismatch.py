@@ -138,3 +138,21 @@ def test_disturbance_keys_that_do_not_apply_are_rejected() -> None:
     with pytest.raises(FlexlinkError, match="torque_constant_factor"):
         with_overrides(PAPER, {"prediction_model.torque_constant_factor": 0.9})
     assert PlantSection().torque_constant_factor == 1.0
+
+
+def test_results_rebuild_the_mismatched_plant_they_were_simulated_with(tmp_path) -> None:
+    from typer.testing import CliRunner
+
+    import flexlink.cli.commands  # noqa: F401
+    from flexlink.cli import app
+    from flexlink.results.compare import load_run, plant_model
+
+    out = tmp_path / "run"
+    sets = ["plant.payload_kg=0.02", "plant.link_length_errors_m=[0.001, 0.0, 0.0, -0.001]"]
+    args = ["run", "paper", "--duration", "0.01", "--out", str(out), "--no-report"]
+    result = CliRunner().invoke(app, [*args, *(f"--set={s}" for s in sets)])
+    assert result.exit_code == 0, result.output
+    model = plant_model(load_run(out))
+    assert model.point_masses == {"C": 0.02}
+    assert [link.length_m for link in model.mechanism.links] == pytest.approx([0.301, 0.6, 0.6,
+                                                                                0.299])  # fmt: skip

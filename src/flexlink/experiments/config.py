@@ -30,6 +30,8 @@ from flexlink.simulation.sensors import DEFAULT_GAUGES
 
 __all__ = [
     "ExperimentConfig",
+    "experiment_document",
+    "experiment_keys_in_effect",
     "load_experiment",
     "paper_experiment_path",
     "shipped_experiments",
@@ -92,7 +94,13 @@ def experiment_document(config: ExperimentConfig) -> dict[str, Any]:
 
     Defaults are filled in; keys that have no effect with the other settings are left out.
     """
-    return _drop_inherited_ignored(config.model_dump(mode="json", exclude_none=True), {})
+    return experiment_keys_in_effect(config.model_dump(mode="json", exclude_none=True))
+
+
+def experiment_keys_in_effect(document: dict[str, Any]) -> dict[str, Any]:
+    """``document`` without the keys that have no effect with its other values (e.g. stored
+    settings, which hold every key)."""
+    return _drop_inherited_ignored(document, {})
 
 
 def _drop_inherited_ignored(merged: dict, own: dict) -> dict:

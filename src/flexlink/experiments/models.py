@@ -12,7 +12,7 @@ from typing import Any
 
 from flexlink.dynamics import ERLSModel
 from flexlink.errors import ConfigurationError, ParameterError
-from flexlink.experiments.config import ModelSection, PlantSection
+from flexlink.experiments.config import ModelSection, PlantSection, experiment_keys_in_effect
 from flexlink.mechanisms import build_mechanism
 from flexlink.params import ParameterSet, load_parameter_set
 
@@ -74,8 +74,9 @@ def model_from_settings(settings: Mapping[str, Any], table: str = "plant") -> ER
     if not isinstance(data, Mapping):
         raise ConfigurationError(f"the stored settings have no [{table}] table")
     kind = PlantSection if table == "plant" else ModelSection
+    data = experiment_keys_in_effect({table: dict(data)})[table]  # a full dump has them all
     try:
-        section = kind.model_validate(dict(data), strict=False)
+        section = kind.model_validate(data, strict=False)
     except ValueError as exc:
         raise ConfigurationError(f"the stored [{table}] settings are not valid: {exc}") from None
     return build_model(section)

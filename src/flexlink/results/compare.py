@@ -23,8 +23,6 @@ import xarray as xr
 
 from flexlink.dynamics import ERLSModel
 from flexlink.errors import ConfigurationError
-from flexlink.mechanisms import build_mechanism
-from flexlink.params import load_parameter_set
 from flexlink.results.closed_loop_io import METRICS_FILE, RUN_FILE, read_closed_loop, read_metrics
 from flexlink.results.manifest import check_finished
 from flexlink.results.timeseries import erls_end_effector
@@ -148,25 +146,18 @@ def load_runs(paths: Sequence[str | os.PathLike[str]]) -> list[ResultRun]:
 def plant_model(run: ResultRun) -> ERLSModel:
     """Rebuild the plant model a run was simulated with from its stored settings.
 
-    Uses the settings' ``plant`` section (mechanism, parameter set, elements per link, stiffness
-    factor) and checks that the rebuilt model has the recorded state names.
+    Uses the settings' ``plant`` table with every model key (mesh, parameter changes, payload),
+    through the experiments' one model factory, and checks that the rebuilt model has the
+    recorded state names.
 
     Raises
     ------
     ConfigurationError
         If the settings lack a plant description or it does not match the recorded states.
     """
-    section = run.settings.get("plant")
-    if not isinstance(section, Mapping):
-        raise ConfigurationError(f"{str(run.path)!r}: run.nc stores no plant settings")
-    params = load_parameter_set(str(section.get("parameter_set", "paper-5r")))
-    factor = float(section.get("stiffness_factor", 1.0))
-    if factor != 1.0:
-        params = params.stiffened(factor)
-    mechanism = build_mechanism(
-        str(section.get("mechanism", "five-bar")), params, section.get("elements_per_link")
-    )
-    model = ERLSModel(mechanism)
+    from flexlink.experiments.models import model_from_settings
+
+    model = model_from_settings(run.settings, "plant")
     recorded = [str(s) for s in run.dataset["state"].values]
     if recorded != list(model.state_names):
         raise ConfigurationError(

@@ -119,22 +119,12 @@ def _stride(n: int, max_points: int) -> np.ndarray:
 # --------------------------------------------------------------------------- model quantities
 def _models(settings: Mapping[str, Any]) -> tuple[Any, Any, str]:
     """The plant and prediction models rebuilt from the settings, or ``None`` and the reason."""
-    from flexlink.dynamics import ERLSModel
-    from flexlink.mechanisms import build_mechanism
-    from flexlink.params import load_parameter_set
-
-    def build(section: Mapping[str, Any]) -> Any:
-        params = load_parameter_set(section["parameter_set"])
-        factor = float(section.get("stiffness_factor", 1.0))
-        if factor != 1.0:
-            params = params.stiffened(factor)
-        return ERLSModel(
-            build_mechanism(section["mechanism"], params, int(section["elements_per_link"]))
-        )
+    from flexlink.experiments.models import model_from_settings
 
     try:
-        plant = build(settings["plant"])
-        prediction = build(settings.get("prediction_model", settings["plant"]))
+        plant = model_from_settings(settings, "plant")
+        table = "prediction_model" if "prediction_model" in settings else "plant"
+        prediction = model_from_settings(settings, table)
     except (FlexlinkError, KeyError, TypeError, ValueError, OSError) as exc:
         return None, None, f"the models could not be rebuilt from the settings ({exc})"
     return plant, prediction, ""
