@@ -181,6 +181,16 @@ def _chromium() -> str | None:
     return shutil.which("chromium") or shutil.which("chromium-browser")
 
 
+def start_browser(tmp_path: Path) -> DevToolsPipe:
+    """Headless Chromium with a fresh profile under ``tmp_path`` (the test skips without one)."""
+    exe = _chromium()
+    if exe is None:
+        pytest.skip("no Chromium installed (/usr/bin/chromium, chromium or chromium-browser)")
+    profile = tmp_path / "profile"
+    profile.mkdir()
+    return DevToolsPipe(exe, profile)
+
+
 class DevToolsPipe:
     """A minimal Chrome DevTools protocol client over ``--remote-debugging-pipe``.
 
@@ -295,12 +305,7 @@ _PLOT_STATE_JS = """JSON.stringify([...document.querySelectorAll('.js-plotly-plo
 
 
 def test_report_opens_in_headless_chromium(run_dir: Path, tmp_path: Path) -> None:
-    exe = _chromium()
-    if exe is None:
-        pytest.skip("no Chromium installed (/usr/bin/chromium, chromium or chromium-browser)")
-    profile = tmp_path / "profile"
-    profile.mkdir()
-    browser = DevToolsPipe(exe, profile)
+    browser = start_browser(tmp_path)
     try:
         session = browser.open_page((run_dir / REPORT_FILE).resolve().as_uri())
 

@@ -19,7 +19,7 @@ from flexlink.interrupts import InterruptGuard
 from flexlink.studies import load_sweep, run_sweep
 from flexlink.studies.engine import dask_client
 from flexlink.studies.report import HEADLINE_METRICS, SWEEP_REPORT_FILE, WORST_REPORTS
-from test_report import DevToolsPipe, _chromium
+from test_report import start_browser
 
 _PLOT_STATE_JS = """JSON.stringify([...document.querySelectorAll('.js-plotly-plot')].map(gd => {
   const box = gd.getBoundingClientRect();
@@ -84,12 +84,7 @@ def test_the_report_has_histograms_plots_against_keys_and_linked_worst_runs(
 
 
 def test_the_sweep_report_opens_in_headless_chromium(sweep_dir: Path, tmp_path: Path) -> None:
-    exe = _chromium()
-    if exe is None:
-        pytest.skip("no Chromium installed (/usr/bin/chromium, chromium or chromium-browser)")
-    profile = tmp_path / "profile"
-    profile.mkdir()
-    browser = DevToolsPipe(exe, profile)
+    browser = start_browser(tmp_path)
     try:
         session = browser.open_page((sweep_dir / SWEEP_REPORT_FILE).resolve().as_uri())
 

@@ -74,6 +74,9 @@ def _run(
         raise typer.Exit(code=outcome.exit_code)
 
 
+_At = Annotated[
+    float, typer.Option("--at", help="Time on the trajectory whose configuration is used, s.")
+]
 _ExperimentFile = Annotated[
     Path, typer.Argument(help="Experiment TOML file, or the name of a shipped experiment.")
 ]
@@ -130,9 +133,7 @@ def paper(
 @app.command()
 def poles(
     file: _ExperimentFile,
-    at: Annotated[
-        float, typer.Option("--at", help="Time on the trajectory whose configuration is used, s.")
-    ] = 0.0,
+    at: _At = 0.0,
     count: Annotated[int, typer.Option("--count", help="Pole pairs to list.")] = 6,
     as_json: _Json = False,
 ) -> None:
@@ -190,9 +191,7 @@ def _factors(text: str, option: str) -> list[float]:
 @app.command()
 def robustness(
     file: _ExperimentFile,
-    at: Annotated[
-        float, typer.Option("--at", help="Time on the trajectory whose configuration is used, s.")
-    ] = 0.5,
+    at: _At = 0.5,
     stiffness: Annotated[
         str, typer.Option("--stiffness", metavar="F,F,...", help="plant.stiffness_factor values.")
     ] = "0.8,0.9,1.0,1.1,1.2",
