@@ -139,3 +139,60 @@ def test_index_round_trip_is_atomic_and_summary_counts(tmp_path: Path) -> None:
     ds = sweep_dataset(back, ["k"])
     assert ds.sizes["run"] == 4 and list(ds["k"].values) == [1.0, 2.0, 3.0, 4.0]
     assert "m" in ds.data_vars and str(ds["status"].values[2]) == "diverged"
+
+
+CASES = """base = "paper"
+[sweep]
+seed = 0
+replicates = 2
+[[sweep.grid]]
+key = "sensors.gauge_noise_m"
+values = [1e-6, 2e-6]
+[[sweep.case]]
+name = "nominal"
+[[sweep.case]]
+name = "soft-heavy"
+set = { "plant.stiffness_factor" = 0.8, "plant.mass_factor" = 1.2 }
+[[sweep.case]]
+name = "payload"
+set.plant.payload_kg = 0.05
+"""
+
+
+def test_cases_set_several_keys_at_once(tmp_path: Path) -> None:
+    spec = load_sweep(_write(tmp_path, CASES))
+    assert spec.axes == ["case", "sensors.gauge_noise_m"]
+    assert len(spec.runs) == 3 * 2 * 2
+    by_case = {}
+    for run in spec.runs:
+        by_case.setdefault(run.case, []).append(run)
+    assert list(by_case) == ["nominal", "soft-heavy", "payload"]
+    soft = by_case["soft-heavy"][0].overrides
+    assert soft["plant.stiffness_factor"] == 0.8 and soft["plant.mass_factor"] == 1.2
+    assert by_case["payload"][0].overrides["plant.payload_kg"] == 0.05  # nested tables too
+    assert set(by_case["nominal"][0].overrides) == {"sensors.gauge_noise_m", "seed"}
+    assert len({r.overrides["seed"] for r in spec.runs}) == len(spec.runs)
+    assert len({r.run_id for r in spec.runs}) == len(spec.runs)
+    assert [r.run_id for r in load_sweep(_write(tmp_path, CASES, "again.toml")).runs] == [
+        r.run_id for r in spec.runs
+    ]
+    assert spec.runs[4].axis_value("case") == "soft-heavy"
+
+
+@pytest.mark.parametrize(
+    ("change", "expected"),
+    [
+        (('name = "payload"', 'name = "nominal"'), "case name 'nominal' is used more than once"),
+        (("set.plant.payload_kg", "set.sensors.gauge_noise_m"),
+         "case 'payload' sets sensors.gauge_noise_m, which an axis sweeps"),
+        (("payload_kg = 0.05", "payload_kgs = 0.05"),
+         "sweep.case[2] (payload): plant.payload_kgs: unknown key"),
+        (("payload_kg = 0.05", "payload_kg = -1.0"),
+         "sweep.case[2] (payload): plant.payload_kg: Input should be greater than or equal"),
+        (('name = "payload"', 'name = "pay load"'), "sweep.case[2].name: String should match"),
+    ],
+)
+def test_bad_cases_are_one_line_errors(tmp_path: Path, change, expected) -> None:
+    with pytest.raises(ConfigurationError) as info:
+        load_sweep(_write(tmp_path, CASES.replace(*change)))
+    assert expected in str(info.value) and "\n" not in str(info.value)

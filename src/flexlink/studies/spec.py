@@ -20,8 +20,14 @@ A sweep file names a base experiment and the axes to vary::
     sigma = 0.5
     samples = 4
 
-The runs are the Cartesian product of the grid axes (in file order, the last axis fastest) with
-the random samples, times the replicates. Sample ``i`` of the random axes is drawn from a generator
+    [[sweep.case]]                 # named cases: each sets several keys at once
+    name = "soft-heavy"
+    set = { "plant.stiffness_factor" = 0.8, "plant.mass_factor" = 1.2 }
+
+The runs are the cases (in file order; one case with no keys when there are none) times the
+Cartesian product of the grid axes (in file order, the last axis fastest) with the random samples,
+times the replicates. Cases give a study one group of changes at a time around a nominal case
+(``set = {}``); the index names each run's case in the ``case`` column. Sample ``i`` of the random axes is drawn from a generator
 seeded with ``(seed, i)``, so adding samples keeps the earlier ones. Unless an axis sets ``seed``
 itself, a run's experiment seed is derived from the sweep seed, its parameters and its replicate.
 A run's id is a short hash of the base experiment's settings, its overrides (seed included) and
@@ -44,7 +50,14 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from flexlink.errors import ConfigurationError, FlexlinkError
 from flexlink.experiments.config import (
@@ -54,7 +67,9 @@ from flexlink.experiments.config import (
 )
 
 __all__ = [
+    "CASE_AXIS",
     "MAX_RUNS",
+    "Case",
     "GridAxis",
     "LognormalAxis",
     "NormalAxis",
@@ -77,6 +92,8 @@ __all__ = [
 
 MAX_RUNS = 100_000
 """Largest number of runs one sweep may expand to (a typo in ``samples`` fails fast)."""
+CASE_AXIS = "case"
+"""The index column that names each run's ``[[sweep.case]]``."""
 
 
 class _Table(BaseModel):
@@ -153,6 +170,33 @@ RandomAxis = Annotated[
 ]
 
 
+def _flatten(table: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """``{"plant": {"mass_factor": 1.1}}`` → ``{"plant.mass_factor": 1.1}`` (dotted keys kept)."""
+    flat: dict[str, Any] = {}
+    for key, value in table.items():
+        path = f"{prefix}{key}"
+        if isinstance(value, dict):
+            flat.update(_flatten(value, f"{path}."))
+        else:
+            flat[path] = value
+    return flat
+
+
+class Case(_Table):
+    """A named case: experiment keys set together (``set = {}`` is the base experiment)."""
+
+    name: Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.+-]+$")]
+    set: dict[str, Any] = Field(default_factory=dict)
+
+    @field_validator("set", mode="after")
+    @classmethod
+    def _keys(cls, value: dict[str, Any]) -> dict[str, Any]:
+        flat = _flatten(value)
+        for key in flat:
+            GridAxis(key=key, values=[0])  # the same key rules as an axis
+        return flat
+
+
 class SweepSettings(_Table):
     """The ``[sweep]`` table."""
 
@@ -161,6 +205,7 @@ class SweepSettings(_Table):
     replicates: int = Field(1, ge=1, le=MAX_RUNS)
     grid: list[GridAxis] = Field(default_factory=list)
     random: list[RandomAxis] = Field(default_factory=list)
+    case: list[Case] = Field(default_factory=list)
 
     @model_validator(mode="after")
     def _axes(self) -> SweepSettings:
@@ -168,11 +213,19 @@ class SweepSettings(_Table):
         for key in keys:
             if keys.count(key) > 1:
                 raise ValueError(f"{key} is swept by more than one axis")
+        names = [c.name for c in self.case]
+        for case in self.case:
+            if names.count(case.name) > 1:
+                raise ValueError(f"case name {case.name!r} is used more than once")
+            for key in case.set:
+                if key in keys:
+                    raise ValueError(f"case {case.name!r} sets {key}, which an axis sweeps")
         if self.random and len({a.samples for a in self.random}) > 1:
             raise ValueError(
                 "every [[sweep.random]] axis must have the same samples (they are drawn jointly)"
             )
         n = self.replicates * (self.random[0].samples if self.random else 1)
+        n *= max(len(self.case), 1)
         for axis in self.grid:
             n *= len(axis.values)
         if n > MAX_RUNS:
@@ -245,6 +298,11 @@ class RunSpec:
     index: int
     overrides: dict[str, Any]
     replicate: int
+    case: str = ""
+
+    def axis_value(self, axis: str) -> Any:
+        """This run's value of a swept key, or its case's name for ``"case"``."""
+        return self.case if axis == CASE_AXIS else self.overrides[axis]
 
 
 @dataclass(frozen=True)
@@ -259,8 +317,9 @@ class SweepSpec:
 
     @property
     def axes(self) -> list[str]:
-        """The swept experiment keys, grid axes first, in file order."""
-        return [a.key for a in (*self.settings.grid, *self.settings.random)]
+        """``"case"`` if the sweep has cases, then the swept keys, grid axes first, in order."""
+        keys = [a.key for a in (*self.settings.grid, *self.settings.random)]
+        return [CASE_AXIS, *keys] if self.settings.case else keys
 
     @property
     def duration_s(self) -> float | None:
@@ -292,15 +351,19 @@ def expand_runs(settings: SweepSettings, base: ExperimentConfig) -> tuple[RunSpe
         rng = np.random.default_rng([settings.seed, i])
         samples.append([(a.key, a.draw(rng)) for a in settings.random])
     swept = {a.key for a in (*settings.grid, *settings.random)}
+    swept |= {key for case in settings.case for key in case.set}
     runs = []
-    for point in itertools.product(*grids, samples):
-        parameters = dict(itertools.chain(point[:-1], point[-1]))
-        for rep in range(settings.replicates):
-            overrides = dict(parameters)
-            if "seed" not in swept:
-                overrides["seed"] = derive_seed(settings.seed, parameters, rep)
-            rid = run_id(base, overrides, settings.duration_s)
-            runs.append(RunSpec(rid, len(runs), overrides, rep))
+    for case in settings.case or [None]:
+        for point in itertools.product(*grids, samples):
+            parameters = dict(itertools.chain(point[:-1], point[-1]))
+            if case is not None:
+                parameters = {CASE_AXIS: case.name, **case.set, **parameters}
+            for rep in range(settings.replicates):
+                overrides = {k: v for k, v in parameters.items() if k != CASE_AXIS}
+                if "seed" not in swept:
+                    overrides["seed"] = derive_seed(settings.seed, parameters, rep)
+                rid = run_id(base, overrides, settings.duration_s)
+                runs.append(RunSpec(rid, len(runs), overrides, rep, case.name if case else ""))
     return tuple(runs)
 
 
@@ -317,6 +380,8 @@ def _check_axes(settings: SweepSettings, base: ExperimentConfig, source: str,
         checks += [(f"sweep.random[{i}]", axis.key, v) for v in {min(drawn), max(drawn)}]
     for where, key, value in checks:
         with_overrides(base, {key: value}, source=f"{source}: {where}")
+    for i, case in enumerate(settings.case):
+        with_overrides(base, case.set, source=f"{source}: sweep.case[{i}] ({case.name})")
     if settings.duration_s is not None:
         try:
             check_run_size(settings.duration_s, base.controller.Ts_s,

@@ -103,7 +103,7 @@ def _done_row(run_dir: Path) -> dict[str, Any] | None:
 
 def _base_row(run: RunSpec, axes: list[str]) -> dict[str, Any]:
     row: dict[str, Any] = {"run_id": run.run_id, "index": run.index, "replicate": run.replicate}
-    row.update({key: run.overrides[key] for key in axes})
+    row.update({key: run.axis_value(key) for key in axes})
     row["seed"] = run.overrides.get("seed")
     return row
 
