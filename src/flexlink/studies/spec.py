@@ -27,12 +27,12 @@ A sweep file names a base experiment and the axes to vary::
 The runs are the cases (in file order; one case with no keys when there are none) times the
 Cartesian product of the grid axes (in file order, the last axis fastest) with the random samples,
 times the replicates. Cases give a study one group of changes at a time around a nominal case
-(``set = {}``); the index names each run's case in the ``case`` column. Sample ``i`` of the random axes is drawn from a generator
-seeded with ``(seed, i)``, so adding samples keeps the earlier ones. Unless an axis sets ``seed``
-itself, a run's experiment seed is derived from the sweep seed, its parameters and its replicate.
-A run's id is a short hash of the base experiment's settings, its overrides (seed included) and
-its duration: the same file gives the same runs with the same ids, which is how a rerun finds
-the runs already done.
+(``set = {}``); the index names each run's case in the ``case`` column. Sample ``i`` of the
+random axes is drawn from a generator seeded with ``(seed, i)``, so adding samples keeps the
+earlier ones. Unless an axis sets ``seed`` itself, a run's experiment seed is derived from the
+sweep seed, its parameters (its case's name included) and its replicate. A run's id is a short
+hash of the base experiment's settings, its overrides (seed included) and its duration: the same
+file gives the same runs with the same ids, which is how a rerun finds the runs already done.
 
 Every error is one line naming the file and the key path, like the experiment files' errors; an
 axis value that the experiment rejects is reported with the axis and the experiment key.
