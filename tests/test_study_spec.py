@@ -183,12 +183,18 @@ def test_cases_set_several_keys_at_once(tmp_path: Path) -> None:
     ("change", "expected"),
     [
         (('name = "payload"', 'name = "nominal"'), "case name 'nominal' is used more than once"),
-        (("set.plant.payload_kg", "set.sensors.gauge_noise_m"),
-         "case 'payload' sets sensors.gauge_noise_m, which an axis sweeps"),
-        (("payload_kg = 0.05", "payload_kgs = 0.05"),
-         "sweep.case[2] (payload): plant.payload_kgs: unknown key"),
-        (("payload_kg = 0.05", "payload_kg = -1.0"),
-         "sweep.case[2] (payload): plant.payload_kg: Input should be greater than or equal"),
+        (
+            ("set.plant.payload_kg", "set.sensors.gauge_noise_m"),
+            "case 'payload' sets sensors.gauge_noise_m, which an axis sweeps",
+        ),
+        (
+            ("payload_kg = 0.05", "payload_kgs = 0.05"),
+            "sweep.case[2] (payload): plant.payload_kgs: unknown key",
+        ),
+        (
+            ("payload_kg = 0.05", "payload_kg = -1.0"),
+            "sweep.case[2] (payload): plant.payload_kg: Input should be greater than or equal",
+        ),
         (('name = "payload"', 'name = "pay load"'), "sweep.case[2].name: String should match"),
     ],
 )
