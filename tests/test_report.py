@@ -70,6 +70,17 @@ def _data_chars(page: str) -> int:
     return len(page) - len(bundle)
 
 
+def test_report_shows_the_stiffness_mass_grid_and_the_margins(report_text: str) -> None:
+    section = report_text[report_text.index('<section id="robustness">') :]
+    section = section[: section.index("</section>")]
+    cells = re.findall(r'<td class="(ok|bad)">([0-9.]+)</td>', section)
+    assert len(cells) == 25
+    nominal = cells[12]  # E × 1, mass × 1: the loop the controller was designed for is stable
+    assert nominal[0] == "ok" and float(nominal[1]) < 1.0
+    assert all((cls == "bad") == (float(r) >= 1.0) for cls, r in cells)
+    assert "Disk margin at the motors" in section and "dB" in section
+
+
 # --------------------------------------------------------------------------- the file
 def test_paper_writes_the_report_by_default(run_dir: Path, report_text: str) -> None:
     assert (run_dir / REPORT_FILE).is_file()

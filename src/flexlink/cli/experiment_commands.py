@@ -207,21 +207,21 @@ def robustness(
     configuration at --at; the unconstrained MPC and the stationary Kalman filter of the
     experiment close the loop. A spectral radius >= 1 marks a plant the loop cannot hold.
     """
-    from flexlink.experiments.robustness import input_margins, mismatch_grid
+    from flexlink.experiments.robustness import robustness_summary
 
     try:
         config = load_with_sets(file, sets)
         axes = {"plant.stiffness_factor": _factors(stiffness, "--stiffness"),
                 "plant.mass_factor": _factors(mass, "--mass")}  # fmt: skip
-        grid = mismatch_grid(config, axes, at)
-        margins = input_margins(config, at)
+        summary = robustness_summary(config, at, axes)
     except FlexlinkError as exc:
         fail(str(exc))
-    payload = {"experiment": config.name, **grid, "margins": margins}
+    payload = {"experiment": config.name, **summary}
 
     def human(p: dict) -> None:
         typer.echo(f"{p['experiment']}: spectral radius of the loop with the Kalman filter "
-                   f"(and with a perfect state) at t = {p['at_s']} s")  # fmt: skip
+                   f"(and with a perfect state) at t = {p['at_s']} s, plants meshed with "
+                   f"{p['elements_per_link']} elements per link")  # fmt: skip
         mass_values = p["values"][1]
         typer.echo("E factor \\ mass " + " ".join(f"{m:>17g}" for m in mass_values))
         for e, row, row_p in zip(p["values"][0], p["spectral_radius"],

@@ -25,13 +25,23 @@ from flexlink.control.robustness import (
     steady_state_kalman_gain,
 )
 from flexlink.errors import ConfigurationError, ParameterError
-from flexlink.experiments.config import ExperimentConfig, PlantSection
+from flexlink.experiments.config import ExperimentConfig, PlantSection, with_overrides
 from flexlink.experiments.models import build_model
 from flexlink.experiments.runner import Experiment, build_experiment
 from flexlink.simulation.closed_loop import PredictionModel
 from flexlink.simulation.sensors import Sensors
 
-__all__ = ["LinearizedLoop", "input_margins", "linearized_loop", "mismatch_grid"]
+__all__ = [
+    "GRID_FACTORS",
+    "LinearizedLoop",
+    "input_margins",
+    "linearized_loop",
+    "mismatch_grid",
+    "robustness_summary",
+]
+
+GRID_FACTORS = (0.8, 0.9, 1.0, 1.1, 1.2)
+"""Default stiffness and mass factors of the plant grid: a rig known to ±20 %."""
 
 
 @dataclass(frozen=True)
@@ -45,6 +55,7 @@ class LinearizedLoop:
     L: np.ndarray
     q: np.ndarray
     experiment: Experiment
+    at_s: float
 
     def plant(self, model) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(A_p, B_p, C_yp)`` of ``model`` linearised at rest at :attr:`q`."""
@@ -63,10 +74,12 @@ def _predictor(exp: Experiment, model) -> PredictionModel:
                            loop.ekf_substeps, loop.elastic_output_unit_m)  # fmt: skip
 
 
-def linearized_loop(config: ExperimentConfig, at_s: float = 0.0) -> LinearizedLoop:
-    """The experiment's controller and filter, linearised at rest at time ``at_s`` of the plan."""
+def linearized_loop(config: ExperimentConfig, at_s: float | None = 0.0) -> LinearizedLoop:
+    """The experiment's controller and filter, linearised at rest at time ``at_s`` of the plan
+    (``None``: the middle of the plan)."""
     exp = build_experiment(config)
     duration = exp.trajectory.duration_s
+    at_s = 0.5 * duration if at_s is None else at_s
     if not 0.0 <= at_s <= duration:
         raise ParameterError(
             f"--at must lie within the trajectory, [0, {duration:.4g}] s, got {at_s}"
@@ -78,7 +91,7 @@ def linearized_loop(config: ExperimentConfig, at_s: float = 0.0) -> LinearizedLo
     process = exp.estimator.block_vector("process", model.n_u, model.n_q)
     L = steady_state_kalman_gain(lin.Ad, lin.C_y, process, np.maximum(noise, 1e-18))
     mpc = MPC(exp.mpc, lin.Ad, lin.Bd, lin.C_z)
-    return LinearizedLoop(mpc, lin.Ad, lin.Bd, lin.C_y, L, q, exp)
+    return LinearizedLoop(mpc, lin.Ad, lin.Bd, lin.C_y, L, q, exp, at_s)
 
 
 def _radius(M: np.ndarray) -> float:
@@ -108,12 +121,15 @@ def mismatch_grid(
         ``keys``, ``values`` per axis, ``spectral_radius`` (with the Kalman filter, as the
         simulator runs) and ``spectral_radius_perfect_state``, both indexed ``[i0][i1]``.
     """
+    return _grid(linearized_loop(config, at_s), config, axes)
+
+
+def _grid(loop: LinearizedLoop, config: ExperimentConfig, axes: dict[str, list[float]]) -> dict:
     if len(axes) != 2:
         raise ParameterError(f"the grid needs two axes, got {len(axes)}")
     for key in axes:
         if not key.startswith("plant."):
             raise ParameterError(f"grid axis {key!r}: only [plant] keys change the linear plant")
-    loop = linearized_loop(config, at_s)
     (key0, values0), (key1, values1) = axes.items()
     with_filter = np.zeros((len(values0), len(values1)))
     perfect = np.zeros_like(with_filter)
@@ -133,7 +149,7 @@ def mismatch_grid(
     return {
         "keys": [key0, key1],
         "values": [list(values0), list(values1)],
-        "at_s": at_s,
+        "at_s": loop.at_s,
         "q_deg": np.degrees(loop.q).tolist(),
         "spectral_radius": with_filter.tolist(),
         "spectral_radius_perfect_state": perfect.tolist(),
@@ -142,13 +158,49 @@ def mismatch_grid(
 
 def input_margins(config: ExperimentConfig, at_s: float = 0.0) -> dict[str, Any]:
     """Disk margins at the motors of the nominal loop (MPC and Kalman filter on the model)."""
-    loop = linearized_loop(config, at_s)
+    return _margins(linearized_loop(config, at_s))
+
+
+def _margins(loop: LinearizedLoop) -> dict[str, Any]:
     A_p, B_p, C_yp = loop.plant(loop.experiment.plant)
     A_o, B_o, C_o = input_loop(loop.mpc, loop.A, loop.B, loop.C_y, loop.L, (A_p, B_p, C_yp))
     margins = disk_margins(A_o, B_o, C_o, loop.experiment.mpc.Ts)
     return {
-        "at_s": at_s,
+        "at_s": loop.at_s,
         "stable": margins["stable"],
         "multiloop": margins["multiloop"].as_dict(),
         "loop_at_a_time": [m.as_dict() for m in margins["loop_at_a_time"]],
     }
+
+
+def robustness_summary(
+    config: ExperimentConfig,
+    at_s: float | None = None,
+    axes: dict[str, list[float]] | None = None,
+) -> dict[str, Any]:
+    """The mismatch grid and the disk margins of an experiment, from one linearised loop.
+
+    Parameters
+    ----------
+    config
+        The experiment.
+    at_s
+        Time on the trajectory whose configuration is linearised (default: its middle).
+    axes
+        Two ``[plant]`` keys and their values (default: stiffness and mass factors
+        :data:`GRID_FACTORS`).
+
+    Returns
+    -------
+    dict
+        What :func:`mismatch_grid` returns, with ``margins`` (:func:`input_margins`) and
+        ``elements_per_link``: the grid's plants are meshed like the prediction model, since a
+        finer plant cannot be compared with it state by state.
+    """
+    mesh = config.prediction_model.elements_per_link
+    if config.plant.elements_per_link != mesh:
+        config = with_overrides(config, {"plant.elements_per_link": mesh}, "robustness summary")
+    if axes is None:
+        axes = {key: list(GRID_FACTORS) for key in ("plant.stiffness_factor", "plant.mass_factor")}
+    loop = linearized_loop(config, at_s)
+    return {**_grid(loop, config, axes), "margins": _margins(loop), "elements_per_link": mesh}

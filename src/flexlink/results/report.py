@@ -130,6 +130,51 @@ def _models(settings: Mapping[str, Any]) -> tuple[Any, Any, str]:
     return plant, prediction, ""
 
 
+def _robustness_html(settings: Mapping[str, Any]) -> str:
+    """The mismatch grid and disk margins of the run's controller, as an HTML fragment."""
+    from flexlink.experiments.config import experiment_keys_in_effect, parse_experiment
+    from flexlink.experiments.robustness import robustness_summary
+
+    try:
+        document = experiment_keys_in_effect(dict(settings))
+        summary = robustness_summary(parse_experiment(document, "the run's settings"))
+    except (FlexlinkError, KeyError, TypeError, ValueError, OSError) as exc:
+        return f'<p class="note">Not available: {html.escape(str(exc))}</p>'
+    stiffness, mass = summary["values"]
+    head = "".join(f"<th>mass × {m:g}</th>" for m in mass)
+    body = []
+    for e, row in zip(stiffness, summary["spectral_radius"], strict=True):
+        cells = "".join(f'<td class="{"bad" if r >= 1.0 else "ok"}">{r:.5f}</td>' for r in row)
+        body.append(f"<tr><th>E × {e:g}</th>{cells}</tr>")
+    q = ", ".join(f"{v:.1f}°" for v in summary["q_deg"])
+    note = (
+        f"The controller's model and a plant with the stiffness and mass of each cell, meshed "
+        f"with {summary['elements_per_link']} elements per link, linearised at rest in the "
+        f"planned configuration at t = {summary['at_s']:.3g} s (q = {q}); the unconstrained MPC "
+        "and the stationary Kalman filter close the loop. A spectral radius ≥ 1 (red) marks a "
+        "plant the loop cannot hold."
+    )
+    m = summary["margins"]
+    if m["stable"]:
+        multi = m["multiloop"]
+        margins = (
+            f"Disk margin at the motors, both at once: ±{multi['gain_margin_db']:.2f} dB, "
+            f"±{multi['phase_margin_deg']:.1f}° (worst at {multi['frequency_Hz']:.1f} Hz); "
+            + "; ".join(
+                f"motor {j} alone: ±{one['gain_margin_db']:.2f} dB, ±{one['phase_margin_deg']:.1f}°"
+                for j, one in enumerate(m["loop_at_a_time"], start=1)
+            )
+            + "."
+        )
+    else:
+        margins = "The nominal linearised loop is unstable: no margins."
+    return (
+        f'<p class="note">{html.escape(note)}</p>'
+        f'<table class="grid"><tr><th></th>{head}</tr>{"".join(body)}</table>'
+        f"<p>{html.escape(margins)}</p>"
+    )
+
+
 def _per_sample(func: Any, q: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
     """``func(q_k)`` for every row of ``q``; NaN where the kinematics fails (singular, invalid)."""
     out = np.full((q.shape[0], *shape), np.nan)
@@ -494,6 +539,9 @@ table td { font-variant-numeric: tabular-nums; word-break: break-word; }
 .card { border: 1px solid var(--line); border-radius: 5px; padding: 8px 12px; }
 .card h3 { margin: 0 0 6px; font-size: 14px; }
 .plot { min-height: 200px; }
+table.grid td { text-align: right; font-family: monospace; }
+table.grid td.bad { background: #fde2e1; color: #a4161a; }
+table.grid td.ok { background: #e3f4e8; }
 footer { color: var(--muted); font-size: 12px; text-align: center; padding: 0 0 24px; }
 </style>
 <script type="text/javascript">$plotlyjs</script>
@@ -510,6 +558,9 @@ $message
 $metrics
 </section>
 $plots
+<section id="robustness"><h2>Robustness before simulating</h2>
+$robustness
+</section>
 <section id="settings"><h2>Settings</h2>
 $settings
 </section>
@@ -585,6 +636,7 @@ def report_html(
     description = settings.get("description") if isinstance(settings, Mapping) else None
     nav = ['<a href="#metrics">Metrics</a>']
     nav += [f'<a href="#{p["id"]}-section">{html.escape(p["title"])}</a>' for p in plots]
+    nav.append('<a href="#robustness">Robustness</a>')
     nav.append('<a href="#settings">Settings</a>')
     sections = []
     for p in plots:
@@ -611,6 +663,7 @@ def report_html(
         nav=" ".join(nav),
         metrics=_table(_flatten(metrics or {}), "kv metrics") if metrics else "<p>No metrics.</p>",
         plots="\n".join(sections),
+        robustness=_robustness_html(settings) if settings else "<p>No settings stored.</p>",
         settings=_settings_html(settings),
         created=datetime.now(UTC).isoformat(timespec="seconds"),
         source=html.escape(source or "a dataset"),
