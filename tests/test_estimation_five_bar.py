@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
+from flexlink.errors import SimulationError
 from flexlink.estimation import EKFSettings, ExtendedKalmanFilter
 from flexlink.simulation import PlantSimulator
 from flexlink.simulation.closed_loop import EstimatorSettings, PredictionModel
@@ -54,3 +56,16 @@ def test_ekf_estimate_converges_from_a_wrong_initial_state(five_bar_model) -> No
     # (to the level that encoder quantisation allows: ≈ 0.01 rad/s at 1 kHz)
     assert np.mean(errors[-50:]) < 0.2 * errors[0]
     assert max(errors[-50:]) < 0.35 * errors[0]
+
+
+def test_a_non_finite_estimate_stops_the_prediction_with_a_simulation_error(
+    five_bar_model,
+) -> None:
+    model = five_bar_model
+    pred = PredictionModel(model, 1e-3, DEFAULT_GAUGES, DEFAULT_GAUGES)
+    x = model.state(np.radians([161.35, 18.65]))
+    pred.linearize(x, np.zeros(2))
+    assert np.all(np.isfinite(pred.transition(x, np.zeros(2))[0]))
+    x[0] = np.nan
+    with pytest.raises(SimulationError, match="not finite"):
+        pred.transition(x, np.zeros(2))

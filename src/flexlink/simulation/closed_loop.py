@@ -47,7 +47,7 @@ from threadpoolctl import threadpool_limits
 
 from flexlink.control import MPC, MPCSettings
 from flexlink.dynamics import ERLSModel, _kernels
-from flexlink.errors import ParameterError, SimulationError
+from flexlink.errors import FlexlinkError, ParameterError, SimulationError
 from flexlink.estimation import EKFSettings, ExtendedKalmanFilter
 from flexlink.planning import Trajectory
 from flexlink.simulation import rosw
@@ -250,7 +250,12 @@ class PredictionModel:
         """The nonlinear model integrated over ``Ts`` (ROS2 sub-steps, Jacobian at ``x``), and
         ``F = A_d``."""
         h = self.Ts / self.substeps
-        x_next, _, _ = advance_interval(x, w, h, self.substeps, self.model.data, False, False)
+        try:
+            x_next, _, _ = advance_interval(x, w, h, self.substeps, self.model.data, False, False)
+        except np.linalg.LinAlgError:  # the compiled solve refuses a non-finite matrix
+            raise SimulationError(
+                "EKF prediction is not finite: the process model diverged"
+            ) from None
         return x_next, self.Ad
 
     def measure(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -489,8 +494,12 @@ def run_closed_loop(
     w_applied = w.copy()  # the torque held over the last interval: x(t_k) is its result
 
     def relinearize(x_lin: np.ndarray, w_lin: np.ndarray) -> tuple[Linearization, object]:
-        lin = pred.compute(x_lin, w_lin)
-        return lin, mpc.prepare_model(lin.Ad, lin.Bd, lin.C_z)
+        try:
+            lin = pred.compute(x_lin, w_lin)
+            return lin, mpc.prepare_model(lin.Ad, lin.Bd, lin.C_z)
+        except (FlexlinkError, ValueError, np.linalg.LinAlgError) as exc:
+            # an estimate gone far off gives a model no controller can use: the loop is lost
+            raise SimulationError(f"no usable prediction model at the estimate ({exc})") from None
 
     def relinearize_due(j: int) -> bool:
         return bool(loop.relinearize_every) and j > 0 and j % loop.relinearize_every == 0
@@ -516,13 +525,17 @@ def run_closed_loop(
             upd = ekf.update(y, defer_covariance=True)  # its covariance: after the torque
             x_hat = x_true.copy() if loop.perfect_state else upd.x
             t1 = time.perf_counter()
-            if loop.model_latency_steps == 0 and relinearize_due(k):  # in the loop, on the path
-                pending, pending_due = relinearize(x_hat, w_applied), k
-            if pending is not None and k == pending_due:  # the model linearised earlier
-                lin, prepared = pending.result() if background else pending
-                pred.apply(lin)
-                mpc.set_prepared(prepared)
-                pending = None
+            try:
+                if loop.model_latency_steps == 0 and relinearize_due(k):  # on the path
+                    pending, pending_due = relinearize(x_hat, w_applied), k
+                if pending is not None and k == pending_due:  # the model linearised earlier
+                    lin, prepared = pending.result() if background else pending
+                    pred.apply(lin)
+                    mpc.set_prepared(prepared)
+                    pending = None
+            except SimulationError as exc:
+                completed, message = False, f"stopped at t = {t:.4g} s: {exc}"
+                break
             t2 = time.perf_counter()
             ref = lookahead.at(k)
             t3 = time.perf_counter()
@@ -533,7 +546,11 @@ def run_closed_loop(
                 job = (relinearize, x_hat.copy(), w_applied.copy())
                 pending_due = k + loop.model_latency_steps
                 if not background:  # on the loop's thread, before the torque goes out
-                    pending, job = job[0](*job[1:]), None
+                    try:
+                        pending, job = job[0](*job[1:]), None
+                    except SimulationError as exc:
+                        completed, message = False, f"stopped at t = {t:.4g} s: {exc}"
+                        break
             step_time = time.perf_counter() - t0
             parts[k] = (t1 - t0, t2 - t1, t3 - t2, t4 - t3 - info.solve_time_s,
                         info.solve_time_s, t0 + step_time - t4, info.solver_time_s)  # fmt: skip
