@@ -44,6 +44,8 @@ class _Section(BaseModel):
 
 
 _Condition = tuple[str, Callable[[Any], bool], str]
+_Positive = Annotated[float, Field(gt=0.0)]
+_Fraction = Annotated[float, Field(ge=0.0, le=1.0)]
 _CONDITIONAL_KEYS: dict[str, dict[str, _Condition]] = {
     "trajectory": {
         **{
@@ -71,6 +73,11 @@ _CONDITIONAL_KEYS: dict[str, dict[str, _Condition]] = {
     },
     "controller": {
         "terminal_factor": ("terminal", lambda v: v != "none", 'terminal = "output" or "dare"'),
+        "input_filter_order": (
+            "input_filter_Hz",
+            lambda v: v is not False,
+            "input_filter_Hz is a frequency",
+        ),
         "model_latency_steps": (
             "relinearize_every",
             lambda v: v != 0,
@@ -254,6 +261,8 @@ class ControllerSection(_Section):
     terminal: Literal["none", "output", "dare"] = "none"
     terminal_factor: float = Field(1.0, gt=0.0)
     delay_steps: Literal[0, 1] = 0
+    input_filter_Hz: _Positive | Literal[False] = False  # low-pass between MPC and motors
+    input_filter_order: int = Field(2, ge=1, le=4)  # of the Butterworth filter
 
     @model_validator(mode="after")
     def _consistent(self) -> ControllerSection:
@@ -285,10 +294,6 @@ class SimulationSection(_Section):
     settle_s: float = Field(0.3, ge=0.0)
     max_elastic_m: float = Field(0.02, gt=0.0)  # a larger elastic translation stops the run
     max_elastic_rad: float = Field(0.2, gt=0.0)  # a larger elastic rotation stops the run
-
-
-_Positive = Annotated[float, Field(gt=0.0)]
-_Fraction = Annotated[float, Field(ge=0.0, le=1.0)]
 
 
 class LimitsSection(_Section):

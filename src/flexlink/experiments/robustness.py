@@ -18,6 +18,7 @@ import numpy as np
 
 from flexlink.control import MPC
 from flexlink.control.analysis import closed_loop_matrix
+from flexlink.control.input_filter import InputFilter
 from flexlink.control.robustness import (
     disk_margins,
     estimator_loop_matrix,
@@ -46,7 +47,11 @@ GRID_FACTORS = (0.8, 0.9, 1.0, 1.1, 1.2)
 
 @dataclass(frozen=True)
 class LinearizedLoop:
-    """The controller's linear model at one configuration, its MPC and its Kalman gain."""
+    """The controller's linear model at one configuration, its MPC and its Kalman gain.
+
+    With an input filter the model and every plant carry the filter's states after their own
+    (the controller knows them exactly: zero process noise).
+    """
 
     mpc: MPC
     A: np.ndarray
@@ -56,16 +61,20 @@ class LinearizedLoop:
     q: np.ndarray
     experiment: Experiment
     at_s: float
+    input_filter: InputFilter | None = None
 
     def plant(self, model) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(A_p, B_p, C_yp)`` of ``model`` linearised at rest at :attr:`q`."""
-        if model.n_x != self.A.shape[0]:
+        n = self.A.shape[0] - (self.input_filter.n_states if self.input_filter else 0)
+        if model.n_x != n:
             raise ParameterError(
-                f"the mismatched plant must be meshed like the prediction model ({self.A.shape[0]} "
-                f"states), got {model.n_x}: set plant.elements_per_link to the model's"
+                f"the mismatched plant must be meshed like the prediction model ({n} states), "
+                f"got {model.n_x}: set plant.elements_per_link to the model's"
             )
         lin = _predictor(self.experiment, model).compute(model.state(self.q), np.zeros(model.n_q))
-        return lin.Ad, lin.Bd, lin.C_y
+        if self.input_filter is None:
+            return lin.Ad, lin.Bd, lin.C_y
+        return self.input_filter.augment(lin.Ad, lin.Bd, lin.C_y)
 
 
 def _predictor(exp: Experiment, model) -> PredictionModel:
@@ -89,9 +98,17 @@ def linearized_loop(config: ExperimentConfig, at_s: float | None = 0.0) -> Linea
     lin = _predictor(exp, model).compute(model.state(q), np.zeros(model.n_q))
     noise = Sensors(model, exp.sensors).noise_variances() * exp.estimator.measurement_noise_factor
     process = exp.estimator.block_vector("process", model.n_u, model.n_q)
-    L = steady_state_kalman_gain(lin.Ad, lin.C_y, process, np.maximum(noise, 1e-18))
-    mpc = MPC(exp.mpc, lin.Ad, lin.Bd, lin.C_z)
-    return LinearizedLoop(mpc, lin.Ad, lin.Bd, lin.C_y, L, q, exp, at_s)
+    A, B, C_y, C_z = lin.Ad, lin.Bd, lin.C_y, lin.C_z
+    filt = None
+    if exp.loop.input_filter_Hz:
+        filt = InputFilter(exp.loop.input_filter_Hz, exp.loop.input_filter_order, exp.mpc.Ts,
+                           model.n_q)  # fmt: skip
+        A, B, C_y = filt.augment(A, B, C_y)
+        C_z = np.hstack([C_z, np.zeros((C_z.shape[0], filt.n_states))])
+        process = np.concatenate([process, np.zeros(filt.n_states)])
+    L = steady_state_kalman_gain(A, C_y, process, np.maximum(noise, 1e-18))
+    mpc = MPC(exp.mpc, A, B, C_z)
+    return LinearizedLoop(mpc, A, B, C_y, L, q, exp, at_s, filt)
 
 
 def _radius(M: np.ndarray) -> float:

@@ -184,6 +184,8 @@ def build_experiment(config: ExperimentConfig) -> Experiment:
         penalised_outputs=tuple(c.penalised_outputs),
         ekf_substeps=substeps,
         perfect_state=perfect_state,
+        input_filter_Hz=c.input_filter_Hz or None,
+        input_filter_order=c.input_filter_order,
     )
     check_run_size(trajectory.duration_s + loop.settle_s, c.Ts_s, loop.integrator_step_s)
     return Experiment(config, plant, prediction, trajectory, mpc, sensors,

@@ -46,6 +46,7 @@ import scipy.linalg
 from threadpoolctl import threadpool_limits
 
 from flexlink.control import MPC, MPCSettings
+from flexlink.control.input_filter import InputFilter
 from flexlink.dynamics import ERLSModel, _kernels
 from flexlink.errors import FlexlinkError, ParameterError, SimulationError
 from flexlink.estimation import EKFSettings, ExtendedKalmanFilter
@@ -101,6 +102,10 @@ class LoopSettings:
     study of control without estimation; the EKF still runs and is recorded). It needs the plant
     and the prediction model to have the same coordinates.
 
+    ``input_filter_Hz`` puts a Butterworth low-pass of ``input_filter_order`` between the MPC and
+    the motors (:class:`~flexlink.control.input_filter.InputFilter`; ``None``: none); the MPC
+    predicts through it.
+
     ``elastic_output_unit_m`` is the unit in which the MPC sees the penalised elastic outputs
     (default: metres, the unit of the experiment files' ``weight_elastic``, per m²). A unit ``d``
     multiplies the elastic weights by ``1/d²``.
@@ -121,6 +126,8 @@ class LoopSettings:
     background: bool = True
     model_latency_steps: int = 2
     elastic_output_unit_m: float = 1.0
+    input_filter_Hz: float | None = None
+    input_filter_order: int = 2
 
     def __post_init__(self) -> None:
         if not isinstance(self.relinearize_every, int) or self.relinearize_every < 0:
@@ -483,8 +490,25 @@ def run_closed_loop(
         ),
         x0_hat,
     )
-    mpc = MPC(mpc_settings, pred.Ad, pred.Bd, pred.C_z)
-    mpc.reset(w, x0_hat)
+    input_filter = (
+        InputFilter(loop.input_filter_Hz, loop.input_filter_order, Ts, prediction.n_q)
+        if loop.input_filter_Hz
+        else None
+    )
+
+    def controller_model(lin: Linearization | PredictionModel) -> tuple[np.ndarray, ...]:
+        if input_filter is None:
+            return lin.Ad, lin.Bd, lin.C_z
+        return input_filter.augment(lin.Ad, lin.Bd, lin.C_z)
+
+    def controller_state(x: np.ndarray) -> np.ndarray:
+        return x if input_filter is None else np.concatenate([x, input_filter.state])
+
+    if input_filter is not None:
+        input_filter.reset(w)
+    mpc = MPC(mpc_settings, *controller_model(pred))
+    mpc.reset(w, controller_state(x0_hat))
+    w_bounds = (mpc_settings.w_min, mpc_settings.w_max)
     n_z = pred.C_z.shape[0]
     signals = ("t", "x_true", "x_hat", "q_ref", "qd_ref", "y", "innovation", "tau", "qp_status",
                "qp_iterations", "step_time_s", "nis", "trace_p")  # fmt: skip
@@ -496,7 +520,7 @@ def run_closed_loop(
     def relinearize(x_lin: np.ndarray, w_lin: np.ndarray) -> tuple[Linearization, object]:
         try:
             lin = pred.compute(x_lin, w_lin)
-            return lin, mpc.prepare_model(lin.Ad, lin.Bd, lin.C_z)
+            return lin, mpc.prepare_model(*controller_model(lin))
         except (FlexlinkError, ValueError, np.linalg.LinAlgError) as exc:
             # an estimate gone far off gives a model no controller can use: the loop is lost
             raise SimulationError(f"no usable prediction model at the estimate ({exc})") from None
@@ -539,7 +563,9 @@ def run_closed_loop(
             t2 = time.perf_counter()
             ref = lookahead.at(k)
             t3 = time.perf_counter()
-            w, info = mpc.step(x_hat, ref)
+            w, info = mpc.step(controller_state(x_hat), ref)
+            if input_filter is not None:  # the motors get the filtered command, within bounds
+                w = np.clip(input_filter.step(w), *w_bounds)
             t4 = time.perf_counter()
             job = None
             if loop.model_latency_steps > 0 and relinearize_due(k + 1):
