@@ -202,3 +202,18 @@ def test_bad_cases_are_one_line_errors(tmp_path: Path, change, expected) -> None
     with pytest.raises(ConfigurationError) as info:
         load_sweep(_write(tmp_path, CASES.replace(*change)))
     assert expected in str(info.value) and "\n" not in str(info.value)
+
+
+def test_the_summary_of_a_sweep_of_cases_gives_each_case_its_worst_values() -> None:
+    rows = [
+        {"run_id": "a", "case": "nominal", "status": "complete", "health": "healthy", "e": 1.0},
+        {"run_id": "b", "case": "nominal", "status": "complete", "health": "healthy", "e": 2.0},
+        {"run_id": "c", "case": "soft", "status": "complete", "health": "unhealthy", "e": 5.0},
+        {"run_id": "d", "case": "soft", "status": "diverged", "health": None, "e": 99.0},
+    ]
+    cases = summarize(rows, ["case"])["cases"]
+    assert list(cases) == ["nominal", "soft"]
+    assert cases["nominal"]["worst"]["e"] == 2.0 and cases["nominal"]["counts"]["healthy"] == 2
+    # a diverged run stopped early: its metrics are not compared with whole runs
+    assert cases["soft"]["worst"]["e"] == 5.0 and cases["soft"]["counts"]["diverged"] == 1
+    assert "cases" not in summarize(rows, [])

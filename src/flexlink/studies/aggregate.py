@@ -5,7 +5,9 @@
 ``status`` and ``health`` are coordinates, every scalar metric is a variable (NaN where a run has
 no value). ``summary.json`` counts the runs per outcome (``completed``, ``diverged``,
 ``unhealthy``, ``failed``, ``interrupted``, ``pending``) and gives min, median, p95 and max per
-metric over the completed runs (diverged runs stop early; their metrics would mix horizons).
+metric over the completed runs (diverged runs stop early; their metrics would mix horizons). A
+sweep with ``[[sweep.case]]`` groups also gets, per case, its outcome counts and the worst value
+of every metric over its completed runs (``cases``): the nominal case against the worst one.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import numpy as np
 
 from flexlink.atomic import write_text_atomic
 from flexlink.studies.index import STATUS_COLUMNS
+from flexlink.studies.spec import CASE_AXIS
 
 __all__ = [
     "SUMMARY_FILE",
@@ -70,8 +73,16 @@ def summarize(rows: Sequence[Mapping[str, Any]], axes: Sequence[str]) -> dict[st
     dict
         ``n_runs``, ``counts`` and ``metrics`` (``name -> {n, min, median, p95, max}``).
     """
+    summary = {"n_runs": len(rows), "axes": list(axes), "counts": _counts(rows),
+               "metrics": _statistics(rows, axes)}  # fmt: skip
+    if CASE_AXIS in axes:
+        summary["cases"] = _per_case(rows, axes)
+    return summary
+
+
+def _counts(rows: Sequence[Mapping[str, Any]]) -> dict[str, int]:
     status = [r.get("status") for r in rows]
-    counts = {
+    return {
         "completed": status.count("complete"),
         "healthy": sum(
             1 for r in rows if r.get("status") == "complete" and r.get("health") == "healthy"
@@ -84,6 +95,9 @@ def summarize(rows: Sequence[Mapping[str, Any]], axes: Sequence[str]) -> dict[st
         "interrupted": status.count("interrupted"),
         "pending": status.count("pending") + status.count("running"),
     }
+
+
+def _statistics(rows: Sequence[Mapping[str, Any]], axes: Sequence[str]) -> dict[str, Any]:
     completed = [r for r in rows if r.get("status") == "complete"]
     metrics: dict[str, Any] = {}
     for name in metric_columns(rows, axes):
@@ -99,7 +113,18 @@ def summarize(rows: Sequence[Mapping[str, Any]], axes: Sequence[str]) -> dict[st
             "p95": float(np.percentile(values, 95)),
             "max": float(values.max()),
         }
-    return {"n_runs": len(rows), "axes": list(axes), "counts": counts, "metrics": metrics}
+    return metrics
+
+
+def _per_case(rows: Sequence[Mapping[str, Any]], axes: Sequence[str]) -> dict[str, Any]:
+    """Per case, in sweep order: outcome counts and each metric's worst (largest) value."""
+    names = list(dict.fromkeys(str(r.get(CASE_AXIS)) for r in rows))
+    cases = {}
+    for name in names:
+        chosen = [r for r in rows if str(r.get(CASE_AXIS)) == name]
+        worst = {m: s["max"] for m, s in _statistics(chosen, axes).items()}
+        cases[name] = {"counts": _counts(chosen), "worst": worst}
+    return cases
 
 
 def _coordinate(values: list[Any]) -> np.ndarray:

@@ -3,7 +3,8 @@
 It shows the counts of the outcomes, the summary table (min, median, p95, max per metric), a
 histogram per headline metric over the completed runs, each headline metric against each swept
 key (one marker per run, coloured by outcome), and the worst runs, ranked by the ranking metric
-(failed and diverged runs first), each linked to its own run report. The run reports of the
+(failed and diverged runs first), each linked to its own run report. A sweep of
+``[[sweep.case]]`` groups gets a table of its cases: outcomes and the worst headline metrics. The run reports of the
 :data:`WORST_REPORTS` worst runs are written when missing (sweep runs write none themselves).
 The plots are plotly figures; ``plotly.js`` is inlined once, so the page opens offline.
 """
@@ -76,6 +77,7 @@ footer { color: #666; font-size: 12px; text-align: center; padding: 0 0 24px; }
 <body>
 <h1>$title</h1>
 <section id="counts"><h2>Outcomes</h2>$counts</section>
+$cases
 <section id="worst"><h2>Worst runs</h2>
 <p class="note">Failed and diverged runs first, then by $ranking (largest first).</p>
 $worst</section>
@@ -209,6 +211,17 @@ def sweep_report_html(
                            html.escape(str(row.get("error") or ""))[:160]])  # fmt: skip
     worst = _table(["run", "outcome", *axes, RANKING_METRIC, "why"], worst_body)
     stats = summary["metrics"]
+    cases = ""
+    if summary.get("cases"):
+        body = []
+        for name, case in summary["cases"].items():
+            c = case["counts"]
+            body.append([html.escape(name), str(c["completed"]), str(c["healthy"]),
+                         str(c["diverged"] + c["failed"]),
+                         *[_fmt(case["worst"].get(m)) for m in metrics]])  # fmt: skip
+        header = ["case", "completed", "healthy", "diverged or failed",
+                  *[f"worst {m}" for m in metrics]]  # fmt: skip
+        cases = f'<section id="cases"><h2>Cases</h2>{_table(header, body)}</section>'
     table = _table(["metric", "n", "min", "median", "p95", "max"],
                    [[html.escape(m), str(s["n"]), *[_fmt(s[k]) for k in
                      ("min", "median", "p95", "max")]] for m, s in stats.items()])  # fmt: skip
@@ -216,6 +229,7 @@ def sweep_report_html(
         title=f"Sweep of {summary['n_runs']} runs over {', '.join(axes) or 'seeds'}",
         plotlyjs=plotly.offline.get_plotlyjs(),
         counts=counts,
+        cases=cases,
         ranking=html.escape(RANKING_METRIC),
         worst=worst,
         histograms=_histograms(rows, metrics),
