@@ -4,8 +4,9 @@ It shows the counts of the outcomes, the summary table (min, median, p95, max pe
 histogram per headline metric over the completed runs, each headline metric against each swept
 key (one marker per run, coloured by outcome), and the worst runs, ranked by the ranking metric
 (failed and diverged runs first), each linked to its own run report. A sweep of
-``[[sweep.case]]`` groups gets a table of its cases: outcomes and the worst headline metrics. The run reports of the
-:data:`WORST_REPORTS` worst runs are written when missing (sweep runs write none themselves).
+``[[sweep.case]]`` groups gets a table of its cases: outcomes and the worst headline metrics.
+The run reports of the :data:`WORST_REPORTS` worst runs are written when missing (sweep runs
+write none themselves).
 The plots are plotly figures; ``plotly.js`` is inlined once, so the page opens offline.
 """
 
