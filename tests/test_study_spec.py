@@ -217,3 +217,6 @@ def test_the_summary_of_a_sweep_of_cases_gives_each_case_its_worst_values() -> N
     # a diverged run stopped early: its metrics are not compared with whole runs
     assert cases["soft"]["worst"]["e"] == 5.0 and cases["soft"]["counts"]["diverged"] == 1
     assert "cases" not in summarize(rows, [])
+    against = summarize(rows, ["case"])["nominal_against_worst"]
+    assert against["metrics"]["e"] == {"nominal": 2.0, "worst": 5.0, "worst_case": "soft"}
+    assert against["cases_with_lost_runs"] == ["soft"]

@@ -7,7 +7,9 @@ no value). ``summary.json`` counts the runs per outcome (``completed``, ``diverg
 ``unhealthy``, ``failed``, ``interrupted``, ``pending``) and gives min, median, p95 and max per
 metric over the completed runs (diverged runs stop early; their metrics would mix horizons). A
 sweep with ``[[sweep.case]]`` groups also gets, per case, its outcome counts and the worst value
-of every metric over its completed runs (``cases``): the nominal case against the worst one.
+of every metric over its completed runs (``cases``); with a case named ``nominal``, per metric
+the nominal value against the worst over all cases, and the cases that lost a run
+(``nominal_against_worst``).
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from flexlink.studies.index import STATUS_COLUMNS
 from flexlink.studies.spec import CASE_AXIS
 
 __all__ = [
+    "NOMINAL_CASE",
     "SUMMARY_FILE",
     "SWEEP_FILE",
     "metric_columns",
@@ -39,6 +42,8 @@ SUMMARY_FILE = "summary.json"
 """Name of the sweep's summary in its directory."""
 
 _IGNORED = {"task_s"}
+NOMINAL_CASE = "nominal"
+"""The case a sweep of cases compares every other case with."""
 
 
 def metric_columns(rows: Sequence[Mapping[str, Any]], axes: Sequence[str]) -> list[str]:
@@ -77,6 +82,8 @@ def summarize(rows: Sequence[Mapping[str, Any]], axes: Sequence[str]) -> dict[st
                "metrics": _statistics(rows, axes)}  # fmt: skip
     if CASE_AXIS in axes:
         summary["cases"] = _per_case(rows, axes)
+        if NOMINAL_CASE in summary["cases"]:
+            summary["nominal_against_worst"] = _nominal_against_worst(summary["cases"])
     return summary
 
 
@@ -114,6 +121,21 @@ def _statistics(rows: Sequence[Mapping[str, Any]], axes: Sequence[str]) -> dict[
             "max": float(values.max()),
         }
     return metrics
+
+
+def _nominal_against_worst(cases: Mapping[str, Any]) -> dict[str, Any]:
+    """Per metric: the nominal case's worst value, the worst over every case, and that case."""
+    table = {}
+    for metric, nominal in cases[NOMINAL_CASE]["worst"].items():
+        worst, where = nominal, NOMINAL_CASE
+        for name, case in cases.items():
+            value = case["worst"].get(metric)
+            if value is not None and (worst is None or value > worst):
+                worst, where = value, name
+        table[metric] = {"nominal": nominal, "worst": worst, "worst_case": where}
+    lost = [name for name, case in cases.items()
+            if case["counts"]["diverged"] + case["counts"]["failed"] > 0]  # fmt: skip
+    return {"metrics": table, "cases_with_lost_runs": lost}
 
 
 def _per_case(rows: Sequence[Mapping[str, Any]], axes: Sequence[str]) -> dict[str, Any]:
