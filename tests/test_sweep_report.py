@@ -142,3 +142,16 @@ def test_the_sweep_report_opens_in_headless_chromium(sweep_dir: Path, tmp_path: 
     assert links and all(link.startswith("file:") for link in links)
     assert title, "the linked run report did not load"
     assert screenshot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_the_tradeoff_figure_is_a_png_with_a_point_per_tuning(tmp_path: Path) -> None:
+    from matplotlib.image import imread
+
+    from flexlink.plotting.studies import plot_robustness_tradeoff
+
+    target = plot_robustness_tradeoff(["paper", "robust"], [0.056, 0.058], [60.0, 85.0],
+                                      "nominal joint error max (°)", "runs within bounds (%)",
+                                      tmp_path / "tradeoff.png", limit=0.12)  # fmt: skip
+    image = imread(target)
+    assert image.shape[0] > 300 and image.shape[1] > 500
+    assert image[..., :3].std() > 0.05  # something is drawn

@@ -1,4 +1,5 @@
-"""Figures of studies: a tuning's history, and a sweep's metric against a swept key."""
+"""Figures of studies: a tuning's history, a sweep's metric against a swept key, and the
+trade-off of tunings between nominal accuracy and robustness."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ from pathlib import Path
 
 from flexlink.plotting._save import save_png
 
-__all__ = ["plot_sweep_metric", "plot_tuning_history"]
+__all__ = ["plot_robustness_tradeoff", "plot_sweep_metric", "plot_tuning_history"]
 
 
 def plot_tuning_history(
@@ -100,4 +101,45 @@ def plot_sweep_metric(
     ax.set_ylabel(ylabel)
     ax.grid(alpha=0.3, which="both")
     ax.legend()
+    return save_png(fig, target, dpi=120)
+
+
+def plot_robustness_tradeoff(
+    names: Sequence[str],
+    nominal: Sequence[float],
+    held: Sequence[float],
+    xlabel: str,
+    ylabel: str,
+    target: str | os.PathLike[str],
+    limit: float | None = None,
+) -> Path:
+    """One labelled point per tuning: its nominal accuracy against how much of a set it holds.
+
+    Parameters
+    ----------
+    names
+        The tunings (point labels).
+    nominal
+        A nominal figure per tuning (x, e.g. the joint error on the nominal plant).
+    held
+        A robustness figure per tuning (y, e.g. the share of the set's runs within bounds, %).
+    xlabel, ylabel
+        Axis labels.
+    target
+        The PNG file.
+    limit
+        Draws a dashed vertical line at this nominal value (a bound), if given.
+    """
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(7.0, 4.2), layout="constrained")
+    ax = fig.add_subplot()
+    ax.plot(nominal, held, "o", color="#1565c0")
+    for name, x, y in zip(names, nominal, held, strict=True):
+        ax.annotate(name, (x, y), textcoords="offset points", xytext=(6, 4))
+    if limit is not None:
+        ax.axvline(limit, color="#666", ls="--", lw=1)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.grid(alpha=0.3)
     return save_png(fig, target, dpi=120)
