@@ -84,3 +84,20 @@ def test_every_task_stays_10_mm_inside_the_workspace(robustness_set) -> None:
     # the check can fail: above the base the workspace ends at y = 0.887 m (|AC| = 0.9 m)
     assert _clear_of_the_boundary(linkage, np.array([0.15, 0.86]), 0.010)
     assert not _clear_of_the_boundary(linkage, np.array([0.15, 0.88]), 0.010)
+
+
+# Cases of R on which the paper's tuning is lost (it diverges) and the shipped robust tuning holds
+# the bounds of the robustness goal; one seed each, whole runs.
+HELD_BY_ROBUST = ("E1.0-mass1.1", "gauge-noise-3um", "payload-50g")
+
+
+@pytest.mark.parametrize("case", HELD_BY_ROBUST)
+def test_the_robust_tuning_holds_a_subset_of_r(robustness_set, case: str) -> None:
+    from flexlink import Experiment
+
+    overrides = next(r.overrides for r in robustness_set.runs if r.case == case)
+    metrics = Experiment.load("robust", overrides).run().metrics
+    assert metrics["status"] == "complete", metrics["message"]
+    assert max(metrics["joint_error_max_deg"]) <= 0.12
+    assert metrics["cartesian_error_max_mm"] <= 1.5
+    assert metrics["residual_vibration_mm"] <= 0.15
