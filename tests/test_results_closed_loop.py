@@ -164,15 +164,21 @@ def test_netcdf_round_trip(case: dict, metrics: dict, tmp_path: Path) -> None:
     assert not [p for p in nc.parent.iterdir() if p.name.endswith(".tmp")]
     ds = read_closed_loop(tmp_path / "run")
     assert list(ds["state"].values) == list(model.state_names)
-    assert list(ds["state_hat"].values) == list(model.state_names)
+    # the estimate shares the plant's coordinates: their difference is the estimation error
+    assert ds["x_hat"].dims == ds["x_true"].dims == ("time", "state")
+    assert (ds["x_hat"] - ds["x_true"]).shape == result.x_true.shape
+    assert ds.attrs["Conventions"].startswith("CF-")
     np.testing.assert_array_equal(ds["x_true"].values, result.x_true)
     np.testing.assert_array_equal(ds["x_hat"].values, result.x_hat)
     np.testing.assert_array_equal(ds["tau"].values, result.tau)
     np.testing.assert_array_equal(ds["q_ref"].values, result.q_ref)
     np.testing.assert_array_equal(ds["time"].values, result.t)
     assert list(ds["qp_status"].values) == list(result.qp_status)
-    for name in ds.data_vars:
-        assert "units" in ds[name].attrs, name
+    for name in ds.data_vars:  # a unit, or one per entry: never a unit that is not one
+        attrs = ds[name].attrs
+        assert "units" in attrs or attrs.get("units_coordinate") in ds.coords or name == "trace_p"
+        assert attrs.get("units") != "mixed", name
+    assert ds["x_true"].attrs["units_coordinate"] == "state_units"
     assert ds["time"].attrs["units"] == "s"
     assert ds["tau"].attrs["units"] == "N m"
     assert ds["q_ref"].attrs["units"] == "rad"
@@ -206,3 +212,20 @@ def test_paper_figures_are_written(case: dict, tmp_path: Path) -> None:
         assert p.stat().st_size > 0
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert not [p for p in (tmp_path / "fig").iterdir() if p.name.endswith(".tmp")]
+
+
+def test_an_estimate_in_other_coordinates_gets_its_own_labels(case: dict, tmp_path: Path) -> None:
+    from dataclasses import replace
+
+    from flexlink.experiments.config import ModelSection
+    from flexlink.experiments.models import build_model
+
+    coarse = build_model(ModelSection(elements_per_link=1))
+    result = case["result"]
+    estimate = np.zeros((result.t.size, coarse.n_x))
+    write_closed_loop(replace(result, x_hat=estimate), case["model"], coarse, tmp_path, {}, {})
+    ds = read_closed_loop(tmp_path)
+    assert ds["x_hat"].dims == ("time", "state_hat")
+    assert list(ds["state_hat"].values) == list(coarse.state_names)
+    assert ds["x_hat"].attrs["units_coordinate"] == "state_hat_units"
+    assert len(ds["state_hat_units"]) == coarse.n_x != case["model"].n_x

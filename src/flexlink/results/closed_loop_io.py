@@ -5,8 +5,10 @@ Layout of the dataset written by :func:`closed_loop_dataset` (coordinate ``time`
 * ``x_true`` (``time``, ``state``): the plant state ``[u, q, u̇, q̇]``, the ``state`` coordinate
   holding :attr:`ERLSModel.state_names` of the plant, ``state_units`` the unit of each entry and
   ``state_long_name`` its meaning (nodal label of every elastic coordinate);
-* ``x_hat`` (``time``, ``state_hat``): the EKF estimate, labelled with the prediction model's
-  state names (``state_hat_units``, ``state_hat_long_name``);
+* ``x_hat``: the EKF estimate. On ``state`` too when the prediction model has the plant's
+  coordinates, so ``ds.x_hat - ds.x_true`` is the estimation error; otherwise (a plant meshed
+  finer) on ``state_hat``, labelled with the prediction model's state names
+  (``state_hat_units``, ``state_hat_long_name``);
 * ``q_ref`` (rad), ``qd_ref`` (rad/s), ``tau`` (N m, held from the sample on), ``joint_error``
   (rad, planned minus true crank angle), all (``time``, ``joint``);
 * ``y`` and ``innovation`` (``time``, ``measurement``): the measurements and the EKF innovations,
@@ -17,8 +19,10 @@ Layout of the dataset written by :func:`closed_loop_dataset` (coordinate ``time`
 * ``qp_status`` (text), ``qp_iterations``, ``controller_step_time`` (s), ``nis`` (1),
   ``trace_p`` (mixed units: trace of the EKF covariance over the state).
 
-Variables whose entries have different units carry ``units = "mixed"`` and name the coordinate
-that gives the unit of each entry in the attribute ``units_coordinate``.
+Every variable has a ``units`` attribute (UDUNITS strings), except those whose entries have
+different units (the states, the measurements, the innovations): they name the coordinate that
+gives the unit of each entry in the attribute ``units_coordinate``. ``trace_p`` sums entries of
+mixed units and has none. The dataset follows the CF conventions (``Conventions = "CF-1.10"``).
 
 Global attributes: ``settings`` (the experiment settings as JSON), ``metrics`` (JSON),
 ``z_names`` and ``state_names`` (JSON lists), ``completed`` (1 or 0), ``status``, ``message``,
@@ -136,17 +140,21 @@ def closed_loop_dataset(
     q_true = plant.split(x_true)[1]
     q_ref = np.asarray(result.q_ref, dtype=float).reshape(n, n_q)
 
-    def var(dims: tuple[str, ...], values: Any, units: str, long_name: str, **extra: str):
-        return xr.Variable(dims, values, {"units": units, "long_name": long_name, **extra})
+    def var(dims: tuple[str, ...], values: Any, units: str | None, long_name: str, **extra: str):
+        attrs = {"long_name": long_name, **extra}
+        if units is not None:  # None: entries of different units (see units_coordinate)
+            attrs["units"] = units
+        return xr.Variable(dims, values, attrs)
 
-    mixed = "mixed"
+    mixed = None
+    hat = "state" if tuple(prediction.state_names) == tuple(plant.state_names) else "state_hat"
     z_true = penalised_outputs_true(result, plant)
     data = {
         "x_true": var(("time", "state"), x_true, mixed, "true plant state [u, q, u_dot, q_dot]",
                       units_coordinate="state_units"),
-        "x_hat": var(("time", "state_hat"), x_hat, mixed,
+        "x_hat": var(("time", hat), x_hat, mixed,
                      "EKF estimate of the state (prediction-model coordinates)",
-                     units_coordinate="state_hat_units"),
+                     units_coordinate=f"{hat}_units"),
         "q_ref": var(("time", "joint"), q_ref, "rad", "planned crank angle"),
         "qd_ref": var(("time", "joint"), np.asarray(result.qd_ref, dtype=float).reshape(n, n_q),
                       "rad/s", "planned crank angular velocity"),
@@ -178,7 +186,7 @@ def closed_loop_dataset(
                                     "controller computation time (EKF + relinearisation + QP)"),
         "nis": var(("time",), np.asarray(result.nis, dtype=float), "1",
                    "normalised innovation squared"),
-        "trace_p": var(("time",), np.asarray(result.trace_p, dtype=float), mixed,
+        "trace_p": var(("time",), np.asarray(result.trace_p, dtype=float), None,
                        "trace of the EKF state covariance (sum over entries of mixed units)"),
     }  # fmt: skip
     coords = {
@@ -186,16 +194,19 @@ def closed_loop_dataset(
         "state": ("state", [r[0] for r in rows_true], {"long_name": "plant state entry"}),
         "state_units": ("state", [r[1] for r in rows_true]),
         "state_long_name": ("state", [r[2] for r in rows_true]),
-        "state_hat": ("state_hat", [r[0] for r in rows_hat], {"long_name": "estimated entry"}),
-        "state_hat_units": ("state_hat", [r[1] for r in rows_hat]),
-        "state_hat_long_name": ("state_hat", [r[2] for r in rows_hat]),
         "joint": ("joint", joints),
         "measurement": ("measurement", list(y_names)),
         "measurement_units": ("measurement", _measurement_units(plant, y_names)),
         "penalised": ("penalised", list(penalised)),
         "axis": ("axis", ["x", "y"]),
     }
+    if hat == "state_hat":
+        coords["state_hat"] = ("state_hat", [r[0] for r in rows_hat],
+                               {"long_name": "estimated entry"})  # fmt: skip
+        coords["state_hat_units"] = ("state_hat", [r[1] for r in rows_hat])
+        coords["state_hat_long_name"] = ("state_hat", [r[2] for r in rows_hat])
     attrs: dict[str, Any] = {
+        "Conventions": "CF-1.10",
         "title": f"flexlink closed-loop run of the {plant.mechanism.name}",
         "flexlink_version": __version__,
         "created_utc": datetime.now(UTC).isoformat(timespec="seconds"),

@@ -188,9 +188,9 @@ def _per_sample(func: Any, q: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
     return out
 
 
-def _state_block(ds: xr.Dataset, var: str, dim: str, names: Sequence[str]) -> np.ndarray:
+def _state_block(ds: xr.Dataset, var: str, names: Sequence[str]) -> np.ndarray:
     """Columns ``names`` of the state variable ``var`` (NaN columns for names it lacks)."""
-    labels = [str(s) for s in ds[dim].values]
+    labels = [str(s) for s in ds[ds[var].dims[1]].values]
     values = np.asarray(ds[var].values, dtype=float)
     out = np.full((values.shape[0], len(names)), np.nan)
     for i, name in enumerate(names):
@@ -273,7 +273,7 @@ def _plots(ds: xr.Dataset, settings: Mapping[str, Any], max_points: int) -> list
     joints = [str(j) for j in ds["joint"].values]
     n_q = len(joints)
     penalised = [str(s) for s in ds["penalised"].values]
-    q_true = _state_block(ds, "x_true", "state", joints)
+    q_true = _state_block(ds, "x_true", joints)
     q_ref = np.asarray(ds["q_ref"].values, dtype=float)
     ee_true = np.asarray(ds["end_effector_true"].values, dtype=float)
     plant, prediction, why = _models(settings)
@@ -383,10 +383,8 @@ def _plots(ds: xr.Dataset, settings: Mapping[str, Any], max_points: int) -> list
     fig = _figure(3, ["crank angle estimation error (estimate − true)",
                       "crank speed estimation error (estimate − true)",
                       "penalised output estimation error (estimate − true)"])  # fmt: skip
-    dq = _state_block(ds, "x_hat", "state_hat", joints) - q_true
-    dqd = _state_block(ds, "x_hat", "state_hat", speeds) - _state_block(
-        ds, "x_true", "state", speeds
-    )
+    dq = _state_block(ds, "x_hat", joints) - q_true
+    dqd = _state_block(ds, "x_hat", speeds) - _state_block(ds, "x_true", speeds)
     for j, name in enumerate(joints):
         p.line(fig, _DEG * dq[:, j], f"{name}", 1, "deg")
         p.line(fig, _DEG * dqd[:, j], f"{name}_dot", 2, "deg/s")
