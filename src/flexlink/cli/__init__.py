@@ -95,7 +95,7 @@ app = typer.Typer(
     name="flexlink",
     help="Model, simulate and control flexible-link manipulators.",
     no_args_is_help=True,
-    add_completion=False,
+    add_completion=True,
     pretty_exceptions_enable=False,
 )
 bench_app = typer.Typer(

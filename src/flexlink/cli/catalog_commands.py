@@ -12,6 +12,7 @@ import tomli_w
 import typer
 
 from flexlink.cli import app, emit, fail
+from flexlink.cli.completion import complete_experiment
 from flexlink.errors import ConfigurationError, FlexlinkError
 from flexlink.experiments.config import experiment_document
 
@@ -87,7 +88,11 @@ def list_command(
 @app.command()
 def show(
     file: Annotated[
-        Path, typer.Argument(help="Experiment TOML file, or the name of a shipped experiment.")
+        Path,
+        typer.Argument(
+            help="Experiment TOML file, or the name of a shipped experiment.",
+            autocompletion=complete_experiment,
+        ),
     ],
     sets: SetOption = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,

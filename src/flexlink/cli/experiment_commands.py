@@ -12,6 +12,7 @@ import typer
 
 from flexlink.cli import app, bench_app, emit, fail, parse_floats
 from flexlink.cli.catalog_commands import SetOption, load_with_sets
+from flexlink.cli.completion import complete_experiment
 from flexlink.errors import FlexlinkError
 from flexlink.experiments import load_experiment, paper_experiment_path
 from flexlink.interrupts import Interrupted, InterruptGuard
@@ -78,7 +79,11 @@ _At = Annotated[
     float, typer.Option("--at", help="Time on the trajectory whose configuration is used, s.")
 ]
 _ExperimentFile = Annotated[
-    Path, typer.Argument(help="Experiment TOML file, or the name of a shipped experiment.")
+    Path,
+    typer.Argument(
+        help="Experiment TOML file, or the name of a shipped experiment.",
+        autocompletion=complete_experiment,
+    ),
 ]
 _Force = Annotated[bool, typer.Option("--force", help="Overwrite existing results.")]
 _Duration = Annotated[

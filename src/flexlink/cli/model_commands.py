@@ -28,6 +28,7 @@ from threadpoolctl import threadpool_limits
 
 from flexlink.atomic import check_writable_file
 from flexlink.cli import app, bench_app, check_range, emit, fail, parse_floats
+from flexlink.cli.completion import complete_mechanism
 from flexlink.cli.limits import (
     MAX_ABS_ANGLE_DEG,
     MAX_ABS_POSITION_M,
@@ -98,6 +99,9 @@ PLOT_NAME = "simulation.png"
 """Name of the plot ``simulate --out DIR`` writes."""
 
 _MECH_HELP = f"Mechanism: {', '.join(MECHANISMS)}."
+_Mechanism = Annotated[
+    str, typer.Argument(help=_MECH_HELP, show_default=False, autocompletion=complete_mechanism)
+]
 _Q_HELP = (
     "Crank angles in degrees, comma-separated, one per actuated joint (absolute, from +x, "
     "counter-clockwise); default: see the command help."
@@ -217,7 +221,7 @@ _Elements = Annotated[str | None, typer.Option("--elements", metavar="N", help=_
 # ---------------------------------------------------------------------------------- modes
 @app.command()
 def modes(
-    mechanism: Annotated[str, typer.Argument(help=_MECH_HELP, show_default=False)],
+    mechanism: _Mechanism,
     q: _Q = None,
     at: _At = None,
     elements: _Elements = None,
@@ -306,7 +310,7 @@ def _simulate_payload(model: ERLSModel, result: OpenLoopResult) -> dict[str, Any
 
 @app.command("simulate")
 def simulate_command(
-    mechanism: Annotated[str, typer.Argument(help=_MECH_HELP, show_default=False)],
+    mechanism: _Mechanism,
     torque: Annotated[
         str,
         typer.Option(
@@ -516,7 +520,7 @@ def _write_outputs(
 # ---------------------------------------------------------------------------------- linearize
 @app.command("linearize")
 def linearize_command(
-    mechanism: Annotated[str, typer.Argument(help=_MECH_HELP, show_default=False)],
+    mechanism: _Mechanism,
     out: Annotated[
         Path,
         typer.Option(

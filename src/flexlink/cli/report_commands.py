@@ -8,6 +8,7 @@ from typing import Annotated
 import typer
 
 from flexlink.cli import app, fail
+from flexlink.cli.completion import complete_run_dir
 from flexlink.errors import FlexlinkError
 
 __all__ = ["report"]
@@ -16,7 +17,11 @@ __all__ = ["report"]
 @app.command()
 def report(
     run_dir: Annotated[
-        Path, typer.Argument(help="Run directory written by `flexlink run`/`paper` (run.nc).")
+        Path,
+        typer.Argument(
+            help="Run directory written by `flexlink run`/`paper` (run.nc).",
+            autocompletion=complete_run_dir,
+        ),
     ],
     out: Annotated[
         Path | None,

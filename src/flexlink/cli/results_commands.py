@@ -18,6 +18,7 @@ from rich.table import Table
 
 from flexlink.atomic import check_writable_file
 from flexlink.cli import app, check_range, emit, fail
+from flexlink.cli.completion import complete_run_dir
 from flexlink.cli.limits import MAX_ANIMATION_FRAMES, MAX_FPS, MAX_SCALE
 from flexlink.errors import FlexlinkError
 
@@ -29,7 +30,12 @@ DEFAULT_ANIMATION = "animation.gif"
 
 @app.command()
 def animate(
-    run_dir: Annotated[Path, typer.Argument(help="Result directory (run.nc, metrics.json).")],
+    run_dir: Annotated[
+        Path,
+        typer.Argument(
+            help="Result directory (run.nc, metrics.json).", autocompletion=complete_run_dir
+        ),
+    ],
     scale: Annotated[
         float,
         typer.Option(
@@ -92,7 +98,11 @@ def animate(
 @app.command()
 def compare(
     run_dirs: Annotated[
-        list[Path], typer.Argument(help="Two or more result directories (run.nc, metrics.json).")
+        list[Path],
+        typer.Argument(
+            help="Two or more result directories (run.nc, metrics.json).",
+            autocompletion=complete_run_dir,
+        ),
     ],
     out: Annotated[
         Path | None,

@@ -11,6 +11,7 @@ from typing import Annotated, Any
 import typer
 
 from flexlink.cli import app, bench_app, emit, fail
+from flexlink.cli.completion import complete_sweep
 from flexlink.errors import FlexlinkError
 from flexlink.interrupts import Interrupted, InterruptGuard
 from flexlink.progress import ProgressBar
@@ -39,7 +40,12 @@ def _check_engine(workers: int | None, scheduler: str | None) -> None:
 
 @app.command()
 def sweep(
-    file: Annotated[Path, typer.Argument(help="Sweep TOML file, or a shipped sweep's name.")],
+    file: Annotated[
+        Path,
+        typer.Argument(
+            help="Sweep TOML file, or a shipped sweep's name.", autocompletion=complete_sweep
+        ),
+    ],
     out: Annotated[Path, typer.Option("--out", help="Sweep directory (resumed if it exists).")],
     workers: _Workers = None,
     scheduler: _Scheduler = None,
