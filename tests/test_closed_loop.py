@@ -277,3 +277,20 @@ def test_a_bad_base_is_rejected(tmp_path: Path, text: str, message: str) -> None
     with pytest.raises(ConfigurationError, match=message) as info:
         load_experiment(path)
     assert str(path) in str(info.value)
+
+
+def test_the_closed_loop_does_not_depend_on_the_plant_tolerance() -> None:
+    """A 100 times tighter plant tolerance moves the cranks by less than one encoder count."""
+    from flexlink import Experiment
+
+    default = Experiment.load("paper").run(duration=0.3)
+    tight = Experiment.load("paper", {"simulation.rtol": 1e-6, "simulation.atol": 1e-9})
+    tight = tight.run(duration=0.3)
+    n_u = default.experiment.plant.n_u
+    q_default = default.record.x_true[:, n_u : n_u + 2]
+    q_tight = tight.record.x_true[:, n_u : n_u + 2]
+    count = 2 * np.pi / default.experiment.config.sensors.encoder_counts
+    assert np.abs(q_default - q_tight).max() < count
+    for key in ("cartesian_error_max_mm", "residual_vibration_mm"):
+        if default.metrics[key] is not None:
+            assert default.metrics[key] == pytest.approx(tight.metrics[key], rel=0.02), key
