@@ -1,10 +1,11 @@
-"""Controllers: the Controller protocol, velocity-form MPC with a dense QP, ZOH discretisation,
-closed-loop poles."""
+"""Controllers: the step protocol of the closed loop, velocity-form MPC with a dense QP (and the
+closed-loop controller around it), ZOH discretisation, closed-loop poles."""
 
 from flexlink.control.analysis import ClosedLoopPoles, closed_loop_matrix, closed_loop_poles
 from flexlink.control.discretize import zoh_discretize
 from flexlink.control.mpc import MPC, MPCStepInfo, augment_velocity_form, prediction_matrices
-from flexlink.control.protocol import Controller
+from flexlink.control.predictive import PredictiveController
+from flexlink.control.protocol import Controller, ModelBasedController
 from flexlink.control.qp import QP_SOLVERS, DenseQP, QPResult
 from flexlink.control.settings import PAPER_OUTPUT_WEIGHTS, TERMINAL_OPTIONS, MPCSettings
 
@@ -18,6 +19,8 @@ __all__ = [
     "DenseQP",
     "MPCSettings",
     "MPCStepInfo",
+    "ModelBasedController",
+    "PredictiveController",
     "QPResult",
     "augment_velocity_form",
     "closed_loop_matrix",

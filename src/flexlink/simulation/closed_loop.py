@@ -45,8 +45,10 @@ import numpy as np
 import scipy.linalg
 from threadpoolctl import threadpool_limits
 
-from flexlink.control import MPC, MPCSettings
+from flexlink.control import MPCSettings
 from flexlink.control.input_filter import InputFilter
+from flexlink.control.predictive import PredictiveController
+from flexlink.control.protocol import Controller, ModelBasedController
 from flexlink.dynamics import ERLSModel, _kernels
 from flexlink.errors import FlexlinkError, ParameterError, SimulationError
 from flexlink.estimation import EKFSettings, ExtendedKalmanFilter
@@ -310,6 +312,22 @@ class ClosedLoopResult:
     step_parts_s: dict[str, np.ndarray] = field(default_factory=dict)
 
 
+@dataclass(frozen=True)
+class _StepRecord:
+    """What the runner records of a controller's info record (defaults when it has none)."""
+
+    status: str = "n/a"
+    iterations: int = 0
+    solve_time_s: float = 0.0
+    solver_time_s: float = float("nan")
+
+    @classmethod
+    def of(cls, info: object) -> _StepRecord | object:
+        if all(hasattr(info, f) for f in ("status", "iterations", "solve_time_s", "solver_time_s")):
+            return info  # the MPC's own record: nothing to copy
+        return cls(**{f: getattr(info, f) for f in cls.__dataclass_fields__ if hasattr(info, f)})
+
+
 def _wait_for_sample_instant() -> None:
     """Where a real-time controller sleeps until the next sample: give up the processor.
 
@@ -411,6 +429,7 @@ def run_closed_loop(
     progress=None,
     stop: Callable[[], bool] | None = None,
     conditions: PlantConditions | None = None,
+    controller: Controller | None = None,
 ) -> ClosedLoopResult:
     """Run the paper's control scheme (Fig. 2) on ``plant`` and return everything recorded.
 
@@ -434,6 +453,10 @@ def run_closed_loop(
     stop
         Optional callable polled before every sample; when it returns true the run ends there,
         incomplete, with the message ``"interrupted at t = …"`` (a signal handler's request).
+    controller
+        Any :class:`~flexlink.control.Controller` (its step protocol: :mod:`flexlink.control.
+        protocol`); default: the MPC of ``mpc_settings`` behind ``loop``'s input filter, if any.
+        ``mpc_settings.Ts`` is the loop's sample time either way.
 
     Raises
     ------
@@ -490,25 +513,19 @@ def run_closed_loop(
         ),
         x0_hat,
     )
-    input_filter = (
-        InputFilter(loop.input_filter_Hz, loop.input_filter_order, Ts, prediction.n_q)
-        if loop.input_filter_Hz
-        else None
-    )
-
-    def controller_model(lin: Linearization | PredictionModel) -> tuple[np.ndarray, ...]:
-        if input_filter is None:
-            return lin.Ad, lin.Bd, lin.C_z
-        return input_filter.augment(lin.Ad, lin.Bd, lin.C_z)
-
-    def controller_state(x: np.ndarray) -> np.ndarray:
-        return x if input_filter is None else np.concatenate([x, input_filter.state])
-
-    if input_filter is not None:
-        input_filter.reset(w)
-    mpc = MPC(mpc_settings, *controller_model(pred))
-    mpc.reset(w, controller_state(x0_hat))
-    w_bounds = (mpc_settings.w_min, mpc_settings.w_max)
+    if controller is None:
+        input_filter = None
+        if loop.input_filter_Hz:
+            input_filter = InputFilter(loop.input_filter_Hz, loop.input_filter_order, Ts,
+                                       prediction.n_q)  # fmt: skip
+        controller = PredictiveController(mpc_settings, pred, input_filter)
+    elif not isinstance(controller, Controller):
+        raise ParameterError(
+            "controller must implement the Controller protocol (horizon, reset(x0, w0), "
+            f"step(x_hat, reference)), got {type(controller).__name__}"
+        )
+    controller.reset(x0_hat, w)
+    model_based = isinstance(controller, ModelBasedController)
     n_z = pred.C_z.shape[0]
     signals = ("t", "x_true", "x_hat", "q_ref", "qd_ref", "y", "innovation", "tau", "qp_status",
                "qp_iterations", "step_time_s", "nis", "trace_p")  # fmt: skip
@@ -520,7 +537,7 @@ def run_closed_loop(
     def relinearize(x_lin: np.ndarray, w_lin: np.ndarray) -> tuple[Linearization, object]:
         try:
             lin = pred.compute(x_lin, w_lin)
-            return lin, mpc.prepare_model(*controller_model(lin))
+            return lin, controller.prepare_model(lin) if model_based else None
         except (FlexlinkError, ValueError, np.linalg.LinAlgError) as exc:
             # an estimate gone far off gives a model no controller can use: the loop is lost
             raise SimulationError(f"no usable prediction model at the estimate ({exc})") from None
@@ -532,7 +549,7 @@ def run_closed_loop(
     background = loop.background and loop.model_latency_steps > 0
     executor = ThreadPoolExecutor(max_workers=1) if background else None
     parts = np.zeros((n_steps, len(STEP_PARTS) + 1))
-    lookahead = ReferenceLookahead(trajectory, mpc_settings.Hp, Ts, n_z)
+    lookahead = ReferenceLookahead(trajectory, controller.horizon, Ts, n_z)
     lookahead.prefetch(0)  # the first chunk too is evaluated before a step needs it
     wall0 = time.perf_counter()
     with threadpool_limits(limits=1, user_api="blas"), executor or nullcontext():
@@ -555,7 +572,8 @@ def run_closed_loop(
                 if pending is not None and k == pending_due:  # the model linearised earlier
                     lin, prepared = pending.result() if background else pending
                     pred.apply(lin)
-                    mpc.set_prepared(prepared)
+                    if model_based:
+                        controller.set_prepared(prepared)
                     pending = None
             except SimulationError as exc:
                 completed, message = False, f"stopped at t = {t:.4g} s: {exc}"
@@ -563,9 +581,16 @@ def run_closed_loop(
             t2 = time.perf_counter()
             ref = lookahead.at(k)
             t3 = time.perf_counter()
-            w, info = mpc.step(controller_state(x_hat), ref)
-            if input_filter is not None:  # the motors get the filtered command, within bounds
-                w = np.clip(input_filter.step(w), *w_bounds)
+            w, info = controller.step(x_hat, ref)
+            w = np.asarray(w, dtype=float).reshape(-1)
+            if w.shape != (plant.n_q,) or not np.all(np.isfinite(w)):
+                completed = False
+                message = (
+                    f"stopped at t = {t:.4g} s: the controller returned {w.tolist()}, "
+                    f"not {plant.n_q} finite torques"
+                )
+                break
+            info = _StepRecord.of(info)
             t4 = time.perf_counter()
             job = None
             if loop.model_latency_steps > 0 and relinearize_due(k + 1):
@@ -609,7 +634,7 @@ def run_closed_loop(
         **{k: np.array(v) for k, v in rec.items()},
         y_names=sensors.names,
         z_names=tuple(f"q{j + 1}" for j in range(plant.n_q)) + tuple(loop.penalised_outputs),
-        qp_failures=int(mpc.failures),
+        qp_failures=int(getattr(controller, "failures", 0)),
         completed=completed,
         message=message,
         trajectory_duration_s=float(trajectory.duration_s),
