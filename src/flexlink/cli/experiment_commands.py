@@ -149,11 +149,17 @@ def poles(
     """
     from flexlink.control import closed_loop_poles
     from flexlink.experiments import build_experiment
+    from flexlink.experiments.robustness import require_mpc
     from flexlink.simulation.closed_loop import PredictionModel
 
     if count < 1:
         fail(f"--count must be >= 1, got {count}")
-    exp = build_experiment(load_experiment(file))
+    config = load_experiment(file)
+    try:
+        require_mpc(config)
+    except FlexlinkError as exc:
+        fail(str(exc))
+    exp = build_experiment(config)
     duration = exp.trajectory.duration_s
     if not 0.0 <= at <= duration:
         fail(f"--at must lie within the trajectory, [0, {duration:.4g}] s, got {at}")

@@ -16,6 +16,7 @@ terminal cost, …) is an error when given, and is dropped when only inherited f
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 from collections.abc import Callable
 from importlib import resources
@@ -46,6 +47,8 @@ class _Section(BaseModel):
 _Condition = tuple[str, Callable[[Any], bool], str]
 _Positive = Annotated[float, Field(gt=0.0)]
 _Fraction = Annotated[float, Field(ge=0.0, le=1.0)]
+_MPC_ONLY_KEYS = ("Hp", "Hc", "weight_q", "weight_elastic", "input_weight",
+                  "torque_rate_max_Nm_s", "solver", "terminal", "input_filter_Hz")  # fmt: skip
 _CONDITIONAL_KEYS: dict[str, dict[str, _Condition]] = {
     "trajectory": {
         **{
@@ -72,6 +75,11 @@ _CONDITIONAL_KEYS: dict[str, dict[str, _Condition]] = {
         "frequency_Hz": ("kind", lambda v: v == "sine", 'kind = "sine"'),
     },
     "controller": {
+        **{
+            key: ("kind", lambda v: v == "mpc", 'kind = "mpc" (the MPC\'s own setting)')
+            for key in _MPC_ONLY_KEYS
+        },
+        "options": ("kind", lambda v: v != "mpc", 'kind names a class ("package.module:Class")'),
         "terminal_factor": ("terminal", lambda v: v != "none", 'terminal = "output" or "dare"'),
         "input_filter_order": (
             "input_filter_Hz",
@@ -243,8 +251,16 @@ class EstimatorSection(_Section):
 
 
 class ControllerSection(_Section):
-    """MPC settings (paper eq. 1)."""
+    """The controller: the paper's MPC (eq. 1) by default, or a class named by import path.
 
+    ``kind = "package.module:Class"`` builds ``Class(experiment, **options)``, which must follow
+    the step protocol of :mod:`flexlink.control.protocol`; the MPC's own keys then have no
+    effect. ``Ts_s``, the torque bounds, the relinearisation period and latency, the delay and
+    the penalised outputs (the rows of the reference preview) apply to every kind.
+    """
+
+    kind: str = "mpc"
+    options: dict[str, Any] = Field(default_factory=dict)  # keyword arguments of another kind
     Ts_s: float = Field(1e-3, ge=1e-5, le=0.1)  # 10 µs .. 100 ms: the structure is 15 Hz-kHz
     Hp: int = Field(5, ge=1, le=500)  # prediction matrices grow as Hp²; 500 samples ~ 0.5 s
     Hc: int = Field(5, ge=1, le=100)  # QP variables: Hc per motor
@@ -266,6 +282,11 @@ class ControllerSection(_Section):
 
     @model_validator(mode="after")
     def _consistent(self) -> ControllerSection:
+        if not re.fullmatch(r"mpc|[A-Za-z_][\w.]*:[A-Za-z_]\w*", self.kind):
+            raise ValueError(
+                f'kind must be "mpc" or the import path of a class, "package.module:Class"; '
+                f"got {self.kind!r}"
+            )
         _no_ignored_keys(self, "controller")
         if self.Hc > self.Hp:
             raise ValueError(f"Hc ({self.Hc}) must be <= Hp ({self.Hp})")

@@ -38,6 +38,7 @@ __all__ = [
     "input_margins",
     "linearized_loop",
     "mismatch_grid",
+    "require_mpc",
     "robustness_summary",
 ]
 
@@ -77,6 +78,15 @@ class LinearizedLoop:
         return self.input_filter.augment(lin.Ad, lin.Bd, lin.C_y)
 
 
+def require_mpc(config: ExperimentConfig) -> None:
+    """Raise unless the experiment's controller is the MPC, the one these analyses know."""
+    if config.controller.kind != "mpc":
+        raise ConfigurationError(
+            'the linear analysis knows the MPC (controller.kind = "mpc") only, got '
+            f"{config.controller.kind!r}"
+        )
+
+
 def _predictor(exp: Experiment, model) -> PredictionModel:
     loop = exp.loop
     return PredictionModel(model, exp.mpc.Ts, exp.sensors.gauges, loop.penalised_outputs,
@@ -86,6 +96,7 @@ def _predictor(exp: Experiment, model) -> PredictionModel:
 def linearized_loop(config: ExperimentConfig, at_s: float | None = 0.0) -> LinearizedLoop:
     """The experiment's controller and filter, linearised at rest at time ``at_s`` of the plan
     (``None``: the middle of the plan)."""
+    require_mpc(config)
     exp = build_experiment(config)
     duration = exp.trajectory.duration_s
     at_s = 0.5 * duration if at_s is None else at_s

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -9,9 +10,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from flexlink.control import MPCSettings
+from flexlink.control import Controller, MPCSettings
 from flexlink.dynamics import ERLSModel
-from flexlink.errors import ParameterError
+from flexlink.errors import ConfigurationError, ParameterError
 from flexlink.experiments.config import ExperimentConfig
 from flexlink.experiments.models import build_model
 from flexlink.planning import Circle, PlannerSettings, Polyline, Segment, Trajectory, plan
@@ -44,6 +45,7 @@ class Experiment:
     estimator: EstimatorSettings
     loop: LoopSettings
     conditions: PlantConditions
+    controller_class: type | None = None  # the class of controller.kind, unless the MPC
 
     @classmethod
     def load(
@@ -60,7 +62,12 @@ class Experiment:
             config = with_overrides(config, overrides)
         return build_experiment(config)
 
-    def run(self, duration: float | None = None, progress: bool = False) -> RunResult:
+    def run(
+        self,
+        duration: float | None = None,
+        progress: bool = False,
+        controller: Controller | None = None,
+    ) -> RunResult:
         """Run the closed loop; the recorded run, its metrics and health, as a RunResult.
 
         Parameters
@@ -69,25 +76,48 @@ class Experiment:
             Simulated time in s (default: the trajectory plus the settling time).
         progress
             Show a progress bar on stderr (when it is a terminal).
+        controller
+            A controller to run instead of the experiment's own (any object following the
+            step protocol of :mod:`flexlink.control.protocol`).
         """
         from flexlink.experiments.result import RunResult
         from flexlink.progress import ProgressBar
 
         with ProgressBar(quiet=not progress) as bar:
-            record = self.simulate(duration_s=duration, progress=bar)
+            record = self.simulate(duration_s=duration, progress=bar, controller=controller)
         return RunResult.from_record(self, record)
+
+    def make_controller(self) -> Controller | None:
+        """A new controller of ``controller.kind``, or ``None`` for the runner's MPC."""
+        if self.controller_class is None:
+            return None
+        options = self.config.controller.options
+        name = self.config.controller.kind
+        try:
+            controller = self.controller_class(self, **options)
+        except TypeError as exc:
+            raise ConfigurationError(
+                f"controller.options: {name} does not take them ({exc})".splitlines()[0]
+            ) from None
+        if not isinstance(controller, Controller):
+            raise ConfigurationError(
+                f"controller.kind: {name} does not follow the controller step protocol "
+                "(horizon, reset(x0, w0), step(x_hat, reference))"
+            )
+        return controller
 
     def simulate(
         self,
         duration_s: float | None = None,
         progress=None,
         stop: Callable[[], bool] | None = None,
+        controller: Controller | None = None,
     ) -> ClosedLoopResult:
         """Run the closed loop (arguments as :func:`~flexlink.simulation.run_closed_loop`)."""
         result = run_closed_loop(
             self.plant, self.prediction, self.trajectory, self.mpc, self.sensors,
             self.estimator, self.loop, duration_s=duration_s, progress=progress, stop=stop,
-            conditions=self.conditions,
+            conditions=self.conditions, controller=controller or self.make_controller(),
         )  # fmt: skip
         result.metadata["experiment"] = self.config.model_dump(mode="json")
         return result
@@ -188,8 +218,25 @@ def build_experiment(config: ExperimentConfig) -> Experiment:
         input_filter_order=c.input_filter_order,
     )
     check_run_size(trajectory.duration_s + loop.settle_s, c.Ts_s, loop.integrator_step_s)
+    controller_class = None if c.kind == "mpc" else _controller_class(c.kind)
     return Experiment(config, plant, prediction, trajectory, mpc, sensors,
-                      EstimatorSettings(**e), loop, conditions)  # fmt: skip
+                      EstimatorSettings(**e), loop, conditions, controller_class)  # fmt: skip
+
+
+def _controller_class(kind: str) -> type:
+    """The class named ``"package.module:Class"`` (one-line errors naming controller.kind)."""
+    module_name, _, name = kind.partition(":")
+    try:
+        module = importlib.import_module(module_name)
+    except Exception as exc:  # an ImportError, or any error the module raises on import
+        raise ConfigurationError(
+            f"controller.kind: cannot import {module_name!r} ({type(exc).__name__}: "
+            f"{exc})".splitlines()[0]
+        ) from None
+    cls = getattr(module, name, None)
+    if not callable(cls):
+        raise ConfigurationError(f"controller.kind: {module_name} has no class {name!r}")
+    return cls
 
 
 def run_experiment(
