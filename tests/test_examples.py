@@ -30,13 +30,14 @@ def run_script(script: Path, cwd: Path, *args: str) -> subprocess.CompletedProce
     return proc
 
 
-def test_the_four_documented_examples_exist() -> None:
+def test_the_documented_examples_exist() -> None:
     names = [p.name for p in SCRIPTS]
     for expected in (
         "01_model_and_modes.py",
         "02_planning.py",
         "03_paper_experiment.py",
         "04_custom_experiment.py",
+        "05_custom_controller.py",
     ):
         assert expected in names
 
