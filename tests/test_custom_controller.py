@@ -1,4 +1,5 @@
-"""A controller written here, plugged into the one runner from Python and from a file."""
+"""A controller and an estimator written here, plugged into the one runner from Python and from
+a file."""
 
 from __future__ import annotations
 
@@ -43,6 +44,28 @@ class PD:
 
 class NotAController:
     def __init__(self, experiment):
+        pass
+
+
+class EncoderEstimator:
+    """The crank angles read off the encoders, their speeds by differences, no bending."""
+
+    def __init__(self, experiment):
+        model = experiment.prediction
+        self.n_u, self.n_q, self.Ts = model.n_u, model.n_q, experiment.mpc.Ts
+        self.x = None
+
+    def reset(self, x0):
+        self.x = np.array(x0, dtype=float)
+
+    def update(self, y):
+        n_u, n_q = self.n_u, self.n_q
+        q_before = self.x[n_u : n_u + n_q].copy()
+        self.x[n_u : n_u + n_q] = y[:n_q]
+        self.x[2 * n_u + n_q :] = (y[:n_q] - q_before) / self.Ts
+        return self
+
+    def predict(self, w):
         pass
 '''
 
@@ -134,3 +157,27 @@ def test_the_linear_analyses_refuse_a_controller_they_do_not_know(pd_module, tmp
     for command in (["robustness", str(path)], ["poles", str(path)]):
         result = CliRunner().invoke(app, command)
         assert result.exit_code == 2 and "knows the MPC" in result.stderr, result.output
+
+
+def test_the_runner_hands_the_controller_what_the_estimator_estimates(pd_module) -> None:
+    exp = Experiment.load("paper")
+    run = exp.run(duration=0.05, estimator=pd_module.EncoderEstimator(exp))
+    rec, n_u = run.record, exp.prediction.n_u
+    assert run.metrics["status"] == "complete"
+    np.testing.assert_array_equal(rec.x_hat[:, n_u : n_u + 2], rec.y[:, :2])
+    assert np.all(np.isnan(rec.nis)) and np.all(np.isnan(rec.innovation))
+
+
+def test_an_experiment_file_names_the_estimator_by_import_path(pd_module, tmp_path) -> None:
+    path = tmp_path / "enc.toml"
+    path.write_text(
+        'name = "enc"\nbase = "paper"\n[estimator]\nkind = "my_controllers:EncoderEstimator"\n'
+    )
+    exp = Experiment.load(path)
+    assert type(exp.make_estimator()).__name__ == "EncoderEstimator"
+    assert exp.config.estimator.process_std_u_m == 1e-7  # inherited EKF keys are dropped...
+    bad = tmp_path / "bad.toml"
+    bad.write_text(path.read_text() + "measurement_noise_factor = 3.0\n")
+    result = CliRunner().invoke(app, ["run", str(bad), "--out", str(tmp_path / "o")])
+    assert result.exit_code == 2  # ...and set ones rejected, as the EKF's own
+    assert 'measurement_noise_factor has no effect unless kind = "ekf"' in result.stderr

@@ -25,15 +25,17 @@ def __getattr__(name: str):  # the API is imported on first use: `flexlink --ver
 
 
 def run(source, duration: float | None = None, progress: bool = False, controller=None,
-        **overrides):  # fmt: skip
+        estimator=None, **overrides):  # fmt: skip
     """Run an experiment (a shipped name, a file or a configuration); return its RunResult.
 
-    ``flexlink.run("paper", duration=0.05)``; ``controller`` runs another controller than the
-    experiment's (:mod:`flexlink.control.protocol`); the other keyword arguments are overrides
-    of dotted keys written with ``__``: ``flexlink.run("paper", plant__mass_factor=1.1)``.
+    ``flexlink.run("paper", duration=0.05)``; ``controller`` and ``estimator`` run others than
+    the experiment's (:mod:`flexlink.control.protocol`, :mod:`flexlink.estimation.protocol`);
+    the other keyword arguments are overrides of dotted keys written with ``__``:
+    ``flexlink.run("paper", plant__mass_factor=1.1)``.
     """
     from flexlink.experiments.runner import Experiment
 
     changes = {key.replace("__", "."): value for key, value in overrides.items()}
     experiment = Experiment.load(source, changes)
-    return experiment.run(duration=duration, progress=progress, controller=controller)
+    return experiment.run(duration=duration, progress=progress, controller=controller,
+                          estimator=estimator)  # fmt: skip

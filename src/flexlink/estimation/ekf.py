@@ -168,6 +168,8 @@ class ExtendedKalmanFilter:
         Covariances ``Qn``, ``Rn`` and ``P0``.
     x0 : numpy.ndarray
         Initial state estimate, shape (n_x,).
+    defer_covariance : bool
+        The default of :meth:`update`'s ``defer_covariance``.
 
     Notes
     -----
@@ -182,6 +184,7 @@ class ExtendedKalmanFilter:
         measure: Measurement,
         settings: EKFSettings,
         x0: np.ndarray,
+        defer_covariance: bool = False,
     ) -> None:
         if not isinstance(settings, EKFSettings):
             raise ConfigurationError(f"settings must be an EKFSettings, got {type(settings)!r}")
@@ -190,6 +193,7 @@ class ExtendedKalmanFilter:
         self.settings = settings
         self._f = transition
         self._h = measure
+        self._defer = bool(defer_covariance)
         self._Q = np.array(settings.process_noise)
         self._R = np.array(settings.measurement_noise)
         self._I = np.eye(settings.n_x)
@@ -270,12 +274,13 @@ class ExtendedKalmanFilter:
         self._x = x_next
         return x_next.copy()
 
-    def update(self, y: np.ndarray, defer_covariance: bool = False) -> EKFUpdate:
+    def update(self, y: np.ndarray, defer_covariance: bool | None = None) -> EKFUpdate:
         """Correct the estimate with the measurement ``y`` (Joseph-form covariance update).
 
         With ``defer_covariance`` the covariance update (the costly part) is postponed to the
         next :meth:`predict` or :attr:`covariance`, so that a controller gets the estimate
         sooner; the result is the same. The reported trace is then ``tr P − tr(K S Kᵀ)``.
+        ``None`` takes the filter's default (its constructor's ``defer_covariance``).
 
         Returns
         -------
@@ -290,6 +295,8 @@ class ExtendedKalmanFilter:
             ``y`` or the measurement model's output has the wrong shape.
         """
         self._finish_update()
+        if defer_covariance is None:
+            defer_covariance = self._defer
         n, m = self.settings.n_x, self.settings.n_y
         y = np.asarray(y, dtype=float).reshape(-1)
         y_hat, H = self._h(self._x)

@@ -1,4 +1,16 @@
-"""The interface every state estimator of the closed loop implements."""
+"""The step protocol every state estimator of the closed loop implements.
+
+Every sample ``k`` the runner (:func:`flexlink.simulation.run_closed_loop`) calls
+``update(y)`` with the new measurement ``[encoder angles, gauge readings]`` and hands the
+record's ``x`` (the estimate ``[u, q, u̇, q̇]`` in the prediction model's coordinates) to the
+controller; after the torque went out and the plant moved, ``predict(w)`` with the torque held
+over the interval. ``reset(x0)`` starts it at the plan's first configuration, at rest.
+
+The record of ``update`` must have ``x``; the runner also records its ``innovation`` (one entry
+per measurement), ``nis`` and ``trace_P`` when it has them (NaN otherwise). An estimator that
+cannot go on raises :class:`~flexlink.errors.SimulationError` from ``predict``: the run stops
+there, with the reason.
+"""
 
 from __future__ import annotations
 
@@ -11,21 +23,16 @@ __all__ = ["Estimator"]
 
 @runtime_checkable
 class Estimator(Protocol):
-    """A small, resettable discrete-time state estimator.
+    """A small, resettable discrete-time state estimator (module docstring: the protocol)."""
 
-    It keeps only its current estimate (and covariance); the closed-loop runner records the
-    history.
-    """
-
-    @property
-    def x(self) -> np.ndarray:
-        """Current state estimate."""
+    def reset(self, x0: np.ndarray) -> None:
+        """Restart from the estimate ``x0``."""
         ...
 
-    def reset(self, x0: np.ndarray, P0: np.ndarray | None = None) -> None:
-        """Restart from the estimate ``x0`` (and covariance ``P0``, if the estimator has one)."""
+    def update(self, y: np.ndarray) -> Any:
+        """Correct with the measurement ``y``; a record with the estimate ``x``."""
         ...
 
-    def step(self, w: np.ndarray, y: np.ndarray) -> Any:
-        """Advance one sample with the input ``w`` held over it, then correct with ``y``."""
+    def predict(self, w: np.ndarray) -> Any:
+        """Advance one sample with the torque ``w`` held over it."""
         ...

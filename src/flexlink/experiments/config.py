@@ -47,6 +47,12 @@ class _Section(BaseModel):
 _Condition = tuple[str, Callable[[Any], bool], str]
 _Positive = Annotated[float, Field(gt=0.0)]
 _Fraction = Annotated[float, Field(ge=0.0, le=1.0)]
+_EKF_ONLY_KEYS = (
+    *(f"{kind}_std_{block}" for kind in ("process", "initial")
+      for block in ("u_m", "q_rad", "u_dot_m_s", "q_dot_rad_s")),
+    "measurement_noise_factor",
+    "substeps",
+)  # fmt: skip
 _MPC_ONLY_KEYS = ("Hp", "Hc", "weight_q", "weight_elastic", "input_weight",
                   "torque_rate_max_Nm_s", "solver", "terminal", "input_filter_Hz")  # fmt: skip
 _CONDITIONAL_KEYS: dict[str, dict[str, _Condition]] = {
@@ -74,6 +80,13 @@ _CONDITIONAL_KEYS: dict[str, dict[str, _Condition]] = {
         },
         "frequency_Hz": ("kind", lambda v: v == "sine", 'kind = "sine"'),
     },
+    "estimator": {
+        **{
+            key: ("kind", lambda v: v == "ekf", 'kind = "ekf" (the EKF\'s own setting)')
+            for key in _EKF_ONLY_KEYS
+        },
+        "options": ("kind", lambda v: v != "ekf", 'kind names a class ("package.module:Class")'),
+    },
     "controller": {
         **{
             key: ("kind", lambda v: v == "mpc", 'kind = "mpc" (the MPC\'s own setting)')
@@ -95,6 +108,15 @@ _CONDITIONAL_KEYS: dict[str, dict[str, _Condition]] = {
 }
 """Keys that only act with some value of another key of their table: key -> (that key, test,
 what it must be)."""
+
+
+def _check_kind(kind: str, builtin: str) -> None:
+    """A ``kind`` is the built-in one or an import path ``package.module:Class``."""
+    if not re.fullmatch(rf"{builtin}|[A-Za-z_][\w.]*:[A-Za-z_]\w*", kind):
+        raise ValueError(
+            f'kind must be "{builtin}" or the import path of a class, "package.module:Class"; '
+            f"got {kind!r}"
+        )
 
 
 def _no_ignored_keys(section: BaseModel, table: str) -> None:
@@ -235,8 +257,12 @@ class SensorSection(_Section):
 
 
 class EstimatorSection(_Section):
-    """EKF tuning (standard deviations per sample; see EstimatorSettings)."""
+    """The estimator: the EKF (standard deviations per sample; see EstimatorSettings) by
+    default, or a class named by import path, built as ``Class(experiment, **options)`` and
+    following :mod:`flexlink.estimation.protocol`. ``perfect_state`` applies to every kind."""
 
+    kind: str = "ekf"
+    options: dict[str, Any] = Field(default_factory=dict)  # keyword arguments of another kind
     process_std_u_m: float = Field(1e-7, ge=0.0)
     process_std_q_rad: float = Field(1e-7, ge=0.0)
     process_std_u_dot_m_s: float = Field(1e-3, ge=0.0)
@@ -248,6 +274,12 @@ class EstimatorSection(_Section):
     measurement_noise_factor: float = Field(1.0, gt=0.0)
     substeps: int = Field(4, ge=1, le=1000)
     perfect_state: bool = False  # the controller sees the true state (the EKF still runs)
+
+    @model_validator(mode="after")
+    def _kind(self) -> EstimatorSection:
+        _check_kind(self.kind, "ekf")
+        _no_ignored_keys(self, "estimator")
+        return self
 
 
 class ControllerSection(_Section):
@@ -282,11 +314,7 @@ class ControllerSection(_Section):
 
     @model_validator(mode="after")
     def _consistent(self) -> ControllerSection:
-        if not re.fullmatch(r"mpc|[A-Za-z_][\w.]*:[A-Za-z_]\w*", self.kind):
-            raise ValueError(
-                f'kind must be "mpc" or the import path of a class, "package.module:Class"; '
-                f"got {self.kind!r}"
-            )
+        _check_kind(self.kind, "mpc")
         _no_ignored_keys(self, "controller")
         if self.Hc > self.Hp:
             raise ValueError(f"Hc ({self.Hc}) must be <= Hp ({self.Hp})")
@@ -354,6 +382,7 @@ _SECTIONS: dict[str, type[_Section]] = {
     "prediction_model": ModelSection,
     "trajectory": TrajectorySection,
     "controller": ControllerSection,
+    "estimator": EstimatorSection,
     "disturbance": DisturbanceSection,
 }
 

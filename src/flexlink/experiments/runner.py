@@ -13,6 +13,7 @@ import numpy as np
 from flexlink.control import Controller, MPCSettings
 from flexlink.dynamics import ERLSModel
 from flexlink.errors import ConfigurationError, ParameterError
+from flexlink.estimation import Estimator
 from flexlink.experiments.config import ExperimentConfig
 from flexlink.experiments.models import build_model
 from flexlink.planning import Circle, PlannerSettings, Polyline, Segment, Trajectory, plan
@@ -46,6 +47,7 @@ class Experiment:
     loop: LoopSettings
     conditions: PlantConditions
     controller_class: type | None = None  # the class of controller.kind, unless the MPC
+    estimator_class: type | None = None  # the class of estimator.kind, unless the EKF
 
     @classmethod
     def load(
@@ -67,6 +69,7 @@ class Experiment:
         duration: float | None = None,
         progress: bool = False,
         controller: Controller | None = None,
+        estimator: Estimator | None = None,
     ) -> RunResult:
         """Run the closed loop; the recorded run, its metrics and health, as a RunResult.
 
@@ -79,32 +82,44 @@ class Experiment:
         controller
             A controller to run instead of the experiment's own (any object following the
             step protocol of :mod:`flexlink.control.protocol`).
+        estimator
+            An estimator to run instead of the experiment's own
+            (:mod:`flexlink.estimation.protocol`).
         """
         from flexlink.experiments.result import RunResult
         from flexlink.progress import ProgressBar
 
         with ProgressBar(quiet=not progress) as bar:
-            record = self.simulate(duration_s=duration, progress=bar, controller=controller)
+            record = self.simulate(duration_s=duration, progress=bar, controller=controller,
+                                   estimator=estimator)  # fmt: skip
         return RunResult.from_record(self, record)
 
     def make_controller(self) -> Controller | None:
         """A new controller of ``controller.kind``, or ``None`` for the runner's MPC."""
-        if self.controller_class is None:
+        return self._make("controller", self.controller_class, Controller,
+                          "horizon, reset(x0, w0), step(x_hat, reference)")  # fmt: skip
+
+    def make_estimator(self) -> Estimator | None:
+        """A new estimator of ``estimator.kind``, or ``None`` for the runner's EKF."""
+        return self._make("estimator", self.estimator_class, Estimator,
+                          "reset(x0), update(y), predict(w)")  # fmt: skip
+
+    def _make(self, table: str, cls: type | None, protocol: type, methods: str) -> Any:
+        if cls is None:
             return None
-        options = self.config.controller.options
-        name = self.config.controller.kind
+        section = getattr(self.config, table)
         try:
-            controller = self.controller_class(self, **options)
+            made = cls(self, **section.options)
         except TypeError as exc:
             raise ConfigurationError(
-                f"controller.options: {name} does not take them ({exc})".splitlines()[0]
+                f"{table}.options: {section.kind} does not take them ({exc})".splitlines()[0]
             ) from None
-        if not isinstance(controller, Controller):
+        if not isinstance(made, protocol):
             raise ConfigurationError(
-                f"controller.kind: {name} does not follow the controller step protocol "
-                "(horizon, reset(x0, w0), step(x_hat, reference))"
+                f"{table}.kind: {section.kind} does not follow the {table} step protocol "
+                f"({methods})"
             )
-        return controller
+        return made
 
     def simulate(
         self,
@@ -112,12 +127,14 @@ class Experiment:
         progress=None,
         stop: Callable[[], bool] | None = None,
         controller: Controller | None = None,
+        estimator: Estimator | None = None,
     ) -> ClosedLoopResult:
         """Run the closed loop (arguments as :func:`~flexlink.simulation.run_closed_loop`)."""
         result = run_closed_loop(
             self.plant, self.prediction, self.trajectory, self.mpc, self.sensors,
             self.estimator, self.loop, duration_s=duration_s, progress=progress, stop=stop,
             conditions=self.conditions, controller=controller or self.make_controller(),
+            estimator=estimator or self.make_estimator(),
         )  # fmt: skip
         result.metadata["experiment"] = self.config.model_dump(mode="json")
         return result
@@ -185,6 +202,7 @@ def build_experiment(config: ExperimentConfig) -> Experiment:
     )
     e = config.estimator.model_dump()
     substeps, perfect_state = e.pop("substeps"), e.pop("perfect_state")
+    estimator_kind, _ = e.pop("kind"), e.pop("options")
     d = config.disturbance
     conditions = PlantConditions(
         torque_constant_factor=config.plant.torque_constant_factor,
@@ -218,24 +236,27 @@ def build_experiment(config: ExperimentConfig) -> Experiment:
         input_filter_order=c.input_filter_order,
     )
     check_run_size(trajectory.duration_s + loop.settle_s, c.Ts_s, loop.integrator_step_s)
-    controller_class = None if c.kind == "mpc" else _controller_class(c.kind)
+    controller_class = None if c.kind == "mpc" else _class_at(c.kind, "controller.kind")
+    estimator_class = (
+        None if estimator_kind == "ekf" else _class_at(estimator_kind, "estimator.kind")
+    )
     return Experiment(config, plant, prediction, trajectory, mpc, sensors,
-                      EstimatorSettings(**e), loop, conditions, controller_class)  # fmt: skip
+                      EstimatorSettings(**e), loop, conditions, controller_class,
+                      estimator_class)  # fmt: skip
 
 
-def _controller_class(kind: str) -> type:
-    """The class named ``"package.module:Class"`` (one-line errors naming controller.kind)."""
-    module_name, _, name = kind.partition(":")
+def _class_at(path: str, key: str) -> type:
+    """The class named ``"package.module:Class"`` (one-line errors naming ``key``)."""
+    module_name, _, name = path.partition(":")
     try:
         module = importlib.import_module(module_name)
     except Exception as exc:  # an ImportError, or any error the module raises on import
         raise ConfigurationError(
-            f"controller.kind: cannot import {module_name!r} ({type(exc).__name__}: "
-            f"{exc})".splitlines()[0]
+            f"{key}: cannot import {module_name!r} ({type(exc).__name__}: {exc})".splitlines()[0]
         ) from None
     cls = getattr(module, name, None)
     if not callable(cls):
-        raise ConfigurationError(f"controller.kind: {module_name} has no class {name!r}")
+        raise ConfigurationError(f"{key}: {module_name} has no class {name!r}")
     return cls
 
 

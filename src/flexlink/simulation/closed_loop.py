@@ -51,7 +51,7 @@ from flexlink.control.predictive import PredictiveController
 from flexlink.control.protocol import Controller, ModelBasedController
 from flexlink.dynamics import ERLSModel, _kernels
 from flexlink.errors import FlexlinkError, ParameterError, SimulationError
-from flexlink.estimation import EKFSettings, ExtendedKalmanFilter
+from flexlink.estimation import EKFSettings, Estimator, ExtendedKalmanFilter
 from flexlink.planning import Trajectory
 from flexlink.simulation import rosw
 from flexlink.simulation.conditions import PlantConditions
@@ -313,6 +313,28 @@ class ClosedLoopResult:
 
 
 @dataclass(frozen=True)
+class _EstimateRecord:
+    """What the runner records of an estimator's update (NaN for what it does not give)."""
+
+    x: np.ndarray
+    innovation: np.ndarray
+    nis: float = float("nan")
+    trace_P: float = float("nan")
+
+    @classmethod
+    def of(cls, update: object, n_y: int) -> _EstimateRecord | object:
+        if all(hasattr(update, f) for f in ("x", "innovation", "nis", "trace_P")):
+            return update  # the EKF's own record
+        x = getattr(update, "x", None)
+        if x is None:
+            raise SimulationError("the estimator's update returned no estimate x")
+        innovation = getattr(update, "innovation", np.full(n_y, np.nan))
+        return cls(np.array(x, dtype=float), np.array(innovation, dtype=float),  # copies
+                   float(getattr(update, "nis", np.nan)),
+                   float(getattr(update, "trace_P", np.nan)))  # fmt: skip
+
+
+@dataclass(frozen=True)
 class _StepRecord:
     """What the runner records of a controller's info record (defaults when it has none)."""
 
@@ -430,6 +452,7 @@ def run_closed_loop(
     stop: Callable[[], bool] | None = None,
     conditions: PlantConditions | None = None,
     controller: Controller | None = None,
+    estimator: Estimator | None = None,
 ) -> ClosedLoopResult:
     """Run the paper's control scheme (Fig. 2) on ``plant`` and return everything recorded.
 
@@ -457,6 +480,9 @@ def run_closed_loop(
         Any :class:`~flexlink.control.Controller` (its step protocol: :mod:`flexlink.control.
         protocol`); default: the MPC of ``mpc_settings`` behind ``loop``'s input filter, if any.
         ``mpc_settings.Ts`` is the loop's sample time either way.
+    estimator
+        Any :class:`~flexlink.estimation.Estimator` (:mod:`flexlink.estimation.protocol`);
+        default: the EKF of ``estimator_settings`` on the prediction model.
 
     Raises
     ------
@@ -495,24 +521,33 @@ def run_closed_loop(
     x0_hat = prediction.state(q0)
     w = np.zeros(plant.n_q)
     pred.linearize(x0_hat, w)
-    # a floor keeps the innovation covariance invertible for noise-free sensors
-    noise = np.maximum(
-        sensors.noise_variances() * estimator_settings.measurement_noise_factor, 1e-18
-    )
-    ekf = ExtendedKalmanFilter(
-        pred.transition,
-        pred.measure,
-        EKFSettings(
-            process_noise=estimator_settings.block_vector(
-                "process", prediction.n_u, prediction.n_q
+    if estimator is None:
+        # a floor keeps the innovation covariance invertible for noise-free sensors
+        noise = np.maximum(
+            sensors.noise_variances() * estimator_settings.measurement_noise_factor, 1e-18
+        )
+        estimator = ExtendedKalmanFilter(
+            pred.transition,
+            pred.measure,
+            EKFSettings(
+                process_noise=estimator_settings.block_vector(
+                    "process", prediction.n_u, prediction.n_q
+                ),
+                measurement_noise=noise,
+                initial_covariance=estimator_settings.block_vector(
+                    "initial", prediction.n_u, prediction.n_q
+                ),
             ),
-            measurement_noise=noise,
-            initial_covariance=estimator_settings.block_vector(
-                "initial", prediction.n_u, prediction.n_q
-            ),
-        ),
-        x0_hat,
-    )
+            x0_hat,
+            defer_covariance=True,  # its covariance update waits until the torque is out
+        )
+    elif not isinstance(estimator, Estimator):
+        raise ParameterError(
+            "estimator must implement the Estimator protocol (reset(x0), update(y), "
+            f"predict(w)), got {type(estimator).__name__}"
+        )
+    estimator.reset(x0_hat)
+    n_y = len(sensors.names)
     if controller is None:
         input_filter = None
         if loop.input_filter_Hz:
@@ -563,7 +598,7 @@ def run_closed_loop(
                 break
             y = sensors.measure(x_true, t)
             t0 = time.perf_counter()
-            upd = ekf.update(y, defer_covariance=True)  # its covariance: after the torque
+            upd = _EstimateRecord.of(estimator.update(y), n_y)
             x_hat = x_true.copy() if loop.perfect_state else upd.x
             t1 = time.perf_counter()
             try:
@@ -582,7 +617,7 @@ def run_closed_loop(
             ref = lookahead.at(k)
             t3 = time.perf_counter()
             w, info = controller.step(x_hat, ref)
-            w = np.asarray(w, dtype=float).reshape(-1)
+            w = np.array(w, dtype=float).reshape(-1)  # a copy: the controller may reuse it
             if w.shape != (plant.n_q,) or not np.all(np.isfinite(w)):
                 completed = False
                 message = (
@@ -623,7 +658,7 @@ def run_closed_loop(
                 completed, message = False, f"diverged at t = {t + Ts:.4g} s: {reason}"
                 break
             try:  # for the next sample: off the measurement-to-torque path
-                ekf.predict(w_next)
+                estimator.predict(w_next)
             except SimulationError as exc:
                 completed, message = False, f"stopped at t = {t + Ts:.4g} s: {exc}"
                 break
