@@ -78,7 +78,15 @@ def test_paper_experiment_file_loads_and_validates() -> None:
         ("paper-fine-plant", {("plant", "elements_per_link"): 4}),
         ("paper-no-elastic-cost", {("controller", "weight_elastic"): 0.0}),
         ("paper-hp5", {("controller", "Hp"): 5}),
-        ("robust", {("controller", "input_filter_Hz"): 40.0, ("controller", "input_weight"): 3.0}),
+        (
+            "robust",
+            {
+                ("controller", "input_filter_Hz"): 40.0,
+                ("controller", "input_weight"): 3.0,
+                ("limits", "nis_band"): "mean",
+                ("limits", "nis_probability"): 0.95,
+            },
+        ),
     ],
 )
 def test_paper_variants_differ_from_the_paper_in_their_own_settings(name: str, differences) -> None:

@@ -3,13 +3,21 @@
 from __future__ import annotations
 
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 import scipy.linalg
 import scipy.signal
 
-from flexlink.control import MPC, Controller, DenseQP, MPCSettings, zoh_discretize
+from flexlink.control import (
+    MPC,
+    DenseQP,
+    ModelBasedController,
+    MPCSettings,
+    PredictiveController,
+    zoh_discretize,
+)
 from flexlink.errors import ConfigurationError, FlexlinkError, ParameterError
 
 # ----------------------------------------------------------------------------- helpers
@@ -91,7 +99,12 @@ def test_unconstrained_mpc_equals_closed_form(problem):
     Q = np.diag(np.tile(p["q"], p["Hp"]))
     H = p["Phi"].T @ Q @ p["Phi"] + np.diag(np.tile(p["r"], p["Hc"]))
     np.testing.assert_allclose(mpc.hessian, H, rtol=1e-10, atol=1e-12)
-    assert isinstance(mpc, Controller)
+    # in the closed loop the MPC runs as a PredictiveController: the same first move
+    model = SimpleNamespace(Ad=p["A"], Bd=p["B"], C_z=p["C"])
+    loop_mpc = PredictiveController(mpc.settings, model)
+    assert isinstance(loop_mpc, ModelBasedController) and loop_mpc.horizon == p["Hp"]
+    loop_mpc.mpc.reset(p["w_prev"], x_prev=p["x_prev"])
+    np.testing.assert_array_equal(loop_mpc.step(p["x_k"], p["ref"])[0], w)
 
 
 @pytest.mark.parametrize("solver", ["daqp", "quadprog"])
