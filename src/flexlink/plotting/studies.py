@@ -135,8 +135,13 @@ def plot_robustness_tradeoff(
     fig = Figure(figsize=(7.0, 4.2), layout="constrained")
     ax = fig.add_subplot()
     ax.plot(nominal, held, "o", color="#1565c0")
+    placed: list[tuple[float, float]] = []
+    span = (max(nominal) - min(nominal)) or 1.0
     for name, x, y in zip(names, nominal, held, strict=True):
-        ax.annotate(name, (x, y), textcoords="offset points", xytext=(6, 4))
+        # labels of points that nearly coincide are stacked instead of overprinted
+        near = sum(1 for a, b in placed if abs(a - x) < 0.15 * span and abs(b - y) < 4.0)
+        placed.append((x, y))
+        ax.annotate(name, (x, y), textcoords="offset points", xytext=(6, 4 - 13 * near))
     if limit is not None:
         ax.axvline(limit, color="#666", ls="--", lw=1)
     ax.set_xlabel(xlabel)
