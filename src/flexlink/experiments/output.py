@@ -24,7 +24,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from contextlib import suppress
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -126,6 +126,7 @@ def run_into(
     report: bool = True,
     progress: Callable[[float, float], None] | None = None,
     figures: bool = True,
+    one_thread: bool = False,
 ) -> RunOutcome:
     """Run ``config`` and, with ``out``, write its result directory (order in the module doc).
 
@@ -145,6 +146,10 @@ def run_into(
         ``progress(t, t_end)``, called during the run.
     figures
         Write the paper's figures too (sweeps skip them: they cost more than a short run).
+    one_thread
+        Relinearise on the loop's own thread instead of a worker thread (sweeps, whose workers
+        fill the cores already). The run is the same; the recorded controller step times then
+        include the relinearisations.
 
     Returns
     -------
@@ -156,7 +161,8 @@ def run_into(
         out.mkdir(parents=True, exist_ok=True)
         write_manifest(out, "running", **common)
     try:
-        return _run_and_write(config, out, guard, duration_s, report, progress, common, figures)
+        return _run_and_write(config, out, guard, duration_s, report, progress, common, figures,
+                              one_thread)  # fmt: skip
     except Interrupted as exc:  # before the loop: planning, compiling, clearing
         _mark(out, "interrupted", f"interrupted by {exc.signal_name}", common, exc.exit_code)
         raise
@@ -182,10 +188,13 @@ def _run_and_write(
     progress: Callable[[float, float], None] | None,
     common: dict[str, Any],
     figures: bool = True,
+    one_thread: bool = False,
 ) -> RunOutcome:
     if out is not None:
         _clear(out)
     exp = build_experiment(config)  # planning: a signal raises at once
+    if one_thread:
+        exp.loop = replace(exp.loop, background=False)
     with guard.deferred():  # the loop: a signal ends it at the next sample
         result = exp.simulate(
             duration_s=duration_s, progress=progress, stop=lambda: guard.requested

@@ -85,8 +85,9 @@ def execute_run(task: RunTask) -> dict[str, Any]:
         with _ONE_RUN_PER_PROCESS:
             config = with_overrides(task.base, task.overrides, source=task.source)
             # Not entered: a worker thread gets no signals; the coordinator stops the sweep.
+            # one thread per run: the workers fill the cores (the run is the same either way)
             outcome = run_into(config, Path(task.run_dir), InterruptGuard(), task.duration_s,
-                               report=False, figures=False)  # fmt: skip
+                               report=False, figures=False, one_thread=True)  # fmt: skip
     except Exception as exc:  # any failure of one run is that run's result, not the sweep's
         reason = str(exc) if isinstance(exc, FlexlinkError) else f"{type(exc).__name__}: {exc}"
         summary.update(status="failed", error=_one_line(reason))
