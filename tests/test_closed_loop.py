@@ -302,3 +302,20 @@ def test_the_closed_loop_does_not_depend_on_the_plant_tolerance() -> None:
     for key in ("cartesian_error_max_mm", "residual_vibration_mm"):
         if default.metrics[key] is not None:
             assert default.metrics[key] == pytest.approx(tight.metrics[key], rel=0.02), key
+
+
+def test_loading_and_running_an_experiment_plans_it_once(monkeypatch) -> None:
+    import flexlink.experiments.runner as runner
+
+    plans = []
+
+    def counted(*args, **kwargs):
+        plans.append(args[0])
+        return plan(*args, **kwargs)
+
+    plan = runner.plan
+    monkeypatch.setattr(runner, "plan", counted)
+    exp = runner.Experiment.load("paper")  # validated by building it: the build is kept
+    assert len(plans) == 1
+    assert runner.build_experiment(exp.config) is not exp  # handed over once only
+    assert len(plans) == 2

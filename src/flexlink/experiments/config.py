@@ -506,10 +506,10 @@ def _read_document(path: Path, chain: tuple[Path, ...] = ()) -> dict:
 
 def _check_buildable(config: ExperimentConfig, source: str) -> ExperimentConfig:
     """Build ``config`` once (models, plan, names) and name ``source`` in any error."""
-    from flexlink.experiments.runner import build_experiment  # deferred: heavy imports
+    from flexlink.experiments.runner import validate_by_building  # deferred: heavy imports
 
     try:
-        build_experiment(config)
+        validate_by_building(config)
     except FlexlinkError as exc:
         if isinstance(exc, ConfigurationError):
             raise

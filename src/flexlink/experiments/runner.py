@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,7 +31,7 @@ from flexlink.simulation.sensors import SensorSettings
 if TYPE_CHECKING:
     from flexlink.experiments.result import RunResult
 
-__all__ = ["Experiment", "build_experiment", "run_experiment"]
+__all__ = ["Experiment", "build_experiment", "run_experiment", "validate_by_building"]
 
 
 @dataclass
@@ -154,11 +155,34 @@ def _path(cfg: ExperimentConfig):
     return Polyline(tuple(tuple(p) for p in t.points_m))
 
 
+_VALIDATED: dict[str, Experiment] = {}
+"""The experiment the last validation built, kept for the first build of the same settings."""
+_VALIDATED_LOCK = threading.Lock()
+
+
+def validate_by_building(config: ExperimentConfig) -> None:
+    """Build ``config`` to check it, and keep the result for its next :func:`build_experiment`.
+
+    Loading a file and then running it would otherwise build (and plan) everything twice. Only
+    the latest validated experiment is kept, and only until one build takes it.
+    """
+    experiment = build_experiment(config)
+    with _VALIDATED_LOCK:
+        _VALIDATED.clear()
+        _VALIDATED[config.model_dump_json()] = experiment
+
+
 def build_experiment(config: ExperimentConfig) -> Experiment:
     """Build models, plan the trajectory and create every settings object (nothing is run).
 
-    Raises the project's errors for names or a trajectory that the models cannot accept.
+    Raises the project's errors for names or a trajectory that the models cannot accept. The
+    experiment a validation of the same settings just built is handed over instead (once).
     """
+    if _VALIDATED:
+        with _VALIDATED_LOCK:
+            kept = _VALIDATED.pop(config.model_dump_json(), None)
+        if kept is not None:
+            return kept
     c = config.controller
     plant, prediction = build_model(config.plant), build_model(config.prediction_model)
     trajectory = plan(
