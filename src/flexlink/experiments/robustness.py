@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from flexlink.control import MPC
+from flexlink.control import MPC, PredictiveController
 from flexlink.control.analysis import closed_loop_matrix
 from flexlink.control.input_filter import InputFilter
 from flexlink.control.robustness import (
@@ -109,16 +109,13 @@ def linearized_loop(config: ExperimentConfig, at_s: float | None = 0.0) -> Linea
     lin = _predictor(exp, model).compute(model.state(q), np.zeros(model.n_q))
     noise = Sensors(model, exp.sensors).noise_variances() * exp.estimator.measurement_noise_factor
     process = exp.estimator.block_vector("process", model.n_u, model.n_q)
-    A, B, C_y, C_z = lin.Ad, lin.Bd, lin.C_y, lin.C_z
-    filt = None
-    if exp.loop.input_filter_Hz:
-        filt = InputFilter(exp.loop.input_filter_Hz, exp.loop.input_filter_order, exp.mpc.Ts,
-                           model.n_q)  # fmt: skip
+    filt = exp.loop.input_filter(exp.mpc.Ts, model.n_q)
+    A, B, C_y = lin.Ad, lin.Bd, lin.C_y
+    if filt is not None:  # the filter's states are known exactly: no process noise
         A, B, C_y = filt.augment(A, B, C_y)
-        C_z = np.hstack([C_z, np.zeros((C_z.shape[0], filt.n_states))])
         process = np.concatenate([process, np.zeros(filt.n_states)])
     L = steady_state_kalman_gain(A, C_y, process, np.maximum(noise, 1e-18))
-    mpc = MPC(exp.mpc, A, B, C_z)
+    mpc = PredictiveController(exp.mpc, lin, filt).mpc
     return LinearizedLoop(mpc, A, B, C_y, L, q, exp, at_s, filt)
 
 

@@ -131,6 +131,12 @@ class LoopSettings:
     input_filter_Hz: float | None = None
     input_filter_order: int = 2
 
+    def input_filter(self, Ts: float, n_inputs: int) -> InputFilter | None:
+        """A new filter of :attr:`input_filter_Hz` at the sample time ``Ts``, or ``None``."""
+        if not self.input_filter_Hz:
+            return None
+        return InputFilter(self.input_filter_Hz, self.input_filter_order, Ts, n_inputs)
+
     def __post_init__(self) -> None:
         if not isinstance(self.relinearize_every, int) or self.relinearize_every < 0:
             raise ParameterError(
@@ -549,11 +555,7 @@ def run_closed_loop(
     estimator.reset(x0_hat)
     n_y = len(sensors.names)
     if controller is None:
-        input_filter = None
-        if loop.input_filter_Hz:
-            input_filter = InputFilter(loop.input_filter_Hz, loop.input_filter_order, Ts,
-                                       prediction.n_q)  # fmt: skip
-        controller = PredictiveController(mpc_settings, pred, input_filter)
+        controller = PredictiveController(mpc_settings, pred, loop.input_filter(Ts, prediction.n_q))
     elif not isinstance(controller, Controller):
         raise ParameterError(
             "controller must implement the Controller protocol (horizon, reset(x0, w0), "
