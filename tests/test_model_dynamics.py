@@ -2,14 +2,19 @@
 
 from __future__ import annotations
 
+import re
+from pathlib import Path
+
 import numpy as np
 import pytest
 import scipy.linalg
 
-from flexlink.dynamics import ERLSModel, _kernels, modal_analysis
+import flexlink
+from flexlink.dynamics import ERLSModel, compiled, modal_analysis
 from flexlink.fem import element_mass, element_stiffness
 from flexlink.mechanisms import single_link
 from flexlink.params import load_parameter_set
+from flexlink.simulation import simulate
 
 E, I, RHO_A, AREA = 200e9, 1.08e-10, 0.282, 3.6e-5
 CANTILEVER_BETA_L = np.array([1.8751, 4.6941, 7.8548])
@@ -90,6 +95,40 @@ def test_five_bar_has_the_papers_24_elastic_coordinates(five_bar_model) -> None:
     assert five_bar_model.n_x == 52
 
 
+def test_model_data_names_the_arrays_of_the_model(five_bar_model) -> None:
+    model = five_bar_model
+    data = model.data
+    assert isinstance(data, compiled.ModelData)
+    assert isinstance(data.kinematics, compiled.KinematicsData)
+    assert isinstance(data.fem, compiled.FemData)
+    assert (data.n_u, data.n_q) == (model.n_u, model.n_q)
+    assert data.fem.free_dofs is model.dofs.free
+    assert data.kinematics.actuated_links is model.linkage.q_links
+    assert data.fem.torque_map.shape == (model.dofs.n_full, model.n_q)
+    x = model.state(np.radians([150.0, 30.0]), qd=[0.5, -0.3])
+    tau = np.array([0.1, -0.2])
+    assert np.array_equal(compiled.rhs(x, tau, data), model.rhs(x, tau))
+    assert compiled.energies(x, data) == model.energies(x)
+
+
+def test_open_loop_energies_are_those_of_the_compiled_kernel(five_bar_model) -> None:
+    model = five_bar_model
+    run = simulate(model, model.state(np.radians([150.0, 30.0])), [0.05, -0.03], 0.02)
+    each = np.array([compiled.energies(x, model.data) for x in run.x])
+    assert np.array_equal(each, np.column_stack([run.kinetic, run.elastic]))
+
+
+def test_only_dynamics_imports_its_private_kernels() -> None:
+    src = Path(flexlink.__file__).parent
+    private = re.compile(r"dynamics\._kernels|from flexlink\.dynamics import [^\n]*\b_kernels\b")
+    users = [
+        str(path.relative_to(src))
+        for path in src.rglob("*.py")
+        if path.parent.name != "dynamics" and private.search(path.read_text(encoding="utf-8"))
+    ]
+    assert users == []
+
+
 def test_free_condition_has_rigid_modes_and_higher_frequencies(five_bar_model) -> None:
     q = np.radians([161.35, 18.65])
     locked = modal_analysis(five_bar_model, q, "locked")
@@ -110,7 +149,7 @@ def test_linearisation_equals_central_finite_differences(five_bar_model) -> None
     A, B = model.linearize(x, tau)
 
     def f(z: np.ndarray, t: np.ndarray = tau) -> np.ndarray:
-        return _kernels.rhs(z, t, model.data)
+        return compiled.rhs(z, t, model.data)
 
     def fd4(fun, z: np.ndarray, i: int, h: float) -> np.ndarray:
         dz = np.zeros(z.size)

@@ -44,7 +44,7 @@ from flexlink.cli.limits import (
     max_integrator_steps,
 )
 from flexlink.cli.outputs import check_output_files, staged_outputs
-from flexlink.dynamics import ERLSModel, _kernels, linearize_model, modal_analysis
+from flexlink.dynamics import ERLSModel, compiled, linearize_model, modal_analysis
 from flexlink.dynamics.dofs import KIND_ROT
 from flexlink.errors import FlexlinkError
 from flexlink.interrupts import InterruptGuard
@@ -616,7 +616,7 @@ def _rhs_loop(x, tau, data, n):  # pragma: no cover - compiled
     """Call the compiled ``f(x, τ)`` ``n`` times from compiled code (no unboxing per call)."""
     acc = 0.0
     for _ in range(n):
-        acc += _kernels.rhs(x, tau, data)[0]
+        acc += compiled.rhs(x, tau, data)[0]
     return acc
 
 
@@ -704,18 +704,18 @@ def bench_model(
         data = model.data
         with threadpool_limits(limits=1, user_api="blas"):
             # warm up: compile (or load from cache) every kernel used below
-            _kernels.rhs(x, tau, data)
-            _kernels.jacobian(x, tau, data)
+            compiled.rhs(x, tau, data)
+            compiled.jacobian(x, tau, data)
             _rhs_loop(x, tau, data, 1)
             simulate(model, model.state(q), _bench_torque, 0.01, track_energy=False)
 
             def f_python(n: int) -> None:
                 for _ in range(n):
-                    _kernels.rhs(x, tau, data)
+                    compiled.rhs(x, tau, data)
 
             def jac_python(n: int) -> None:
                 for _ in range(n):
-                    _kernels.jacobian(x, tau, data)
+                    compiled.jacobian(x, tau, data)
 
             f_py = _median_per_call(f_python, 2000, n_rep)
             f_jit = _median_per_call(lambda n: _rhs_loop(x, tau, data, n), 2000, n_rep)

@@ -1,4 +1,8 @@
-"""ERLS dynamics: the nonlinear model, its exact linearisation, and modal analysis."""
+"""ERLS dynamics: the nonlinear model, its exact linearisation, and modal analysis.
+
+Compiled code elsewhere (integrators, benchmarks) calls the model's numba kernels through
+:mod:`flexlink.dynamics.compiled`.
+"""
 
 from flexlink.dynamics.dofs import DofMap, build_dof_map
 from flexlink.dynamics.linear_model import LinearModel, default_outputs, linearize_model

@@ -1,22 +1,19 @@
 """Compiled ERLS equations of motion (paper eq. 2), their exact Jacobian, and energies.
 
-State ``x = [u, q, u̇, q̇]``. With the full nodal vectors ``u_f = P u``, the ERLS sensitivity
-``S = ∂r/∂q`` and convective term ``Ṡq̇``, and the global ``M``, ``K``, ``M_G`` assembled from the
-element matrices rotated by ``T(φ)``::
+Private to :mod:`flexlink.dynamics`: code elsewhere uses :mod:`flexlink.dynamics.compiled`, which
+documents the equations and exports the kernels defined here (:func:`rhs`, :func:`jacobian`,
+:func:`energies`, :func:`power_terms`) together with the data they take. The helpers below
+(kinematics, assembly, forces, a Cholesky solve) are for this package only.
 
-    [PᵀMP  PᵀMS ] [ü]   [ Pᵀ(−(2M_G + αM + βK) u̇_f − M Ṡq̇ − K u_f + M g)   ]
-    [SᵀMP  SᵀMS ] [q̈] = [ Sᵀ(−(2M_G + αM) u̇_f − M Ṡq̇ + M g) + Sᵀ B_f τ     ]
+``data`` is a :class:`~flexlink.dynamics.compiled.ModelData` built by
+:class:`~flexlink.dynamics.ERLSModel`; ``kin`` and ``fem`` name its
+:class:`~flexlink.dynamics.compiled.KinematicsData` and
+:class:`~flexlink.dynamics.compiled.FemData` fields, whose comments give units and shapes. The
+link angles and ERLS points, with derivatives up to third order, come from
+:mod:`flexlink.mechanisms._kernels`.
 
-All ``q`` dependence enters through the link angles and ERLS points, whose derivatives up to third
-order are exact (see :mod:`flexlink.mechanisms._kernels`), so the Jacobian is exact too.
-
-``data`` is the tuple built by :class:`flexlink.dynamics.model.ERLSModel`::
-
-    (kin, fem, n_u, n_q, alpha, beta)
-    kin = (n_links, ind, dep, loop_c, loop_w, loop_dep, loop_sign,
-           kind, point, link, point_c, point_w)
-    fem = (free, el_link, el_dofs, m_loc, k_loc, x_loc, dm_loc, dk_loc, dx_loc,
-           hub_diag, b_full, g_full)
+Each function reads the fields it needs before its first call of another kernel: a tuple still
+in use after a call is reference-counted array by array, which made ``f(x, τ)`` 4–7 % slower.
 """
 
 from __future__ import annotations
@@ -31,7 +28,17 @@ __all__ = ["energies", "jacobian", "power_terms", "rhs"]
 
 @njit(cache=True, nogil=True)
 def _kinematics(q, kin, order):
-    n_links, ind, dep, loop_c, loop_w, loop_dep, loop_sign, kind, point, link, pc, pw = kin
+    """``(φ, J, H, S, ∂S/∂q, ∂²S/∂q²)``: link angles, ``∂φ/∂q``, ``∂²φ/∂q²`` and ``S = ∂r/∂q``.
+
+    ``S`` and its derivatives have one row per full coordinate; derivatives above ``order`` are
+    zero.
+    """
+    # every field is read before the first call, so that ``kin`` is released at once
+    n_links, ind, dep = kin.n_links, kin.actuated_links, kin.dependent_links
+    loop_c, loop_w = kin.loop_offset, kin.loop_weights
+    loop_dep, loop_sign = kin.loop_dyad_links, kin.loop_branch
+    kind, point, link = kin.dof_kind, kin.dof_point, kin.dof_link
+    pc, pw = kin.point_offset, kin.point_weights
     phi, J, H, T, _ = angle_derivatives(
         q, n_links, ind, dep, loop_c, loop_w, loop_dep, loop_sign, order
     )
@@ -108,8 +115,10 @@ def _cholesky_solve(A, b):
 
 @njit(cache=True, nogil=True)
 def _assemble(phi, omega, fem, n_full):
-    el_link, el_dofs, m_loc, k_loc, x_loc = fem[1], fem[2], fem[3], fem[4], fem[5]
-    hub_diag = fem[9]
+    """Global ``M``, ``K`` and ``M_G`` at link angles ``φ`` and link angular velocities ``ω``."""
+    el_link, el_dofs = fem.element_link, fem.element_dofs
+    m_loc, k_loc, x_loc = fem.element_mass, fem.element_stiffness, fem.element_gyroscopic
+    hub_diag = fem.lumped_inertia
     M = np.zeros((n_full, n_full))
     K = np.zeros((n_full, n_full))
     MG = np.zeros((n_full, n_full))
@@ -181,7 +190,7 @@ def _mass_matrix(M, S, free):
 @njit(cache=True, nogil=True)
 def _forces(M, K, MG, S, Sdq, uf, udf, tau, alpha, beta, fem):
     """Right-hand side of eq. 2 from the assembled matrices (used by the Jacobian)."""
-    g_full = fem[11]
+    g_full = fem.gravity
     q_row = (2.0 * MG + alpha * M) @ udf + M @ (Sdq - g_full)
     u_row = beta * (K @ udf) + K @ uf
     return _generalised_forces(q_row, u_row, S, tau, fem)
@@ -189,7 +198,9 @@ def _forces(M, K, MG, S, Sdq, uf, udf, tau, alpha, beta, fem):
 
 @njit(cache=True, nogil=True)
 def _mass_only(phi, fem, n_full):
-    el_link, el_dofs, m_loc, hub_diag = fem[1], fem[2], fem[3], fem[9]
+    """Global ``M`` at link angles ``φ`` (the part of :func:`_assemble` that :func:`rhs` needs)."""
+    el_link, el_dofs, m_loc = fem.element_link, fem.element_dofs, fem.element_mass
+    hub_diag = fem.lumped_inertia
     M = np.zeros((n_full, n_full))
     for e in range(el_link.size):
         k = el_link[e]
@@ -206,7 +217,9 @@ def _element_forces(phi, omega, uf, udf, acc_g, alpha, beta, fem, n_full):
     Equal to the products with the assembled matrices of :func:`_assemble` (which the Jacobian
     uses), at the cost of rotating vectors instead of matrices.
     """
-    el_link, el_dofs, m_loc, k_loc, x_loc, hub_diag = fem[1], fem[2], fem[3], fem[4], fem[5], fem[9]
+    el_link, el_dofs = fem.element_link, fem.element_dofs
+    m_loc, k_loc, x_loc = fem.element_mass, fem.element_stiffness, fem.element_gyroscopic
+    hub_diag = fem.lumped_inertia
     q_row = np.zeros(n_full)
     u_row = np.zeros(n_full)
     va = np.empty(6)
@@ -247,7 +260,8 @@ def _element_forces(phi, omega, uf, udf, acc_g, alpha, beta, fem, n_full):
 
 @njit(cache=True, nogil=True)
 def _generalised_forces(q_row, u_row, S, tau, fem):
-    free, b_full = fem[0], fem[10]
+    """Right-hand side ``[−Pᵀ(q_row + u_row), Sᵀ(B_f τ − q_row)]`` of eq. 2 from nodal forces."""
+    free, b_full = fem.free_dofs, fem.torque_map
     n_full, m = S.shape
     n_u = free.size
     h = np.empty(n_u + m)
@@ -266,15 +280,32 @@ def _generalised_forces(q_row, u_row, S, tau, fem):
 
 @njit(cache=True, nogil=True)
 def rhs(x, tau, data):
-    """State derivative ``ẋ = f(x, τ)`` of the ERLS model."""
-    kin, fem, n_u, n_q, alpha, beta = data
-    free = fem[0]
-    n_full = kin[7].size
+    """State derivative ``ẋ = f(x, τ)`` of the ERLS model.
+
+    Parameters
+    ----------
+    x
+        State ``[u, q, u̇, q̇]``, shape ``(2 (n_u + n_q),)``, float64.
+    tau
+        Actuator torques (N m), shape ``(n_q,)``, float64.
+    data
+        The model's :class:`~flexlink.dynamics.compiled.ModelData`.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``ẋ``, shape of ``x``; NaN where the coupled mass matrix is not positive definite.
+    """
+    kin, fem = data.kinematics, data.fem
+    n_u, n_q = data.n_u, data.n_q
+    alpha, beta = data.rayleigh_alpha, data.rayleigh_beta
+    free = fem.free_dofs
+    n_full = kin.dof_kind.size
     u, q, ud, qd, uf, udf = _split(x, n_u, n_q, free, n_full)
     phi, J, H, S, Hr, Tr = _kinematics(q, kin, 2)
     omega = J @ qd
     M = _mass_only(phi, fem, n_full)
-    acc_g = _convective(Hr, qd) - fem[11]
+    acc_g = _convective(Hr, qd) - fem.gravity
     q_row, u_row = _element_forces(phi, omega, uf, udf, acc_g, alpha, beta, fem, n_full)
     h = _generalised_forces(q_row, u_row, S, tau, fem)
     acc = _cholesky_solve(_mass_matrix(M, S, free), h)
@@ -286,11 +317,33 @@ def rhs(x, tau, data):
 
 @njit(cache=True, nogil=True)
 def jacobian(x, tau, data):
-    """Exact ``A = ∂f/∂x`` and ``B = ∂f/∂τ`` of :func:`rhs` (analytic derivatives)."""
-    kin, fem, n_u, n_q, alpha, beta = data
-    free, el_link, el_dofs = fem[0], fem[1], fem[2]
-    x_loc, dm_loc, dk_loc, dx_loc, b_full, g_full = fem[5], fem[6], fem[7], fem[8], fem[10], fem[11]
-    n_full = kin[7].size
+    """Exact ``A = ∂f/∂x`` and ``B = ∂f/∂τ`` of :func:`rhs` (analytic derivatives).
+
+    Parameters
+    ----------
+    x
+        State ``[u, q, u̇, q̇]``, shape ``(2 (n_u + n_q),)``, float64.
+    tau
+        Actuator torques (N m), shape ``(n_q,)``, float64.
+    data
+        The model's :class:`~flexlink.dynamics.compiled.ModelData`.
+
+    Returns
+    -------
+    A : numpy.ndarray
+        ``∂f/∂x``, shape ``(n_x, n_x)`` with ``n_x = x.size``.
+    B : numpy.ndarray
+        ``∂f/∂τ``, shape ``(n_x, n_q)``.
+    """
+    kin, fem = data.kinematics, data.fem
+    n_u, n_q = data.n_u, data.n_q
+    alpha, beta = data.rayleigh_alpha, data.rayleigh_beta
+    free, el_link, el_dofs = fem.free_dofs, fem.element_link, fem.element_dofs
+    x_loc = fem.element_gyroscopic
+    dm_loc, dk_loc = fem.element_mass_dphi, fem.element_stiffness_dphi
+    dx_loc = fem.element_gyroscopic_dphi
+    b_full, g_full = fem.torque_map, fem.gravity
+    n_full = kin.dof_kind.size
     u, q, ud, qd, uf, udf = _split(x, n_u, n_q, free, n_full)
     phi, J, H, S, Hr, Tr = _kinematics(q, kin, 3)
     omega = J @ qd
@@ -380,11 +433,26 @@ def jacobian(x, tau, data):
 
 @njit(cache=True, nogil=True)
 def energies(x, data):
-    """``(kinetic, elastic)`` energy (J): ERLS plus elastic motion, and strain energy."""
-    kin, fem, n_u, n_q, alpha, beta = data
-    free = fem[0]
-    n_full = kin[7].size
-    u, q, ud, qd, uf, udf = _split(x, n_u, n_q, free, n_full)
+    """``(kinetic, elastic)`` energy (J): ERLS plus elastic motion, and strain energy.
+
+    Parameters
+    ----------
+    x
+        State ``[u, q, u̇, q̇]``, shape ``(2 (n_u + n_q),)``, float64.
+    data
+        The model's :class:`~flexlink.dynamics.compiled.ModelData`.
+
+    Returns
+    -------
+    kinetic : float
+        ``½ vᵀ M v`` with the nodal velocities ``v = u̇_f + S q̇`` (J).
+    elastic : float
+        ``½ u_fᵀ K u_f`` (J).
+    """
+    kin, fem = data.kinematics, data.fem
+    n_u, n_q = data.n_u, data.n_q
+    n_full = kin.dof_kind.size
+    u, q, ud, qd, uf, udf = _split(x, n_u, n_q, fem.free_dofs, n_full)
     phi, J, H, S, Hr, Tr = _kinematics(q, kin, 1)
     M, K, MG = _assemble(phi, np.zeros(phi.size), fem, n_full)
     v = udf + S @ qd
@@ -393,11 +461,30 @@ def energies(x, data):
 
 @njit(cache=True, nogil=True)
 def power_terms(x, tau, data):
-    """``(input power, dissipated power)`` (W): torques and gravity in, Rayleigh damping out."""
-    kin, fem, n_u, n_q, alpha, beta = data
-    free, b_full, g_full = fem[0], fem[10], fem[11]
-    n_full = kin[7].size
-    u, q, ud, qd, uf, udf = _split(x, n_u, n_q, free, n_full)
+    """``(input power, dissipated power)`` (W): torques and gravity in, Rayleigh damping out.
+
+    Parameters
+    ----------
+    x
+        State ``[u, q, u̇, q̇]``, shape ``(2 (n_u + n_q),)``, float64.
+    tau
+        Actuator torques (N m), shape ``(n_q,)``, float64.
+    data
+        The model's :class:`~flexlink.dynamics.compiled.ModelData`.
+
+    Returns
+    -------
+    p_in : float
+        Power of the torques and of gravity (W).
+    p_d : float
+        Power dissipated by Rayleigh damping, ``α u̇_fᵀ M v + β u̇_fᵀ K u̇_f`` (W).
+    """
+    kin, fem = data.kinematics, data.fem
+    n_u, n_q = data.n_u, data.n_q
+    alpha, beta = data.rayleigh_alpha, data.rayleigh_beta
+    b_full, g_full = fem.torque_map, fem.gravity
+    n_full = kin.dof_kind.size
+    u, q, ud, qd, uf, udf = _split(x, n_u, n_q, fem.free_dofs, n_full)
     phi, J, H, S, Hr, Tr = _kinematics(q, kin, 1)
     M, K, MG = _assemble(phi, np.zeros(phi.size), fem, n_full)
     v = udf + S @ qd

@@ -7,7 +7,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flexlink.dynamics import _kernels
+from flexlink.dynamics import _kernels, compiled
+from flexlink.dynamics.compiled import FemData, KinematicsData, ModelData
 from flexlink.dynamics.dofs import DofMap, build_dof_map
 from flexlink.errors import ParameterError
 from flexlink.fem import (
@@ -55,7 +56,8 @@ class ERLSModel:
     -----
     The elastic coordinates ``u`` are numbered by :mod:`flexlink.dynamics.dofs`. Use
     :meth:`rhs` for ``ẋ = f(x, τ)`` and :meth:`linearize` for the exact ``A = ∂f/∂x``,
-    ``B = ∂f/∂τ``; both call compiled kernels.
+    ``B = ∂f/∂τ``; both call the kernels of :mod:`flexlink.dynamics.compiled`, which take
+    :attr:`data`.
     """
 
     def __init__(
@@ -72,7 +74,7 @@ class ERLSModel:
         self.observables = self._default_observables()
 
     # ------------------------------------------------------------------ construction
-    def _pack(self) -> tuple:
+    def _pack(self) -> ModelData:
         mech, lk, d = self.mechanism, self.linkage, self.dofs
         n_el = d.element_link.size
         m_loc, k_loc, x_loc = (np.zeros((n_el, 6, 6)) for _ in range(3))
@@ -100,26 +102,50 @@ class ERLSModel:
         gvec = mech.gravity.vector
         g_full[d.kind == 0] = gvec[0]
         g_full[d.kind == 1] = gvec[1]
-        kin = (
-            np.int64(lk.n_links), lk.q_links, lk.dep_links, lk.loop_c, lk.loop_w, lk.loop_dep,
-            lk.loop_sign, d.kind, d.point, d.link, d.point_c, d.point_w,
-        )  # fmt: skip
-        fem = (
-            d.free, d.element_link, d.element_dofs, m_loc, k_loc, x_loc, dm_loc, dk_loc, dx_loc,
-            hub, b_full, g_full,
-        )  # fmt: skip
-        return (
-            kin,
-            fem,
-            np.int64(self.n_u),
-            np.int64(self.n_q),
-            float(mech.rayleigh_alpha_per_s),
-            float(mech.rayleigh_beta_s),
+        kinematics = KinematicsData(
+            n_links=np.int64(lk.n_links),
+            actuated_links=lk.q_links,
+            dependent_links=lk.dep_links,
+            loop_offset=lk.loop_c,
+            loop_weights=lk.loop_w,
+            loop_dyad_links=lk.loop_dep,
+            loop_branch=lk.loop_sign,
+            dof_kind=d.kind,
+            dof_point=d.point,
+            dof_link=d.link,
+            point_offset=d.point_c,
+            point_weights=d.point_w,
+        )
+        fem = FemData(
+            free_dofs=d.free,
+            element_link=d.element_link,
+            element_dofs=d.element_dofs,
+            element_mass=m_loc,
+            element_stiffness=k_loc,
+            element_gyroscopic=x_loc,
+            element_mass_dphi=dm_loc,
+            element_stiffness_dphi=dk_loc,
+            element_gyroscopic_dphi=dx_loc,
+            lumped_inertia=hub,
+            torque_map=b_full,
+            gravity=g_full,
+        )
+        return ModelData(
+            kinematics=kinematics,
+            fem=fem,
+            n_u=np.int64(self.n_u),
+            n_q=np.int64(self.n_q),
+            rayleigh_alpha=float(mech.rayleigh_alpha_per_s),
+            rayleigh_beta=float(mech.rayleigh_beta_s),
         )
 
     @property
-    def data(self) -> tuple:
-        """The packed arrays passed to the compiled kernels (read-only use)."""
+    def data(self) -> ModelData:
+        """The model's data for the compiled kernels of :mod:`flexlink.dynamics.compiled`.
+
+        Pass it to :func:`~flexlink.dynamics.compiled.rhs` and the other kernels, also from
+        inside ``@njit`` code; its arrays are the model's own, for reading only.
+        """
         return self._data
 
     def _default_observables(self) -> dict[str, Observable]:
@@ -173,19 +199,19 @@ class ERLSModel:
 
     # ------------------------------------------------------------------ dynamics
     def rhs(self, x: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        """State derivative ``ẋ = f(x, τ)`` (validated; the kernel is :func:`_kernels.rhs`)."""
+        """State derivative ``ẋ = f(x, τ)``, inputs validated (the kernel is ``compiled.rhs``)."""
         x, tau = self._check(x, tau)
-        return _kernels.rhs(x, tau, self._data)
+        return compiled.rhs(x, tau, self._data)
 
     def linearize(self, x: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Exact linearisation ``(A, B) = (∂f/∂x, ∂f/∂τ)`` at the state ``x`` and torque ``τ``."""
         x, tau = self._check(x, tau)
-        return _kernels.jacobian(x, tau, self._data)
+        return compiled.jacobian(x, tau, self._data)
 
     def energies(self, x: np.ndarray) -> tuple[float, float]:
         """``(kinetic, elastic)`` energy in J at state ``x``."""
         x = finite_array(x, "state x", self.n_x)
-        return _kernels.energies(x, self._data)
+        return compiled.energies(x, self._data)
 
     # ------------------------------------------------------------------ matrices at rest
     def matrices(self, q: np.ndarray | list[float]) -> dict[str, np.ndarray]:
@@ -196,7 +222,7 @@ class ERLSModel:
         """
         q = finite_array(q, "q", self.n_q)
         ang = self.linkage.angles(q, order=1)
-        kin, fem = self._data[0], self._data[1]
+        kin, fem = self._data.kinematics, self._data.fem
         _, _, _, S, _, _ = _kernels._kinematics(q, kin, 1)
         M, K, _ = _kernels._assemble(ang.phi, np.zeros(ang.phi.size), fem, self.dofs.n_full)
         P = np.zeros((self.dofs.n_full, self.n_u))

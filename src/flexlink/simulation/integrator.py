@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from flexlink.dynamics import _kernels
+from flexlink.dynamics import compiled
 
 __all__ = ["GAMMA", "METHODS", "advance_interval", "integrate_steps"]
 
@@ -44,16 +44,16 @@ def integrate_steps(x, tau, w_inv, h, n_steps, data, track_energy, trapezoidal):
     work = 0.0
     dissipated = 0.0
     if track_energy:
-        p_in, p_d = _kernels.power_terms(x, tau, data)
+        p_in, p_d = compiled.power_terms(x, tau, data)
     for _ in range(n_steps):
-        k1 = w_inv @ _kernels.rhs(x, tau, data)
+        k1 = w_inv @ compiled.rhs(x, tau, data)
         if trapezoidal:
             x = x + h * k1
         else:
-            k2 = w_inv @ (_kernels.rhs(x + h * k1, tau, data) - 2.0 * k1)
+            k2 = w_inv @ (compiled.rhs(x + h * k1, tau, data) - 2.0 * k1)
             x = x + h * (1.5 * k1 + 0.5 * k2)
         if track_energy:
-            p_in1, p_d1 = _kernels.power_terms(x, tau, data)
+            p_in1, p_d1 = compiled.power_terms(x, tau, data)
             work += 0.5 * h * (p_in + p_in1)
             dissipated += 0.5 * h * (p_d + p_d1)
             p_in, p_d = p_in1, p_d1
@@ -66,7 +66,7 @@ def advance_interval(x, tau, h, n_steps, data, track_energy, trapezoidal):
 
     Returns ``(x, work, dissipated)`` as :func:`integrate_steps`; one compiled call per interval.
     """
-    A, _ = _kernels.jacobian(x, tau, data)
+    A, _ = compiled.jacobian(x, tau, data)
     gamma = 0.5 if trapezoidal else GAMMA
     w = -gamma * h * A
     for i in range(A.shape[0]):

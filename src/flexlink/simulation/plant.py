@@ -6,8 +6,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
-from flexlink.dynamics import ERLSModel, _kernels
+from flexlink.dynamics import ERLSModel, compiled
 from flexlink.errors import ParameterError
 from flexlink.simulation import rosw
 from flexlink.simulation.divergence import DEFAULT_MAX_ELASTIC_RAD, DivergenceCheck
@@ -166,6 +167,21 @@ def _torque_function(torque: TorqueInput, n_q: int) -> Callable[[float], np.ndar
     return lambda t: constant
 
 
+@njit(cache=True, nogil=True)
+def _state_energies(xs, data):
+    """Kinetic and elastic energy (J) of each state (row) of ``xs``, in one compiled call.
+
+    ``data`` is the model's :class:`~flexlink.dynamics.compiled.ModelData`; returns two arrays
+    of ``len(xs)`` values, as :func:`flexlink.dynamics.compiled.energies` gives them one by one.
+    """
+    n = xs.shape[0]
+    kinetic = np.empty(n)
+    elastic = np.empty(n)
+    for i in range(n):
+        kinetic[i], elastic[i] = compiled.energies(xs[i], data)
+    return kinetic, elastic
+
+
 def simulate(
     model: ERLSModel,
     x0: np.ndarray,
@@ -202,7 +218,7 @@ def simulate(
     n = max(1, round(duration / sample_s))
     plant = PlantSimulator(model, step_s, track_energy, method, rtol, atol)
     diverged = DivergenceCheck(model, max_elastic_m, max_elastic_rad)
-    ts, xs, taus, kin, ela, work, diss = [0.0], [x], [], [], [], [0.0], [0.0]
+    ts, xs, taus, work, diss = [0.0], [x], [], [0.0], [0.0]
     completed, message = True, ""
     for i in range(n):
         if stop is not None and stop():
@@ -221,16 +237,13 @@ def simulate(
         diss.append(diss[-1] + d)
     taus.append(taus[-1] if taus else tau_of(0.0))
     xs_arr = np.array(xs)
-    for xi in xs_arr:
-        k, e = _kernels.energies(xi, model.data)
-        kin.append(k)
-        ela.append(e)
+    kinetic, elastic = _state_energies(xs_arr, model.data)
     return OpenLoopResult(
         t=np.array(ts),
         x=xs_arr,
         tau=np.array(taus[: len(ts)]),
-        kinetic=np.array(kin),
-        elastic=np.array(ela),
+        kinetic=kinetic,
+        elastic=elastic,
         work=np.array(work),
         dissipated=np.array(diss),
         completed=completed,

@@ -42,7 +42,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from flexlink.dynamics import _kernels
+from flexlink.dynamics import compiled
 
 __all__ = [
     "DEFAULT_ATOL",
@@ -143,7 +143,7 @@ def new_workspace(n_x: int) -> tuple[np.ndarray, ...]:
 
 @njit(cache=True, nogil=True)
 def _refresh_jacobian(x, tau, data, a21, a22):
-    A, _ = _kernels.jacobian(x, tau, data)
+    A, _ = compiled.jacobian(x, tau, data)
     nr = a21.shape[0]
     a21[:, :] = A[nr:, :nr]
     a22[:, :] = A[nr:, nr:]
@@ -193,7 +193,7 @@ def advance_adaptive(
     work = 0.0
     dissipated = 0.0
     if track_energy:
-        p_in, p_d = _kernels.power_terms(x, tau, data)
+        p_in, p_d = compiled.power_terms(x, tau, data)
     moved = 0.0
     for a in range(n_u, nr):
         moved = max(moved, abs(x[a] - x_jac[a]))
@@ -226,7 +226,7 @@ def advance_adaptive(
             for j in range(i):
                 if _A[i, j] != 0.0:
                     xi += _A[i, j] * U[j]
-            g = _kernels.rhs(xi, tau, data)
+            g = compiled.rhs(xi, tau, data)
             for j in range(i):
                 if _C[i, j] != 0.0:
                     g += (_C[i, j] / h) * U[j]
@@ -257,7 +257,7 @@ def advance_adaptive(
                 ctrl[3] = h
                 first = False
             if track_energy:
-                p_in1, p_d1 = _kernels.power_terms(x_new, tau, data)
+                p_in1, p_d1 = compiled.power_terms(x_new, tau, data)
                 work += 0.5 * h * (p_in + p_in1)
                 dissipated += 0.5 * h * (p_d + p_d1)
                 p_in, p_d = p_in1, p_d1

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flexlink.dynamics import _kernels
+from flexlink.dynamics import compiled
 
 __all__ = ["COMPILING_MESSAGE", "WarmUp", "kernels_cached", "warm_up"]
 
@@ -31,15 +31,16 @@ class WarmUp:
 
 
 def _dispatchers() -> tuple:
-    from flexlink.simulation import integrator, rosw
+    from flexlink.simulation import integrator, plant, rosw
 
     return (
-        _kernels.rhs,
-        _kernels.jacobian,
-        _kernels.energies,
-        _kernels.power_terms,
+        compiled.rhs,
+        compiled.jacobian,
+        compiled.energies,
+        compiled.power_terms,
         integrator.advance_interval,
         rosw.advance_adaptive,
+        plant._state_energies,
     )
 
 
@@ -74,7 +75,7 @@ def warm_up(notify: Callable[[str], None] | None = None) -> WarmUp:
     """
     from flexlink.dynamics.model import ERLSModel
     from flexlink.mechanisms import five_bar
-    from flexlink.simulation import rosw
+    from flexlink.simulation import plant, rosw
     from flexlink.simulation.integrator import advance_interval
 
     if notify is not None and not kernels_cached():
@@ -84,14 +85,15 @@ def warm_up(notify: Callable[[str], None] | None = None) -> WarmUp:
     x = model.state(np.radians([161.35, 18.65]))
     tau = np.zeros(model.n_q)
     data = model.data
-    _kernels.rhs(x, tau, data)
-    _kernels.jacobian(x, tau, data)
-    _kernels.energies(x, data)
-    _kernels.power_terms(x, tau, data)
+    compiled.rhs(x, tau, data)
+    compiled.jacobian(x, tau, data)
+    compiled.energies(x, data)
+    compiled.power_terms(x, tau, data)
     advance_interval(x, tau, 1e-4, 1, data, True, False)
     ws = rosw.new_workspace(model.n_x)
     stats = np.zeros(len(rosw.STAT_FIELDS), dtype=np.int64)
     rosw.advance_adaptive(x, tau, 1e-4, data, ws, 1e-4, 1e-7, 0.01, 1e-4, True, stats)
+    plant._state_energies(x.reshape(1, -1), data)
     seconds = time.perf_counter() - start
-    compiled = any(sum(d.stats.cache_misses.values()) > 0 for d in _dispatchers())
-    return WarmUp(compiled=compiled, seconds=seconds)
+    missed = any(sum(d.stats.cache_misses.values()) > 0 for d in _dispatchers())
+    return WarmUp(compiled=missed, seconds=seconds)
