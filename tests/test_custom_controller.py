@@ -15,6 +15,7 @@ import flexlink.cli.commands  # noqa: F401  (registers the commands)
 from flexlink import Experiment
 from flexlink.cli import app
 from flexlink.control import Controller, ModelBasedController, PredictiveController
+from flexlink.experiments.config import experiment_document
 
 PD_SOURCE = '''
 import numpy as np
@@ -139,9 +140,13 @@ def test_an_experiment_file_names_the_class_by_import_path(pd_module, tmp_path: 
             'kind = "my_controllers:PD"\noptions = { gain = 3 }',
             "controller.options: my_controllers:PD",
         ),
-        ('kind = "my_controllers:PD"\nHp = 10', 'Hp has no effect unless kind = "mpc"'),
-        ("options = { kp = 1 }", "options has no effect unless kind names a class"),
-        ('kind = "not a path"', 'kind must be "mpc" or the import path of a class'),
+        ('kind = "my_controllers:PD"\nHp = 10', 'controller.Hp: has no effect unless kind = "mpc"'),
+        ("options = { kp = 1 }", "controller.options: has no effect unless kind names a class"),
+        (
+            'kind = "not a path"',
+            'controller.kind: must be a built-in kind ("mpc", "pd-feedforward", '
+            '"input-shaping", "lqg") or the import path of a class',
+        ),
     ],
 )
 def test_bad_controller_kinds_are_one_line_errors(pd_module, tmp_path: Path, controller, expected):
@@ -175,9 +180,11 @@ def test_an_experiment_file_names_the_estimator_by_import_path(pd_module, tmp_pa
     )
     exp = Experiment.load(path)
     assert type(exp.make_estimator()).__name__ == "EncoderEstimator"
-    assert exp.config.estimator.process_std_u_m == 1e-7  # inherited EKF keys are dropped...
+    inherited = experiment_document(exp.config)["estimator"]  # the EKF keys of paper dropped...
+    assert inherited == {"kind": "my_controllers:EncoderEstimator", "perfect_state": False,
+                         "options": {}}  # fmt: skip
     bad = tmp_path / "bad.toml"
     bad.write_text(path.read_text() + "measurement_noise_factor = 3.0\n")
     result = CliRunner().invoke(app, ["run", str(bad), "--out", str(tmp_path / "o")])
     assert result.exit_code == 2  # ...and set ones rejected, as the EKF's own
-    assert 'measurement_noise_factor has no effect unless kind = "ekf"' in result.stderr
+    assert 'estimator.measurement_noise_factor: has no effect unless kind = "ekf"' in result.stderr

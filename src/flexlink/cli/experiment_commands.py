@@ -150,7 +150,6 @@ def poles(
     from flexlink.control import closed_loop_poles
     from flexlink.experiments import build_experiment
     from flexlink.experiments.robustness import require_mpc
-    from flexlink.simulation.closed_loop import PredictionModel
 
     if count < 1:
         fail(f"--count must be >= 1, got {count}")
@@ -163,10 +162,9 @@ def poles(
     duration = exp.trajectory.duration_s
     if not 0.0 <= at <= duration:
         fail(f"--at must lie within the trajectory, [0, {duration:.4g}] s, got {at}")
-    model, loop = exp.prediction, exp.loop
+    model = exp.prediction
     q = exp.trajectory.sample(at).q
-    pred = PredictionModel(model, exp.mpc.Ts, exp.sensors.gauges, loop.penalised_outputs,
-                           loop.ekf_substeps, loop.elastic_output_unit_m)  # fmt: skip
+    pred = exp.prediction_model()
     lin = pred.compute(model.state(q), np.zeros(model.n_q))
     result = closed_loop_poles(exp.mpc, lin.Ad, lin.Bd, lin.C_z)
     payload = {

@@ -100,7 +100,9 @@ def compare(
     run_dirs: Annotated[
         list[Path],
         typer.Argument(
-            help="Two or more result directories (run.nc, metrics.json).",
+            help="Two or more result directories (run.nc, metrics.json), or sweep directories "
+            "of cases with a nominal one (flexlink sweep robustness-set): their nominal run, "
+            "and their worst over the cases.",
             autocompletion=complete_run_dir,
         ),
     ],
@@ -118,18 +120,38 @@ def compare(
         bool, typer.Option("--json", help="Print the metrics side by side as one JSON object.")
     ] = False,
 ) -> None:
-    """Metrics of several runs side by side; with --out, an overlay figure of their errors."""
-    from flexlink.results.compare import check_result_dir, compare_metrics, format_value, load_runs
+    """Metrics of several runs side by side; with --out, an overlay figure of their errors.
+
+    A sweep directory stands for its nominal run, with rows for the sweep's lost runs and the
+    worst value of every metric over its cases.
+    """
+    from flexlink.results.compare import (
+        add_rows,
+        check_result_dir,
+        compare_metrics,
+        format_value,
+        load_runs,
+    )
+    from flexlink.studies.compare import is_sweep_dir, sweep_column
 
     if len(run_dirs) < 2:
         fail(f"compare needs at least two result directories, got {len(run_dirs)}")
     try:
-        for d in run_dirs:
-            check_result_dir(d)
+        sweeps = [is_sweep_dir(d) for d in run_dirs]
+        for d, sweep in zip(run_dirs, sweeps, strict=True):
+            if not sweep:
+                check_result_dir(d)
         if out is not None:
             check_writable_file(out, "--out", force, (".png",))
-        runs = load_runs(run_dirs)
-        table = compare_metrics(runs)
+        nominal = [sweep_column(d, [])[0] if sweep else d
+                   for d, sweep in zip(run_dirs, sweeps, strict=True)]  # fmt: skip
+        runs = load_runs(nominal)
+        table = compare_metrics(runs, labels=[d.name or str(d) for d in run_dirs])
+        if any(sweeps):
+            names = list(table["metrics"])
+            extra = [sweep_column(d, names)[1] if sweep else {}
+                     for d, sweep in zip(run_dirs, sweeps, strict=True)]  # fmt: skip
+            add_rows(table, extra)
         if out is not None:
             from flexlink.plotting.compare import save_comparison
 

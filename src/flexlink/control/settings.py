@@ -9,10 +9,16 @@ from typing import Literal
 
 import numpy as np
 
-from flexlink.errors import ConfigurationError
+from flexlink.errors import ConfigurationError, FlexlinkError
 from flexlink.validation import non_negative, positive, positive_int
 
-__all__ = ["PAPER_OUTPUT_WEIGHTS", "TERMINAL_OPTIONS", "MPCSettings"]
+__all__ = [
+    "PAPER_OUTPUT_WEIGHTS",
+    "TERMINAL_OPTIONS",
+    "MPCSettings",
+    "check_horizons",
+    "check_model_latency",
+]
 
 PAPER_OUTPUT_WEIGHTS: tuple[float, ...] = (4.0e4, 4.0e4, 2.0e3, 2.0e3)
 """The paper's output weights for ``z = (q1, q2, u1, u18)``: 4·10⁴ on the crank angles, 2·10³ on
@@ -24,6 +30,62 @@ TERMINAL_OPTIONS: tuple[str, ...] = ("none", "output", "dare")
 
 _SOLVERS = ("daqp", "quadprog")
 _ERR = ConfigurationError
+
+
+def check_horizons(Hp: int, Hc: int, prefix: str = "") -> None:
+    """Raise unless the control horizon is no longer than the prediction horizon.
+
+    The one statement of this rule, for :class:`MPCSettings` and an experiment file's
+    ``[controller]`` table.
+
+    Parameters
+    ----------
+    Hp, Hc
+        Prediction and control horizons (steps).
+    prefix
+        Put before the field names in the message (``"controller."``).
+
+    Raises
+    ------
+    ConfigurationError
+        If ``Hc > Hp``.
+    """
+    if Hc > Hp:
+        raise ConfigurationError(f"{prefix}Hc ({Hc}) must be <= {prefix}Hp ({Hp})")
+
+
+def check_model_latency(
+    model_latency_steps: int,
+    relinearize_every: int,
+    prefix: str = "",
+    error: type[FlexlinkError] = ConfigurationError,
+) -> None:
+    """Raise unless a relinearised prediction model is in force before the next one is due.
+
+    The one statement of this rule, for :class:`~flexlink.simulation.closed_loop.LoopSettings`
+    and an experiment file's ``[controller]`` table: the model linearised at sample ``k`` is
+    used from ``k + model_latency_steps`` on, at most ``relinearize_every`` samples later
+    (``relinearize_every = 0`` linearises once, and any latency is allowed).
+
+    Parameters
+    ----------
+    model_latency_steps, relinearize_every
+        Samples (non-negative integers).
+    prefix
+        Put before the field names in the message (``"loop."``).
+    error
+        The exception class to raise.
+
+    Raises
+    ------
+    FlexlinkError
+        ``error``, if ``model_latency_steps > relinearize_every > 0``.
+    """
+    if relinearize_every and model_latency_steps > relinearize_every:
+        raise error(
+            f"{prefix}model_latency_steps ({model_latency_steps}) must be <= "
+            f"{prefix}relinearize_every ({relinearize_every})"
+        )
 
 
 def _vector(value: object, field: str, *, allow_inf: bool) -> tuple[float, ...]:
@@ -109,8 +171,7 @@ class MPCSettings:
         set_(self, "Ts", positive(self.Ts, "Ts", _ERR))
         set_(self, "Hp", positive_int(self.Hp, "Hp", _ERR))
         set_(self, "Hc", positive_int(self.Hc, "Hc", _ERR))
-        if self.Hc > self.Hp:
-            raise _ERR(f"Hc must satisfy 1 <= Hc <= Hp = {self.Hp}, got Hc = {self.Hc}")
+        check_horizons(self.Hp, self.Hc)
         qw = _vector(self.output_weights, "output_weights", allow_inf=False)
         if min(qw) < 0.0:
             raise _ERR(f"output_weights must all be >= 0, got {list(qw)}")

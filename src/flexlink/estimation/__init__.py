@@ -1,6 +1,15 @@
-"""State estimators: the Estimator protocol and the extended Kalman filter."""
+"""State estimators: the Estimator protocol, the extended Kalman filter and its tuning."""
 
 from flexlink.estimation.ekf import EKFSettings, EKFUpdate, ExtendedKalmanFilter, covariance_matrix
 from flexlink.estimation.protocol import Estimator
+from flexlink.estimation.settings import EKFTuning, EstimatorSettings
 
-__all__ = ["EKFSettings", "EKFUpdate", "Estimator", "ExtendedKalmanFilter", "covariance_matrix"]
+__all__ = [
+    "EKFSettings",
+    "EKFTuning",
+    "EKFUpdate",
+    "Estimator",
+    "EstimatorSettings",
+    "ExtendedKalmanFilter",
+    "covariance_matrix",
+]

@@ -2,12 +2,16 @@
 
 from flexlink.experiments.config import (
     ExperimentConfig,
-    load_experiment,
     paper_experiment_path,
     shipped_experiments,
+)
+from flexlink.experiments.runner import (
+    Experiment,
+    build_experiment,
+    load_experiment,
+    run_experiment,
     with_overrides,
 )
-from flexlink.experiments.runner import Experiment, build_experiment, run_experiment
 
 __all__ = [
     "Experiment",

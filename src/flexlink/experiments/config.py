@@ -1,7 +1,9 @@
 """Experiments as data: a TOML file names every part of a closed-loop run; validated by pydantic.
 
 Every error names the file, the key path and what would be valid, and is raised before anything
-runs (trajectory and gauge names included, since building the experiment checks them).
+runs: this module validates the data; :func:`flexlink.experiments.load_experiment` and
+:func:`~flexlink.experiments.with_overrides` also build the experiment once, which checks the
+trajectory and the gauge names.
 
 A file may start from another one: ``base = "paper"`` (a shipped name, or a path relative to the
 file) takes every value of that file, and the tables and keys of this file replace or extend
@@ -10,120 +12,48 @@ them key by key. The shipped variants of the paper experiment are written this w
 
 Every key is honoured or rejected: a key that has no effect with the other settings (a circle's
 radius on a line, ``duration_s`` with the time-jerk planner, ``terminal_factor`` without a
-terminal cost, …) is an error when given, and is dropped when only inherited from a ``base``.
+terminal cost, a key of another controller ``kind``, …) is an error when given, and is dropped
+when only inherited from a ``base``. The ``[controller]`` and ``[estimator]`` tables and their
+kinds are in :mod:`flexlink.experiments.kinds`.
 """
 
 from __future__ import annotations
 
-import math
-import re
 import tomllib
-from collections.abc import Callable
+from collections.abc import Mapping
 from importlib import resources
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, ClassVar, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import Field, ValidationError, model_validator
 
-from flexlink.errors import ConfigurationError, FlexlinkError
+from flexlink.errors import ConfigurationError
+from flexlink.experiments.kinds import (
+    CONTROLLERS,
+    ESTIMATORS,
+    ControllerTable,
+    EKFEstimator,
+    EstimatorTable,
+    Kinds,
+    MPCController,
+)
+from flexlink.experiments.tables import Condition, Table
 from flexlink.simulation import rosw
 from flexlink.simulation.sensors import DEFAULT_GAUGES
 
 __all__ = [
     "ExperimentConfig",
+    "apply_overrides",
     "experiment_document",
     "experiment_keys_in_effect",
-    "load_experiment",
     "paper_experiment_path",
+    "parse_experiment",
+    "read_experiment",
     "shipped_experiments",
-    "with_overrides",
 ]
 
-
-class _Section(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
-
-
-_Condition = tuple[str, Callable[[Any], bool], str]
 _Positive = Annotated[float, Field(gt=0.0)]
 _Fraction = Annotated[float, Field(ge=0.0, le=1.0)]
-_EKF_ONLY_KEYS = (
-    *(f"{kind}_std_{block}" for kind in ("process", "initial")
-      for block in ("u_m", "q_rad", "u_dot_m_s", "q_dot_rad_s")),
-    "measurement_noise_factor",
-    "substeps",
-)  # fmt: skip
-_MPC_ONLY_KEYS = ("Hp", "Hc", "weight_q", "weight_elastic", "input_weight",
-                  "torque_rate_max_Nm_s", "solver", "terminal", "input_filter_Hz")  # fmt: skip
-_CONDITIONAL_KEYS: dict[str, dict[str, _Condition]] = {
-    "trajectory": {
-        **{
-            key: ("path", lambda v: v == "circle", 'path = "circle"')
-            for key in ("center_m", "radius_m", "start_angle_deg", "direction")
-        },
-        "points_m": ("path", lambda v: v in ("line", "polyline"), 'path = "line" or "polyline"'),
-        "duration_s": (
-            "primitive",
-            lambda v: v == "polynomial",
-            'primitive = "polynomial" (the time-jerk planners choose the duration from k_time '
-            "and k_jerk)",
-        ),
-    },
-    **{
-        table: {"payload_node": ("payload_kg", lambda v: v > 0, "payload_kg > 0")}
-        for table in ("plant", "prediction_model")
-    },
-    "disturbance": {
-        **{
-            key: ("kind", lambda v: v != "none", 'kind = "constant", "step" or "sine"')
-            for key in ("torque_Nm", "start_s")
-        },
-        "frequency_Hz": ("kind", lambda v: v == "sine", 'kind = "sine"'),
-    },
-    "estimator": {
-        **{
-            key: ("kind", lambda v: v == "ekf", 'kind = "ekf" (the EKF\'s own setting)')
-            for key in _EKF_ONLY_KEYS
-        },
-        "options": ("kind", lambda v: v != "ekf", 'kind names a class ("package.module:Class")'),
-    },
-    "controller": {
-        **{
-            key: ("kind", lambda v: v == "mpc", 'kind = "mpc" (the MPC\'s own setting)')
-            for key in _MPC_ONLY_KEYS
-        },
-        "options": ("kind", lambda v: v != "mpc", 'kind names a class ("package.module:Class")'),
-        "terminal_factor": ("terminal", lambda v: v != "none", 'terminal = "output" or "dare"'),
-        "input_filter_order": (
-            "input_filter_Hz",
-            lambda v: v is not False,
-            "input_filter_Hz is a frequency",
-        ),
-        "model_latency_steps": (
-            "relinearize_every",
-            lambda v: v != 0,
-            "relinearize_every > 0 (0 linearises once)",
-        ),
-    },
-}
-"""Keys that only act with some value of another key of their table: key -> (that key, test,
-what it must be)."""
-
-
-def _check_kind(kind: str, builtin: str) -> None:
-    """A ``kind`` is the built-in one or an import path ``package.module:Class``."""
-    if not re.fullmatch(rf"{builtin}|[A-Za-z_][\w.]*:[A-Za-z_]\w*", kind):
-        raise ValueError(
-            f'kind must be "{builtin}" or the import path of a class, "package.module:Class"; '
-            f"got {kind!r}"
-        )
-
-
-def _no_ignored_keys(section: BaseModel, table: str) -> None:
-    """Raise if a key given explicitly in ``section`` has no effect with its other values."""
-    for key, (selector, applies, needs) in _CONDITIONAL_KEYS[table].items():
-        if key in section.model_fields_set and not applies(getattr(section, selector)):
-            raise ValueError(f"{key} has no effect unless {needs}; remove it")
 
 
 def experiment_document(config: ExperimentConfig) -> dict[str, Any]:
@@ -141,30 +71,24 @@ def experiment_keys_in_effect(document: dict[str, Any]) -> dict[str, Any]:
 
 
 def _drop_inherited_ignored(merged: dict, own: dict) -> dict:
-    """``merged`` without the keys inherited from a base file that have no effect in it."""
+    """``merged`` without the keys inherited from a base file that have no effect in it: those
+    of another ``kind`` of its table, and those that other keys of their table switch off."""
     out = dict(merged)
-    for table, rules in _CONDITIONAL_KEYS.items():
+    for table, section in _TABLES.items():
         if not isinstance(out.get(table), dict):
             continue
-        fields = _SECTIONS[table].model_fields
         values = out[table]
         mine = own.get(table) if isinstance(own.get(table), dict) else {}
-        kept = {}
-        for key, value in values.items():
-            rule = rules.get(key)
-            if rule is not None and key not in mine:
-                selector, applies, _ = rule
-                try:
-                    if not applies(values.get(selector, fields[selector].default)):
-                        continue
-                except TypeError:  # an invalid selector value: validation reports it
-                    pass
-            kept[key] = value
-        out[table] = kept
+        if isinstance(section, Kinds):
+            section = section.member(values)
+            if section is None:  # an invalid kind: validation reports it
+                continue
+            values = {k: v for k, v in values.items() if k in section.model_fields or k in mine}
+        out[table] = section.keys_in_effect(values, mine)
     return out
 
 
-class ModelSection(_Section):
+class ModelSection(Table):
     """A mechanism model: builder name, parameter set, mesh, and changes to the parameter set.
 
     The factors and errors model what a real rig differs by from its drawing; each applies to
@@ -183,10 +107,9 @@ class ModelSection(_Section):
     payload_kg: float = Field(0.0, ge=0.0)  # a point mass at payload_node
     payload_node: str = ""  # a moving joint or inner node ("L2.n1"); default: the end-effector
 
-    @model_validator(mode="after")
-    def _relevant(self) -> ModelSection:
-        _no_ignored_keys(self, "plant")
-        return self
+    conditional_keys: ClassVar[Mapping[str, Condition]] = {
+        "payload_node": ("payload_kg", lambda v: v > 0, "payload_kg > 0")
+    }
 
 
 class PlantSection(ModelSection):
@@ -195,7 +118,7 @@ class PlantSection(ModelSection):
     torque_constant_factor: float = Field(1.0, gt=0.0)  # applied = factor × commanded torque
 
 
-class DisturbanceSection(_Section):
+class DisturbanceSection(Table):
     """A torque added to the motors' torques on the plant (the controller does not know it)."""
 
     kind: Literal["none", "constant", "step", "sine"] = "none"
@@ -203,19 +126,22 @@ class DisturbanceSection(_Section):
     start_s: float = Field(0.0, ge=0.0)  # onset (the step's time)
     frequency_Hz: float = Field(1.0, gt=0.0, le=500.0)  # of the sine (held at Ts: keep << 1/Ts)
 
-    @model_validator(mode="after")
-    def _relevant(self) -> DisturbanceSection:
-        _no_ignored_keys(self, "disturbance")
-        return self
+    conditional_keys: ClassVar[Mapping[str, Condition]] = {
+        **{
+            key: ("kind", lambda v: v != "none", 'kind = "constant", "step" or "sine"')
+            for key in ("torque_Nm", "start_s")
+        },
+        "frequency_Hz": ("kind", lambda v: v == "sine", 'kind = "sine"'),
+    }
 
 
-class InitialSection(_Section):
+class InitialSection(Table):
     """The plant's initial state, relative to the start of the plan (the EKF is not told)."""
 
     q_offset_deg: list[float] = Field(default_factory=lambda: [0.0, 0.0])  # per crank, degrees
 
 
-class TrajectorySection(_Section):
+class TrajectorySection(Table):
     """The Cartesian task and its planner."""
 
     path: Literal["circle", "line", "polyline"] = "circle"
@@ -232,9 +158,22 @@ class TrajectorySection(_Section):
     k_jerk: float = Field(5e-6, gt=0.0)
     duration_s: float = Field(1.0, gt=0.0, le=600.0)  # of the polynomial time law only
 
+    conditional_keys: ClassVar[Mapping[str, Condition]] = {
+        **{
+            key: ("path", lambda v: v == "circle", 'path = "circle"')
+            for key in ("center_m", "radius_m", "start_angle_deg", "direction")
+        },
+        "points_m": ("path", lambda v: v in ("line", "polyline"), 'path = "line" or "polyline"'),
+        "duration_s": (
+            "primitive",
+            lambda v: v == "polynomial",
+            'primitive = "polynomial" (the time-jerk planners choose the duration from k_time '
+            "and k_jerk)",
+        ),
+    }
+
     @model_validator(mode="after")
     def _points(self) -> TrajectorySection:
-        _no_ignored_keys(self, "trajectory")
         if self.path == "line" and len(self.points_m) != 2:
             raise ValueError("a line needs points_m with exactly 2 points [[x, y], [x, y]]")
         if self.path == "polyline" and len(self.points_m) < 2:
@@ -244,7 +183,7 @@ class TrajectorySection(_Section):
         return self
 
 
-class SensorSection(_Section):
+class SensorSection(Table):
     """Encoders and elastic-displacement gauges, with the errors of real ones."""
 
     encoder_counts: int = Field(2**16, ge=2)  # counts per revolution (14 bit: 16384)
@@ -256,84 +195,7 @@ class SensorSection(_Section):
     dropout_probability: float = Field(0.0, ge=0.0, lt=1.0)  # a reading repeats the last one
 
 
-class EstimatorSection(_Section):
-    """The estimator: the EKF (standard deviations per sample; see EstimatorSettings) by
-    default, or a class named by import path, built as ``Class(experiment, **options)`` and
-    following :mod:`flexlink.estimation.protocol`. ``perfect_state`` applies to every kind."""
-
-    kind: str = "ekf"
-    options: dict[str, Any] = Field(default_factory=dict)  # keyword arguments of another kind
-    process_std_u_m: float = Field(1e-7, ge=0.0)
-    process_std_q_rad: float = Field(1e-7, ge=0.0)
-    process_std_u_dot_m_s: float = Field(1e-3, ge=0.0)
-    process_std_q_dot_rad_s: float = Field(1e-4, ge=0.0)
-    initial_std_u_m: float = Field(1e-6, ge=0.0)
-    initial_std_q_rad: float = Field(1e-4, ge=0.0)
-    initial_std_u_dot_m_s: float = Field(1e-4, ge=0.0)
-    initial_std_q_dot_rad_s: float = Field(1e-3, ge=0.0)
-    measurement_noise_factor: float = Field(1.0, gt=0.0)
-    substeps: int = Field(4, ge=1, le=1000)
-    perfect_state: bool = False  # the controller sees the true state (the EKF still runs)
-
-    @model_validator(mode="after")
-    def _kind(self) -> EstimatorSection:
-        _check_kind(self.kind, "ekf")
-        _no_ignored_keys(self, "estimator")
-        return self
-
-
-class ControllerSection(_Section):
-    """The controller: the paper's MPC (eq. 1) by default, or a class named by import path.
-
-    ``kind = "package.module:Class"`` builds ``Class(experiment, **options)``, which must follow
-    the step protocol of :mod:`flexlink.control.protocol`; the MPC's own keys then have no
-    effect. ``Ts_s``, the torque bounds, the relinearisation period and latency, the delay and
-    the penalised outputs (the rows of the reference preview) apply to every kind.
-    """
-
-    kind: str = "mpc"
-    options: dict[str, Any] = Field(default_factory=dict)  # keyword arguments of another kind
-    Ts_s: float = Field(1e-3, ge=1e-5, le=0.1)  # 10 µs .. 100 ms: the structure is 15 Hz-kHz
-    Hp: int = Field(5, ge=1, le=500)  # prediction matrices grow as Hp²; 500 samples ~ 0.5 s
-    Hc: int = Field(5, ge=1, le=100)  # QP variables: Hc per motor
-    weight_q: float = Field(4e4, ge=0.0)
-    weight_elastic: float = Field(2e3, ge=0.0)
-    penalised_outputs: list[str] = Field(default_factory=lambda: list(DEFAULT_GAUGES))
-    input_weight: float = Field(1.0, gt=0.0)
-    torque_min_Nm: float = -5.0
-    torque_max_Nm: float = 5.0
-    torque_rate_max_Nm_s: float = Field(2000.0, gt=0.0)
-    relinearize_every: int = Field(10, ge=0)
-    model_latency_steps: int = Field(2, ge=0)
-    solver: Literal["daqp", "quadprog"] = "daqp"
-    terminal: Literal["none", "output", "dare"] = "none"
-    terminal_factor: float = Field(1.0, gt=0.0)
-    delay_steps: Literal[0, 1] = 0
-    input_filter_Hz: _Positive | Literal[False] = False  # low-pass between MPC and motors
-    input_filter_order: int = Field(2, ge=1, le=4)  # of the Butterworth filter
-
-    @model_validator(mode="after")
-    def _consistent(self) -> ControllerSection:
-        _check_kind(self.kind, "mpc")
-        _no_ignored_keys(self, "controller")
-        if self.Hc > self.Hp:
-            raise ValueError(f"Hc ({self.Hc}) must be <= Hp ({self.Hp})")
-        if self.relinearize_every and self.model_latency_steps > self.relinearize_every:
-            raise ValueError(
-                f"model_latency_steps ({self.model_latency_steps}) must be <= relinearize_every "
-                f"({self.relinearize_every})"
-            )
-        if not self.torque_min_Nm < self.torque_max_Nm:
-            raise ValueError(
-                f"torque_min_Nm ({self.torque_min_Nm}) must be < torque_max_Nm "
-                f"({self.torque_max_Nm})"
-            )
-        if not (math.isfinite(self.torque_min_Nm) and math.isfinite(self.torque_max_Nm)):
-            raise ValueError("torque bounds must be finite")
-        return self
-
-
-class SimulationSection(_Section):
+class SimulationSection(Table):
     """Plant integration and run length."""
 
     integrator_step_s: float = Field(5e-5, gt=0.0)  # fixed-step methods only
@@ -345,7 +207,7 @@ class SimulationSection(_Section):
     max_elastic_rad: float = Field(0.2, gt=0.0)  # a larger elastic rotation stops the run
 
 
-class LimitsSection(_Section):
+class LimitsSection(Table):
     """What a completed run must achieve to be healthy; ``false`` switches a check off.
 
     A completed run that breaks one is reported ``unhealthy`` (``flexlink run`` exits with 3).
@@ -359,7 +221,7 @@ class LimitsSection(_Section):
     nis_from_s: float = Field(0.05, ge=0.0)  # the filter's start-up transient is left out
 
 
-class ExperimentConfig(_Section):
+class ExperimentConfig(Table):
     """A whole closed-loop experiment."""
 
     name: str
@@ -369,22 +231,23 @@ class ExperimentConfig(_Section):
     prediction_model: ModelSection = ModelSection()
     trajectory: TrajectorySection = TrajectorySection()
     sensors: SensorSection = SensorSection()
-    estimator: EstimatorSection = EstimatorSection()
-    controller: ControllerSection = ControllerSection()
+    estimator: EstimatorTable = EKFEstimator()
+    controller: ControllerTable = MPCController()
     disturbance: DisturbanceSection = DisturbanceSection()
     initial: InitialSection = InitialSection()
     simulation: SimulationSection = SimulationSection()
     limits: LimitsSection = LimitsSection()
 
 
-_SECTIONS: dict[str, type[_Section]] = {
+_TABLES: dict[str, type[Table] | Kinds] = {
     "plant": PlantSection,
     "prediction_model": ModelSection,
     "trajectory": TrajectorySection,
-    "controller": ControllerSection,
-    "estimator": EstimatorSection,
+    "controller": CONTROLLERS,
+    "estimator": ESTIMATORS,
     "disturbance": DisturbanceSection,
 }
+"""The tables whose keys may have no effect with their other values (or their ``kind``)."""
 
 
 def _one_line(text: str) -> str:
@@ -399,12 +262,22 @@ def _key(part: object) -> str:
 
 def _describe(error: dict) -> str:
     loc = error["loc"]
+    kinds = _TABLES.get(loc[0]) if loc else None
+    if not isinstance(kinds, Kinds):
+        kinds = None
+    elif len(loc) > 1 and loc[1] in kinds.tags:
+        loc = (loc[0], *loc[2:])  # the member of the table's kind
     if len(loc) > 1 and isinstance(loc[-1], str) and ("-" in loc[-1] or "[" in loc[-1]):
         loc = loc[:-1]  # the member of a union ("constrained-float", "literal[False]")
     path = ".".join(_key(p) for p in loc) or "(top level)"
     message = error["msg"].removeprefix("Value error, ")
     if error["type"] == "extra_forbidden":
-        message = "unknown key"
+        needs = kinds.owners(loc[1]) if kinds is not None and len(loc) == 2 else None
+        message = f"has no effect unless {needs}; remove it" if needs else "unknown key"
+    elif error["type"] == "kind":  # a kind that selects no member of its table
+        path += ".kind"
+        kind = error["input"].get("kind") if isinstance(error["input"], dict) else None
+        message = f"{message}; got {kind!r}"
     elif error["type"] == "missing":
         message = "missing required key"
     if error["type"] == "literal_error":
@@ -504,29 +377,18 @@ def _read_document(path: Path, chain: tuple[Path, ...] = ()) -> dict:
     return _drop_inherited_ignored(merged, data)
 
 
-def _check_buildable(config: ExperimentConfig, source: str) -> ExperimentConfig:
-    """Build ``config`` once (models, plan, names) and name ``source`` in any error."""
-    from flexlink.experiments.runner import validate_by_building  # deferred: heavy imports
-
-    try:
-        validate_by_building(config)
-    except FlexlinkError as exc:
-        if isinstance(exc, ConfigurationError):
-            raise
-        raise ConfigurationError(_one_line(f"{source}: {exc}")) from None
-    return config
-
-
-def load_experiment(path: str | Path) -> ExperimentConfig:
-    """Load and validate an experiment TOML file, given by path or by a shipped name."""
+def read_experiment(path: str | Path) -> ExperimentConfig:
+    """Read and validate an experiment TOML file, given by path or by a shipped name, as data
+    (:func:`flexlink.experiments.load_experiment` also builds it once to check it)."""
     path = _experiment_path(path)
-    return _check_buildable(parse_experiment(_read_document(path), str(path)), str(path))
+    return parse_experiment(_read_document(path), str(path))
 
 
-def with_overrides(
+def apply_overrides(
     config: ExperimentConfig, overrides: dict[str, Any], source: str = "overrides"
 ) -> ExperimentConfig:
-    """``config`` with keys replaced, validated as a file would be.
+    """``config`` with keys replaced, validated as data as a file would be
+    (:func:`flexlink.experiments.with_overrides` also builds it once to check it).
 
     Parameters
     ----------
@@ -540,7 +402,8 @@ def with_overrides(
     Returns
     -------
     ExperimentConfig
-        The changed experiment (its trajectory planned once to check it).
+        The changed experiment. Keys it inherits from ``config`` that have no effect with the
+        new values (those of another ``kind``, a circle's on a line) are dropped.
 
     Raises
     ------
@@ -560,8 +423,7 @@ def with_overrides(
                 raise ConfigurationError(_one_line(f"{source}: {path}: {where} is not a table"))
         table[keys[-1]] = value
     merged = _merged(config.model_dump(exclude_unset=True), own)
-    data = _drop_inherited_ignored(merged, own)
-    return _check_buildable(parse_experiment(data, source), source)
+    return parse_experiment(_drop_inherited_ignored(merged, own), source)
 
 
 def paper_experiment_path() -> Path:

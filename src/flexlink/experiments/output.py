@@ -26,12 +26,12 @@ from collections.abc import Callable
 from contextlib import suppress
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from flexlink.atomic import check_writable_directory
 from flexlink.errors import ConfigurationError, FlexlinkError, OutputError
 from flexlink.experiments.config import ExperimentConfig
-from flexlink.experiments.result import RunResult, run_metrics
+from flexlink.experiments.metrics import run_metrics
 from flexlink.experiments.runner import build_experiment
 from flexlink.interrupts import Interrupted, InterruptGuard
 from flexlink.results.closed_loop_io import (
@@ -41,6 +41,9 @@ from flexlink.results.closed_loop_io import (
     write_metrics,
 )
 from flexlink.results.manifest import MANIFEST_FILE, read_manifest, write_manifest
+
+if TYPE_CHECKING:
+    from flexlink.experiments.result import RunResult
 
 __all__ = [
     "EXIT_DIVERGED",

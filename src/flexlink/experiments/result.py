@@ -15,8 +15,7 @@ from functools import cached_property
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from flexlink.results.health import assess_health
-from flexlink.results.metrics import compute_metrics
+from flexlink.experiments.metrics import run_metrics
 from flexlink.simulation.closed_loop import ClosedLoopResult
 
 if TYPE_CHECKING:
@@ -25,17 +24,7 @@ if TYPE_CHECKING:
 
     from flexlink.experiments.runner import Experiment
 
-__all__ = ["RunResult", "run_metrics"]
-
-
-def run_metrics(experiment: Experiment, record: ClosedLoopResult) -> dict[str, Any]:
-    """The metrics of a recorded run of ``experiment``, with its health verdict."""
-    c = experiment.config.controller
-    metrics = compute_metrics(record, experiment.plant, experiment.trajectory, c.Ts_s, c.Hp, c.Hc)
-    bounds = (c.torque_min_Nm, c.torque_max_Nm)
-    metrics.update(assess_health(record, metrics, experiment.config.limits.model_dump(), bounds))
-    metrics["status"] = "complete" if record.completed else "incomplete"
-    return metrics
+__all__ = ["RunResult"]
 
 
 @dataclass

@@ -26,10 +26,9 @@ from flexlink.control.robustness import (
     steady_state_kalman_gain,
 )
 from flexlink.errors import ConfigurationError, ParameterError
-from flexlink.experiments.config import ExperimentConfig, PlantSection, with_overrides
+from flexlink.experiments.config import ExperimentConfig, PlantSection
 from flexlink.experiments.models import build_model
-from flexlink.experiments.runner import Experiment, build_experiment
-from flexlink.simulation.closed_loop import PredictionModel
+from flexlink.experiments.runner import Experiment, build_experiment, with_overrides
 from flexlink.simulation.sensors import Sensors
 
 __all__ = [
@@ -72,7 +71,8 @@ class LinearizedLoop:
                 f"the mismatched plant must be meshed like the prediction model ({n} states), "
                 f"got {model.n_x}: set plant.elements_per_link to the model's"
             )
-        lin = _predictor(self.experiment, model).compute(model.state(self.q), np.zeros(model.n_q))
+        x = model.state(self.q)
+        lin = self.experiment.prediction_model(model).compute(x, np.zeros(model.n_q))
         if self.input_filter is None:
             return lin.Ad, lin.Bd, lin.C_y
         return self.input_filter.augment(lin.Ad, lin.Bd, lin.C_y)
@@ -85,12 +85,6 @@ def require_mpc(config: ExperimentConfig) -> None:
             'the linear analysis knows the MPC (controller.kind = "mpc") only, got '
             f"{config.controller.kind!r}"
         )
-
-
-def _predictor(exp: Experiment, model) -> PredictionModel:
-    loop = exp.loop
-    return PredictionModel(model, exp.mpc.Ts, exp.sensors.gauges, loop.penalised_outputs,
-                           loop.ekf_substeps, loop.elastic_output_unit_m)  # fmt: skip
 
 
 def linearized_loop(config: ExperimentConfig, at_s: float | None = 0.0) -> LinearizedLoop:
@@ -106,7 +100,7 @@ def linearized_loop(config: ExperimentConfig, at_s: float | None = 0.0) -> Linea
         )
     q = exp.trajectory.sample(at_s).q
     model = exp.prediction
-    lin = _predictor(exp, model).compute(model.state(q), np.zeros(model.n_q))
+    lin = exp.prediction_model(model).compute(model.state(q), np.zeros(model.n_q))
     noise = Sensors(model, exp.sensors).noise_variances() * exp.estimator.measurement_noise_factor
     process = exp.estimator.block_vector("process", model.n_u, model.n_q)
     filt = exp.loop.input_filter(exp.mpc.Ts, model.n_q)

@@ -1,8 +1,12 @@
-"""Build the objects an experiment names and run it through the one closed-loop runner."""
+"""Build the objects an experiment names and run it through the one closed-loop runner.
+
+:func:`load_experiment` and :func:`with_overrides` validate an experiment as data
+(:mod:`flexlink.experiments.config`) and then build it once, which checks what only the models
+and the planner can (gauge names, a path inside the workspace).
+"""
 
 from __future__ import annotations
 
-import importlib
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -13,15 +17,22 @@ import numpy as np
 
 from flexlink.control import Controller, MPCSettings
 from flexlink.dynamics import ERLSModel
-from flexlink.errors import ConfigurationError, ParameterError
-from flexlink.estimation import Estimator
-from flexlink.experiments.config import ExperimentConfig
+from flexlink.errors import ConfigurationError, FlexlinkError, ParameterError
+from flexlink.estimation import Estimator, EstimatorSettings
+from flexlink.experiments.config import (
+    ExperimentConfig,
+    _experiment_path,
+    _one_line,
+    apply_overrides,
+    read_experiment,
+)
+from flexlink.experiments.kinds import CONTROLLERS, ESTIMATORS
 from flexlink.experiments.models import build_model
 from flexlink.planning import Circle, PlannerSettings, Polyline, Segment, Trajectory, plan
 from flexlink.simulation.closed_loop import (
     ClosedLoopResult,
-    EstimatorSettings,
     LoopSettings,
+    PredictionModel,
     check_run_size,
     run_closed_loop,
 )
@@ -31,12 +42,25 @@ from flexlink.simulation.sensors import SensorSettings
 if TYPE_CHECKING:
     from flexlink.experiments.result import RunResult
 
-__all__ = ["Experiment", "build_experiment", "run_experiment", "validate_by_building"]
+__all__ = [
+    "Experiment",
+    "build_experiment",
+    "load_experiment",
+    "run_experiment",
+    "validate_by_building",
+    "with_overrides",
+]
 
 
 @dataclass
 class Experiment:
-    """Everything needed to run an experiment, built and validated."""
+    """Everything needed to run an experiment, built and validated.
+
+    ``mpc`` is what the runner takes as its MPC settings: the MPC's with ``controller.kind =
+    "mpc"``, else the loop's sample time ``Ts`` and the torque limits (``w_min``, ``w_max``,
+    ``w_rate_max``), which a controller of another kind reads there. ``estimator`` is the EKF's
+    tuning (its defaults with another estimator kind).
+    """
 
     config: ExperimentConfig
     plant: ERLSModel | None
@@ -47,8 +71,6 @@ class Experiment:
     estimator: EstimatorSettings
     loop: LoopSettings
     conditions: PlantConditions
-    controller_class: type | None = None  # the class of controller.kind, unless the MPC
-    estimator_class: type | None = None  # the class of estimator.kind, unless the EKF
 
     @classmethod
     def load(
@@ -58,8 +80,6 @@ class Experiment:
 
         ``overrides`` are dotted keys (``{"plant.mass_factor": 1.1}``), validated like a file.
         """
-        from flexlink.experiments.config import load_experiment, with_overrides
-
         config = source if isinstance(source, ExperimentConfig) else load_experiment(source)
         if overrides:
             config = with_overrides(config, overrides)
@@ -95,32 +115,22 @@ class Experiment:
                                    estimator=estimator)  # fmt: skip
         return RunResult.from_record(self, record)
 
+    def prediction_model(self, model: ERLSModel | None = None) -> PredictionModel:
+        """The linearised-model factory the runner uses, with this experiment's outputs, for
+        ``model`` (default: the prediction model)."""
+        loop = self.loop
+        return PredictionModel(
+            model or self.prediction, self.mpc.Ts, self.sensors.gauges, loop.penalised_outputs,
+            loop.ekf_substeps, loop.elastic_output_unit_m, loop.end_effector_outputs,
+        )  # fmt: skip
+
     def make_controller(self) -> Controller | None:
         """A new controller of ``controller.kind``, or ``None`` for the runner's MPC."""
-        return self._make("controller", self.controller_class, Controller,
-                          "horizon, reset(x0, w0), step(x_hat, reference)")  # fmt: skip
+        return CONTROLLERS.make(self.config.controller, self)
 
     def make_estimator(self) -> Estimator | None:
         """A new estimator of ``estimator.kind``, or ``None`` for the runner's EKF."""
-        return self._make("estimator", self.estimator_class, Estimator,
-                          "reset(x0), update(y), predict(w)")  # fmt: skip
-
-    def _make(self, table: str, cls: type | None, protocol: type, methods: str) -> Any:
-        if cls is None:
-            return None
-        section = getattr(self.config, table)
-        try:
-            made = cls(self, **section.options)
-        except TypeError as exc:
-            raise ConfigurationError(
-                f"{table}.options: {section.kind} does not take them ({exc})".splitlines()[0]
-            ) from None
-        if not isinstance(made, protocol):
-            raise ConfigurationError(
-                f"{table}.kind: {section.kind} does not follow the {table} step protocol "
-                f"({methods})"
-            )
-        return made
+        return ESTIMATORS.make(self.config.estimator, self)
 
     def simulate(
         self,
@@ -130,14 +140,25 @@ class Experiment:
         controller: Controller | None = None,
         estimator: Estimator | None = None,
     ) -> ClosedLoopResult:
-        """Run the closed loop (arguments as :func:`~flexlink.simulation.run_closed_loop`)."""
+        """Run the closed loop (arguments as :func:`~flexlink.simulation.run_closed_loop`).
+
+        The result's ``metadata`` holds the experiment's settings (``"experiment"``) and the
+        controller that ran (``"controller"``: its ``kind``, the class's import path for one
+        given here, and its ``horizon``).
+        """
+        kind = self.config.controller.kind
+        if controller is not None:
+            kind = f"{type(controller).__module__}:{type(controller).__qualname__}"
+        controller = controller or self.make_controller()
         result = run_closed_loop(
             self.plant, self.prediction, self.trajectory, self.mpc, self.sensors,
             self.estimator, self.loop, duration_s=duration_s, progress=progress, stop=stop,
-            conditions=self.conditions, controller=controller or self.make_controller(),
+            conditions=self.conditions, controller=controller,
             estimator=estimator or self.make_estimator(),
         )  # fmt: skip
+        horizon = self.mpc.Hp if controller is None else controller.horizon
         result.metadata["experiment"] = self.config.model_dump(mode="json")
+        result.metadata["controller"] = {"kind": kind, "horizon": int(horizon)}
         return result
 
 
@@ -199,20 +220,7 @@ def build_experiment(config: ExperimentConfig) -> Experiment:
     for name in (*config.sensors.gauges, *c.penalised_outputs):
         prediction.check_output_name(name)
         plant.check_output_name(name)
-    n_el = len(c.penalised_outputs)
-    mpc = MPCSettings(
-        Ts=c.Ts_s,
-        Hp=c.Hp,
-        Hc=c.Hc,
-        output_weights=(c.weight_q,) * prediction.n_q + (c.weight_elastic,) * n_el,
-        input_weights=c.input_weight,
-        w_min=c.torque_min_Nm,
-        w_max=c.torque_max_Nm,
-        w_rate_max=c.torque_rate_max_Nm_s,
-        terminal=c.terminal,
-        terminal_factor=c.terminal_factor,
-        solver=c.solver,
-    )
+    mpc = c.mpc_settings(prediction.n_q)
     s = config.sensors
     sensors = SensorSettings(
         encoder_counts=s.encoder_counts,
@@ -224,9 +232,7 @@ def build_experiment(config: ExperimentConfig) -> Experiment:
         gauge_drift_m_s=s.gauge_drift_m_s,
         dropout_probability=s.dropout_probability,
     )
-    e = config.estimator.model_dump()
-    substeps, perfect_state = e.pop("substeps"), e.pop("perfect_state")
-    estimator_kind, _ = e.pop("kind"), e.pop("options")
+    e = config.estimator
     d = config.disturbance
     conditions = PlantConditions(
         torque_constant_factor=config.plant.torque_constant_factor,
@@ -237,51 +243,79 @@ def build_experiment(config: ExperimentConfig) -> Experiment:
         initial_q_offset_rad=tuple(np.radians(config.initial.q_offset_deg)),
     )
     conditions.check_motors(plant.n_q)
-    if perfect_state and plant.n_x != prediction.n_x:
+    if e.perfect_state and plant.n_x != prediction.n_x:
         raise ParameterError(
             "estimator.perfect_state needs the plant and the prediction model to have the same "
             f"state (same mesh), got {plant.n_x} and {prediction.n_x} states"
         )
     loop = LoopSettings(
-        relinearize_every=c.relinearize_every,
-        model_latency_steps=c.model_latency_steps,
+        **c.loop_keys(),
+        **e.loop_keys(),
         settle_s=config.simulation.settle_s,
-        delay_steps=c.delay_steps,
         integrator_step_s=config.simulation.integrator_step_s,
         integrator_method=config.simulation.method,
         integrator_rtol=config.simulation.rtol,
         integrator_atol=config.simulation.atol,
         max_elastic_m=config.simulation.max_elastic_m,
         max_elastic_rad=config.simulation.max_elastic_rad,
-        penalised_outputs=tuple(c.penalised_outputs),
-        ekf_substeps=substeps,
-        perfect_state=perfect_state,
-        input_filter_Hz=c.input_filter_Hz or None,
-        input_filter_order=c.input_filter_order,
     )
     check_run_size(trajectory.duration_s + loop.settle_s, c.Ts_s, loop.integrator_step_s)
-    controller_class = None if c.kind == "mpc" else _class_at(c.kind, "controller.kind")
-    estimator_class = (
-        None if estimator_kind == "ekf" else _class_at(estimator_kind, "estimator.kind")
-    )
+    CONTROLLERS.check(c)  # an import path that does not import fails now, not at the run
+    ESTIMATORS.check(e)
     return Experiment(config, plant, prediction, trajectory, mpc, sensors,
-                      EstimatorSettings(**e), loop, conditions, controller_class,
-                      estimator_class)  # fmt: skip
+                      e.estimator_settings(), loop, conditions)  # fmt: skip
 
 
-def _class_at(path: str, key: str) -> type:
-    """The class named ``"package.module:Class"`` (one-line errors naming ``key``)."""
-    module_name, _, name = path.partition(":")
+def _check_buildable(config: ExperimentConfig, source: str) -> ExperimentConfig:
+    """Build ``config`` once (models, plan, names) and name ``source`` in any error."""
     try:
-        module = importlib.import_module(module_name)
-    except Exception as exc:  # an ImportError, or any error the module raises on import
-        raise ConfigurationError(
-            f"{key}: cannot import {module_name!r} ({type(exc).__name__}: {exc})".splitlines()[0]
-        ) from None
-    cls = getattr(module, name, None)
-    if not callable(cls):
-        raise ConfigurationError(f"{key}: {module_name} has no class {name!r}")
-    return cls
+        validate_by_building(config)
+    except FlexlinkError as exc:
+        if isinstance(exc, ConfigurationError):
+            raise
+        raise ConfigurationError(_one_line(f"{source}: {exc}")) from None
+    return config
+
+
+def load_experiment(path: str | Path) -> ExperimentConfig:
+    """Load and validate an experiment TOML file, given by path or by a shipped name.
+
+    Raises
+    ------
+    ConfigurationError
+        Naming the file and the key, if a key does not exist, a value is invalid or the
+        experiment cannot be built (a gauge the model does not have, a path outside the
+        workspace).
+    """
+    path = _experiment_path(path)
+    return _check_buildable(read_experiment(path), str(path))
+
+
+def with_overrides(
+    config: ExperimentConfig, overrides: dict[str, Any], source: str = "overrides"
+) -> ExperimentConfig:
+    """``config`` with keys replaced, validated as a file would be, and built once to check it.
+
+    Parameters
+    ----------
+    config
+        A validated experiment.
+    overrides
+        Dotted key paths and values, e.g. ``{"plant.stiffness_factor": 0.9}``.
+    source
+        What to name in error messages (a sweep file, ``--set``).
+
+    Returns
+    -------
+    ExperimentConfig
+        The changed experiment (:func:`~flexlink.experiments.config.apply_overrides`).
+
+    Raises
+    ------
+    ConfigurationError
+        Naming ``source`` and the key, if a key does not exist or a value is invalid.
+    """
+    return _check_buildable(apply_overrides(config, overrides, source), source)
 
 
 def run_experiment(

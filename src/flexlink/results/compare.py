@@ -29,6 +29,7 @@ from flexlink.results.timeseries import erls_end_effector
 
 __all__ = [
     "ResultRun",
+    "add_rows",
     "compare_metrics",
     "flatten_metrics",
     "format_value",
@@ -212,13 +213,17 @@ def run_labels(runs: Sequence[ResultRun]) -> list[str]:
     return [str(r.path) for r in runs]
 
 
-def compare_metrics(runs: Sequence[ResultRun]) -> dict[str, Any]:
+def compare_metrics(
+    runs: Sequence[ResultRun], labels: Sequence[str] | None = None
+) -> dict[str, Any]:
     """The metrics of several runs side by side.
 
     Parameters
     ----------
     runs
         The loaded runs (:func:`load_runs`).
+    labels
+        A column label per run (default: :func:`run_labels`).
 
     Returns
     -------
@@ -232,7 +237,9 @@ def compare_metrics(runs: Sequence[ResultRun]) -> dict[str, Any]:
     names: list[str] = []
     for flat in flats:
         names.extend(n for n in flat if n not in names)
-    labels = run_labels(runs)
+    labels = list(labels) if labels is not None else run_labels(runs)
+    if len(set(labels)) != len(labels):
+        labels = run_labels(runs)
     return {
         "runs": [
             {
@@ -246,3 +253,13 @@ def compare_metrics(runs: Sequence[ResultRun]) -> dict[str, Any]:
         ],
         "metrics": {n: [flat.get(n) for flat in flats] for n in names},
     }
+
+
+def add_rows(table: dict[str, Any], rows: Sequence[Mapping[str, Any]]) -> None:
+    """Add rows to a :func:`compare_metrics` table: one mapping of name → value per run
+    (``None`` in the columns of runs without a name), after the metrics."""
+    names: list[str] = []
+    for extra in rows:
+        names.extend(n for n in extra if n not in names)
+    for name in names:
+        table["metrics"][name] = [extra.get(name) for extra in rows]

@@ -15,6 +15,8 @@ Definitions (sample ``k`` at ``t_k``; ``x_true`` is the plant state ``[u, q, u̇
 * ``elastic_residual_max_m``: ``elastic_max_m`` over the samples after the motion ends (the
   vibration left in the penalised outputs; during the motion their peak is the quasi-static
   bending under the inertial loads), ``None`` per output if the run has no such sample;
+* ``torque_rate_max_Nm_s``: per motor, ``max_k |τ(k) − τ(k−1)| / Ts`` (from zero torque before
+  the first sample);
 * ``controller_step_ms``: median, 99th percentile and maximum of the controller computation time
   per step (EKF update + relinearisation + QP build and solve).
 
@@ -131,8 +133,10 @@ def compute_metrics(
     plant: ERLSModel,
     trajectory: Trajectory,
     Ts: float,
-    Hp: int,
-    Hc: int,
+    Hp: int | None = None,
+    Hc: int | None = None,
+    *,
+    horizon: int | None = None,
 ) -> dict[str, Any]:
     """Performance figures of a closed-loop run (definitions in the module docstring).
 
@@ -147,7 +151,11 @@ def compute_metrics(
     Ts
         Sample time of the loop (s).
     Hp, Hc
-        Prediction and control horizons of the MPC.
+        Prediction and control horizons, when the run's controller is the MPC (recorded when
+        given).
+    horizon
+        The rows of the reference preview of another controller (its ``horizon``; recorded
+        when given).
 
     Returns
     -------
@@ -155,9 +163,10 @@ def compute_metrics(
         JSON-ready: ``joint_error_max_deg`` [n_q], ``joint_error_rms_deg`` [n_q],
         ``cartesian_error_max_mm``, ``cartesian_error_rms_mm``, ``elastic_max_m`` {name: m},
         ``elastic_residual_max_m`` {name: m}, ``residual_vibration_mm``, ``torque_max_Nm`` [n_q],
-        ``trajectory_duration_s``, ``Ts_s``, ``Hp``, ``Hc``, ``qp_failures``,
-        ``controller_step_ms`` {median, p99, max}, ``wall_time_s``, ``completed``, ``message``,
-        ``nis_mean``, ``n_samples``, ``simulated_s``.
+        ``torque_rate_max_Nm_s`` [n_q], ``trajectory_duration_s``, ``Ts_s``, ``Hp`` and ``Hc``
+        or ``horizon`` (those given),
+        ``qp_failures``, ``controller_step_ms`` {median, p99, max}, ``wall_time_s``,
+        ``completed``, ``message``, ``nis_mean``, ``n_samples``, ``simulated_s``.
     """
     t = np.asarray(result.t, dtype=float)
     n = t.size
@@ -180,6 +189,7 @@ def compute_metrics(
     after = t > trajectory.duration_s
     nis = np.asarray(result.nis, dtype=float)
     nis = nis[np.isfinite(nis)]
+    horizons = {"Hp": Hp, "Hc": Hc, "horizon": horizon}
     return {
         "joint_error_max_deg": col_max(e_q_deg),
         "joint_error_rms_deg": col_rms(e_q_deg),
@@ -196,10 +206,10 @@ def compute_metrics(
             _finite_or_none(np.max(u_c_mm[after])) if np.any(after) else None
         ),
         "torque_max_Nm": col_max(tau),
+        "torque_rate_max_Nm_s": col_max(np.diff(tau, axis=0, prepend=np.zeros((1, n_q))) / Ts),
         "trajectory_duration_s": float(trajectory.duration_s),
         "Ts_s": float(Ts),
-        "Hp": int(Hp),
-        "Hc": int(Hc),
+        **{key: int(value) for key, value in horizons.items() if value is not None},
         "qp_failures": int(result.qp_failures),
         "controller_step_ms": _stats_ms(result.step_time_s),
         "wall_time_s": float(result.wall_time_s),

@@ -46,12 +46,14 @@ import scipy.linalg
 from threadpoolctl import threadpool_limits
 
 from flexlink.control import MPCSettings
+from flexlink.control.bending_compensation import BendingCompensation
 from flexlink.control.input_filter import InputFilter
 from flexlink.control.predictive import PredictiveController
 from flexlink.control.protocol import Controller, ModelBasedController
-from flexlink.dynamics import ERLSModel, _kernels
+from flexlink.control.settings import check_model_latency
+from flexlink.dynamics import ERLSModel, compiled
 from flexlink.errors import FlexlinkError, ParameterError, SimulationError
-from flexlink.estimation import EKFSettings, Estimator, ExtendedKalmanFilter
+from flexlink.estimation import EKFSettings, Estimator, EstimatorSettings, ExtendedKalmanFilter
 from flexlink.planning import Trajectory
 from flexlink.simulation import rosw
 from flexlink.simulation.conditions import PlantConditions
@@ -108,6 +110,10 @@ class LoopSettings:
     the motors (:class:`~flexlink.control.input_filter.InputFilter`; ``None``: none); the MPC
     predicts through it.
 
+    ``bending_compensation`` shifts the controller's reference by the links' bending predicted
+    along the plan (:class:`~flexlink.control.bending_compensation.BendingCompensation`): the
+    end-effector, not the rigid crank angles, is then aimed at the path.
+
     ``elastic_output_unit_m`` is the unit in which the MPC sees the penalised elastic outputs
     (default: metres, the unit of the experiment files' ``weight_elastic``, per m²). A unit ``d``
     multiplies the elastic weights by ``1/d²``.
@@ -130,6 +136,8 @@ class LoopSettings:
     elastic_output_unit_m: float = 1.0
     input_filter_Hz: float | None = None
     input_filter_order: int = 2
+    bending_compensation: bool = False
+    end_effector_outputs: bool = False
 
     def input_filter(self, Ts: float, n_inputs: int) -> InputFilter | None:
         """A new filter of :attr:`input_filter_Hz` at the sample time ``Ts``, or ``None``."""
@@ -150,15 +158,14 @@ class LoopSettings:
         positive(self.max_elastic_m, "loop.max_elastic_m")
         positive(self.max_elastic_rad, "loop.max_elastic_rad")
         positive(self.elastic_output_unit_m, "loop.elastic_output_unit_m")
-        if (
-            not isinstance(self.model_latency_steps, int)
-            or self.model_latency_steps < 0
-            or (self.relinearize_every and self.model_latency_steps > self.relinearize_every)
-        ):
+        if not isinstance(self.model_latency_steps, int) or self.model_latency_steps < 0:
             raise ParameterError(
-                "loop.model_latency_steps must be an integer in [0, relinearize_every], got "
+                "loop.model_latency_steps must be an integer >= 0, got "
                 f"{self.model_latency_steps!r}"
             )
+        check_model_latency(
+            self.model_latency_steps, self.relinearize_every, "loop.", ParameterError
+        )
         if not isinstance(self.ekf_substeps, int) or self.ekf_substeps < 1:
             raise ParameterError(
                 f"loop.ekf_substeps must be an integer >= 1, got {self.ekf_substeps!r}"
@@ -166,38 +173,9 @@ class LoopSettings:
 
 
 @dataclass(frozen=True)
-class EstimatorSettings:
-    """EKF tuning: process-noise standard deviations per sample for each state block, the
-    initial standard deviations, and a factor on the sensors' own noise variances."""
-
-    process_std_u_m: float = 1e-7
-    process_std_q_rad: float = 1e-7
-    process_std_u_dot_m_s: float = 1e-3
-    process_std_q_dot_rad_s: float = 1e-4
-    initial_std_u_m: float = 1e-6
-    initial_std_q_rad: float = 1e-4
-    initial_std_u_dot_m_s: float = 1e-4
-    initial_std_q_dot_rad_s: float = 1e-3
-    measurement_noise_factor: float = 1.0
-
-    def __post_init__(self) -> None:
-        for name in self.__dataclass_fields__:
-            if name == "measurement_noise_factor":
-                positive(getattr(self, name), f"estimator.{name}")
-            else:
-                non_negative(getattr(self, name), f"estimator.{name}")
-
-    def block_vector(self, kind: str, n_u: int, n_q: int) -> np.ndarray:
-        """Variances over ``[u, q, u̇, q̇]`` for ``kind`` ``"process"`` or ``"initial"``."""
-        p = f"{kind}_std_"
-        stds = [getattr(self, p + s) for s in ("u_m", "q_rad", "u_dot_m_s", "q_dot_rad_s")]
-        sizes = (n_u, n_q, n_u, n_q)
-        return np.concatenate([np.full(n, s**2) for s, n in zip(stds, sizes, strict=True)])
-
-
-@dataclass(frozen=True)
 class Linearization:
-    """One discretised prediction model: ``A_d``, ``B_d``, the EKF's W-inverse, output rows."""
+    """One discretised prediction model: ``A_d``, ``B_d`` and the output rows ``C_z`` (the
+    controlled outputs) and ``C_y`` (the measurements)."""
 
     Ad: np.ndarray
     Bd: np.ndarray
@@ -216,11 +194,13 @@ class PredictionModel:
         penalised: tuple[str, ...],
         substeps: int = 4,
         elastic_unit_m: float = 1.0,
+        end_effector_outputs: bool = False,
     ) -> None:
         self.model = model
         self.Ts = positive(Ts, "Ts")
         self.substeps = substeps
         self.elastic_unit_m = elastic_unit_m
+        self.end_effector_outputs = end_effector_outputs
         for name in (*gauges, *penalised):
             model.check_output_name(name)
         self.gauges, self.penalised = gauges, penalised
@@ -234,7 +214,7 @@ class PredictionModel:
     def compute(self, x: np.ndarray, w: np.ndarray) -> Linearization:
         """The discretised model at ``(x, w)``, without changing this object (thread-safe)."""
         m = self.model
-        A, B = _kernels.jacobian(x, w, m.data)
+        A, B = compiled.jacobian(x, w, m.data)
         n, n_in = m.n_x, m.n_q
         block = np.zeros((n + n_in, n + n_in))  # exp([[A, B], [0, 0]] Ts) = [[A_d, B_d], [0, I]]
         block[:n, :n] = A * self.Ts
@@ -245,18 +225,26 @@ class PredictionModel:
         return Linearization(
             Ad=e[:n, :n],
             Bd=e[:n, n:],
-            C_z=self._rows(self.penalised, rows, self.elastic_unit_m),
-            C_y=self._rows(self.gauges, rows, 1.0),
+            C_z=self._rows(self.penalised, rows, self.elastic_unit_m, q, self.end_effector_outputs),
+            C_y=self._rows(self.gauges, rows, 1.0, q, False),
         )
 
     def apply(self, lin: Linearization) -> None:
         """Make ``lin`` the current model of the EKF and of :attr:`C_z`."""
         self.Ad, self.Bd, self.C_z, self.C_y = lin.Ad, lin.Bd, lin.C_z, lin.C_y
 
-    def _rows(self, names: tuple[str, ...], rows: dict, unit_m: float) -> np.ndarray:
+    def _rows(
+        self, names: tuple[str, ...], rows: dict, unit_m: float, q: np.ndarray, ee: bool
+    ) -> np.ndarray:
+        """Output rows: the crank angles (or with ``ee`` the crank angles that would put a rigid
+        mechanism's end-effector where the bent one's is, ``q + S_C(q)⁻¹ u_C``), then ``names``."""
         m = self.model
         c = np.zeros((m.n_q + len(names), m.n_x))
         c[: m.n_q, m.n_u : m.n_u + m.n_q] = np.eye(m.n_q)
+        if ee:
+            joint = m.mechanism.end_effector
+            cols = [m.dofs.free_index(f"{joint}.{axis}") for axis in "xy"]
+            c[: m.n_q, cols] = np.linalg.inv(m.linkage.end_effector_sensitivity(q))
         for i, name in enumerate(names):
             c[m.n_q + i, : m.n_u] = rows[name] / unit_m
         return c
@@ -390,10 +378,23 @@ class ReferenceLookahead:
         Number of controlled outputs; the joint angles fill the first columns.
     chunk : int
         Samples evaluated at once.
+    rows : callable, optional
+        ``rows(t)`` → the reference rows at the times ``t``, shape (len(t), n_z), in place of
+        the planned joint angles (e.g. :meth:`~flexlink.control.bending_compensation.
+        BendingCompensation.rows`).
     """
 
-    def __init__(self, trajectory: Trajectory, Hp: int, Ts: float, n_z: int, chunk: int = 256):
+    def __init__(
+        self,
+        trajectory: Trajectory,
+        Hp: int,
+        Ts: float,
+        n_z: int,
+        chunk: int = 256,
+        rows: Callable[[np.ndarray], np.ndarray] | None = None,
+    ) -> None:
         self._traj, self._Hp, self._Ts, self._n_z, self._chunk = trajectory, Hp, Ts, n_z, chunk
+        self._rows = rows
         self._k0, self._table = 0, np.zeros((0, Hp, n_z))
 
     def at(self, k: int) -> np.ndarray:
@@ -407,9 +408,12 @@ class ReferenceLookahead:
             return
         ks = np.arange(k, k + self._chunk)
         t = (ks * self._Ts)[:, None] + self._Ts * np.arange(1, self._Hp + 1)[None, :]
-        q = self._traj.sample(t.reshape(-1)).q.reshape(self._chunk, self._Hp, -1)
-        table = np.zeros((self._chunk, self._Hp, self._n_z))
-        table[:, :, : q.shape[2]] = q
+        if self._rows is not None:
+            table = self._rows(t.reshape(-1)).reshape(self._chunk, self._Hp, self._n_z)
+        else:
+            q = self._traj.sample(t.reshape(-1)).q.reshape(self._chunk, self._Hp, -1)
+            table = np.zeros((self._chunk, self._Hp, self._n_z))
+            table[:, :, : q.shape[2]] = q
         self._k0, self._table = k, table
 
 
@@ -512,7 +516,7 @@ def run_closed_loop(
     sensors = Sensors(plant, sensor_settings)
     pred = PredictionModel(
         prediction, Ts, sensor_settings.gauges, loop.penalised_outputs, loop.ekf_substeps,
-        loop.elastic_output_unit_m,
+        loop.elastic_output_unit_m, loop.end_effector_outputs,
     )  # fmt: skip
     sim = PlantSimulator(
         plant, loop.integrator_step_s, method=loop.integrator_method,
@@ -586,7 +590,13 @@ def run_closed_loop(
     background = loop.background and loop.model_latency_steps > 0
     executor = ThreadPoolExecutor(max_workers=1) if background else None
     parts = np.zeros((n_steps, len(STEP_PARTS) + 1))
-    lookahead = ReferenceLookahead(trajectory, controller.horizon, Ts, n_z)
+    compensation = (
+        BendingCompensation(prediction, trajectory, Ts, loop.penalised_outputs,
+                            loop.elastic_output_unit_m, not loop.end_effector_outputs)
+        if loop.bending_compensation else None
+    )  # fmt: skip
+    lookahead = ReferenceLookahead(trajectory, controller.horizon, Ts, n_z,
+                                   rows=compensation.rows if compensation else None)  # fmt: skip
     lookahead.prefetch(0)  # the first chunk too is evaluated before a step needs it
     wall0 = time.perf_counter()
     with threadpool_limits(limits=1, user_api="blas"), executor or nullcontext():

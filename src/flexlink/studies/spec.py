@@ -60,11 +60,8 @@ from pydantic import (
 )
 
 from flexlink.errors import ConfigurationError, FlexlinkError
-from flexlink.experiments.config import (
-    ExperimentConfig,
-    load_experiment,
-    with_overrides,
-)
+from flexlink.experiments.config import ExperimentConfig
+from flexlink.experiments.runner import load_experiment, with_overrides
 
 __all__ = [
     "CASE_AXIS",

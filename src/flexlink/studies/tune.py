@@ -48,7 +48,8 @@ from pydantic import Field, field_validator, model_validator
 
 from flexlink.atomic import check_writable_directory, write_text_atomic
 from flexlink.errors import ConfigurationError, FlexlinkError
-from flexlink.experiments.config import ExperimentConfig, with_overrides
+from flexlink.experiments.config import ExperimentConfig
+from flexlink.experiments.runner import with_overrides
 from flexlink.interrupts import InterruptGuard
 from flexlink.studies.engine import dask_client
 from flexlink.studies.index import INDEX_FILE, read_index

@@ -1,0 +1,280 @@
+"""Baseline controllers for the same plant, sensors and estimator as the MPC.
+
+* :class:`PDFeedforward`: decentralised PD on the crank angles with the rigid-body computed
+  torque of the plan as feedforward (the industrial standard); with a
+  :class:`~flexlink.control.input_shaping.Shaper` it tracks the shaped plan instead (input
+  shaping with PD).
+* :class:`LinearQuadratic`: LQR from the discrete Riccati equation on the runner's linearised,
+  discretised model, around the planned state (the plan with its quasi-static bending) with the
+  computed torque as feedforward; with the EKF as its estimator, LQG.
+
+Both follow the step protocol of :mod:`flexlink.control.protocol`. They track the planned motion
+tabulated every ``Ts`` from their reset on (the ``k``-th step after a reset is the sample at
+``k·Ts``), so the preview the runner passes them is not used.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import scipy.linalg
+
+from flexlink.control.discretize import zoh_discretize
+from flexlink.control.input_shaping import Shaper
+from flexlink.dynamics import ERLSModel
+from flexlink.dynamics.quasi_static import quasi_static_motion
+from flexlink.errors import ParameterError
+from flexlink.planning import Trajectory
+from flexlink.validation import non_negative, positive
+
+__all__ = [
+    "RICCATI_FIRST_ITERATIONS",
+    "RICCATI_ITERATIONS",
+    "RICCATI_TOLERANCE",
+    "LinearQuadratic",
+    "PDFeedforward",
+    "PlannedMotion",
+    "riccati_iteration",
+]
+
+RICCATI_ITERATIONS = 200
+"""Most Riccati iterations per model refresh of :class:`LinearQuadratic`."""
+RICCATI_TOLERANCE = 1e-10
+"""Relative change of the Riccati solution at which the iteration stops."""
+RICCATI_FIRST_ITERATIONS = 20_000
+"""Most Riccati iterations for the first gain, when the direct solver fails."""
+
+
+def riccati_iteration(
+    Ad: np.ndarray,
+    Bd: np.ndarray,
+    Q: np.ndarray,
+    R: np.ndarray,
+    P: np.ndarray,
+    iterations: int,
+    tolerance: float = RICCATI_TOLERANCE,
+) -> np.ndarray:
+    """The discrete Riccati recursion from ``P`` until it settles or ``iterations`` are done.
+
+    ``P ← Q + AᵀPA − AᵀPB (R + BᵀPB)⁻¹ BᵀPA``; it stops when the relative change of ``P``
+    falls below ``tolerance``. Its fixed point solves the discrete algebraic Riccati equation.
+    """
+    for _ in range(iterations):
+        BtP = Bd.T @ P
+        gain = np.linalg.solve(R + BtP @ Bd, BtP @ Ad)
+        P_next = Q + Ad.T @ P @ Ad - (Ad.T @ BtP.T) @ gain
+        P_next = 0.5 * (P_next + P_next.T)
+        settled = np.linalg.norm(P_next - P) <= tolerance * np.linalg.norm(P_next)
+        P = P_next
+        if settled:
+            break
+    return P
+
+
+class PlannedMotion:
+    """The plan tabulated every ``Ts``: the state to track and the computed torque.
+
+    Row ``k`` holds the sample at ``k·Ts``; past the end of the plan the last row holds.
+
+    Parameters
+    ----------
+    model
+        The controller's model.
+    trajectory
+        The planned joint motion.
+    Ts
+        Sample time, s.
+    shaper
+        An input shaper applied to the plan, or ``None``.
+    advance
+        Advance the shaped plan by the shaper's centroid (:meth:`Shaper.apply`).
+    """
+
+    def __init__(
+        self,
+        model: ERLSModel,
+        trajectory: Trajectory,
+        Ts: float,
+        shaper: Shaper | None = None,
+        advance: bool = True,
+    ) -> None:
+        positive(Ts, "Ts")
+        lag = shaper.duration_s if shaper is not None else 0.0
+        n = int(np.ceil((trajectory.duration_s + lag) / Ts)) + 2
+        t = np.arange(n) * Ts
+        if shaper is None:
+            s = trajectory.sample(t)
+            q, qd, qdd = s.q, s.qd, s.qdd
+        else:
+            q, qd, qdd = shaper.apply(trajectory, t, advance)
+        motion = quasi_static_motion(model, q, qd, qdd)
+        self.state = np.column_stack((motion.u, q, np.zeros_like(motion.u), qd))
+        """The planned states ``[u, q, 0, q̇]`` with the quasi-static bending ``u``, (N, n_x)."""
+        self.torque = motion.tau
+        """The rigid-body computed torque, N m, (N, n_q)."""
+
+    def row(self, k: int) -> int:
+        """The table row of step ``k``."""
+        return min(k, self.torque.shape[0] - 1)
+
+
+class PDFeedforward:
+    """Decentralised PD with computed-torque feedforward, optionally on a shaped plan.
+
+    ``τ = τ_ff(k) + k_p (q_ref(k) − q̂) + k_d (q̇_ref(k) − q̂̇)``, clipped into the torque bounds.
+
+    Parameters
+    ----------
+    model
+        The controller's model (for the computed torque).
+    trajectory
+        The planned joint motion.
+    Ts
+        Sample time, s.
+    kp_Nm_rad, kd_Nms_rad
+        Proportional and derivative gains, the same on each motor.
+    torque_bounds_Nm
+        ``(min, max)`` torque of each motor.
+    feedforward
+        Add the computed torque (off: PD alone).
+    shaper
+        An input shaper applied to the plan, or ``None``.
+    advance
+        Advance the shaped plan by the shaper's centroid (:meth:`Shaper.apply`).
+    """
+
+    horizon = 1
+
+    def __init__(
+        self,
+        model: ERLSModel,
+        trajectory: Trajectory,
+        Ts: float,
+        kp_Nm_rad: float,
+        kd_Nms_rad: float,
+        torque_bounds_Nm: tuple[float, float],
+        feedforward: bool = True,
+        shaper: Shaper | None = None,
+        advance: bool = True,
+    ) -> None:
+        self.kp = non_negative(kp_Nm_rad, "kp_Nm_rad")
+        self.kd = non_negative(kd_Nms_rad, "kd_Nms_rad")
+        self.plan = PlannedMotion(model, trajectory, Ts, shaper, advance)
+        self.feedforward = bool(feedforward)
+        self.bounds = torque_bounds_Nm
+        self._q = slice(model.n_u, model.n_u + model.n_q)
+        self._qd = slice(2 * model.n_u + model.n_q, model.n_x)
+        self._k = 0
+
+    def reset(self, x0: np.ndarray, w0: np.ndarray) -> None:
+        """Start again at the first sample of the plan."""
+        self._k = 0
+
+    def step(self, x_hat: np.ndarray, reference: np.ndarray) -> tuple[np.ndarray, None]:
+        """The torque of this sample (the preview is not used)."""
+        i = self.plan.row(self._k)
+        self._k += 1
+        ref = self.plan.state[i]
+        w = self.kp * (ref[self._q] - x_hat[self._q]) + self.kd * (ref[self._qd] - x_hat[self._qd])
+        if self.feedforward:
+            w = w + self.plan.torque[i]
+        return np.clip(w, *self.bounds), None
+
+
+class LinearQuadratic:
+    """LQR on the linearised model around the planned state, with computed-torque feedforward.
+
+    ``τ = τ_ff(k) − K (x̂ − x_ref(k))``, clipped into the torque bounds, with ``K`` the gain of the
+    discrete Riccati equation for ``Σ ‖z‖²_W + r ‖τ − τ_ff‖²``, ``z = C_z x`` the controlled
+    outputs (crank angles and penalised elastic outputs, weights ``W``) plus
+    ``state_weight · ‖x‖²``. The gain is recomputed at every model the runner prepares; the first
+    comes from the model linearised at rest at the start of the plan.
+
+    Parameters
+    ----------
+    model
+        The controller's model.
+    trajectory
+        The planned joint motion.
+    Ts
+        Sample time, s.
+    output_weights
+        ``W``: one weight per controlled output (crank angles per rad², elastic outputs per m²).
+    C_z
+        The controlled outputs' rows at the start, (n_z, n_x).
+    input_weight
+        ``r``, per (N m)².
+    torque_bounds_Nm
+        ``(min, max)`` torque of each motor.
+    state_weight
+        A small weight on every state, which keeps the Riccati equation well posed.
+    """
+
+    horizon = 1
+
+    def __init__(
+        self,
+        model: ERLSModel,
+        trajectory: Trajectory,
+        Ts: float,
+        output_weights: np.ndarray,
+        C_z: np.ndarray,
+        input_weight: float,
+        torque_bounds_Nm: tuple[float, float],
+        state_weight: float = 1e-9,
+    ) -> None:
+        self.weights = np.asarray(output_weights, dtype=float).reshape(-1)
+        if self.weights.size != np.shape(C_z)[0] or np.any(self.weights < 0):
+            raise ParameterError(
+                f"output_weights must be {np.shape(C_z)[0]} non-negative numbers, one per output"
+            )
+        self.r = positive(input_weight, "input_weight")
+        self.state_weight = non_negative(state_weight, "state_weight")
+        self.Ts = positive(Ts, "Ts")
+        self.plan = PlannedMotion(model, trajectory, Ts)
+        self.bounds = torque_bounds_Nm
+        A, B = model.linearize(self.plan.state[0], self.plan.torque[0])
+        Ad, Bd = zoh_discretize(A, B, Ts)
+        self.gain = self._gain(Ad, Bd, np.asarray(C_z, dtype=float))
+        self._k = 0
+
+    def _weights(self, Ad: np.ndarray, Bd: np.ndarray, C_z: np.ndarray) -> tuple:
+        Q = C_z.T @ (self.weights[:, None] * C_z) + self.state_weight * np.eye(Ad.shape[0])
+        return Q, self.r * np.eye(Bd.shape[1])
+
+    def _gain(self, Ad: np.ndarray, Bd: np.ndarray, C_z: np.ndarray) -> np.ndarray:
+        Q, R = self._weights(Ad, Bd, C_z)
+        try:
+            self._P = scipy.linalg.solve_discrete_are(Ad, Bd, Q, R)
+        except (ValueError, np.linalg.LinAlgError):  # too ill-conditioned: iterate from Q
+            self._P = riccati_iteration(Ad, Bd, Q, R, Q, RICCATI_FIRST_ITERATIONS)
+        return np.linalg.solve(R + Bd.T @ self._P @ Bd, Bd.T @ self._P @ Ad)
+
+    def prepare_model(self, linearization: Any) -> tuple[np.ndarray, np.ndarray]:
+        """The Riccati solution and gain of a new model (``Ad``, ``Bd``, ``C_z``).
+
+        The Riccati equation is iterated from the current solution until it settles (the
+        generalised-Schur solver of the first gain fails on some configurations of the
+        52-state model: it is too ill-conditioned); nothing changes here.
+        """
+        Ad, Bd = linearization.Ad, linearization.Bd
+        Q, R = self._weights(Ad, Bd, linearization.C_z)
+        P = riccati_iteration(Ad, Bd, Q, R, self._P, RICCATI_ITERATIONS)
+        BtP = Bd.T @ P
+        return P, np.linalg.solve(R + BtP @ Bd, BtP @ Ad)
+
+    def set_prepared(self, prepared: tuple[np.ndarray, np.ndarray]) -> None:
+        """Use a Riccati solution and gain from :meth:`prepare_model`."""
+        self._P, self.gain = prepared
+
+    def reset(self, x0: np.ndarray, w0: np.ndarray) -> None:
+        """Start again at the first sample of the plan."""
+        self._k = 0
+
+    def step(self, x_hat: np.ndarray, reference: np.ndarray) -> tuple[np.ndarray, None]:
+        """The torque of this sample (the preview is not used)."""
+        i = self.plan.row(self._k)
+        self._k += 1
+        w = self.plan.torque[i] - self.gain @ (x_hat - self.plan.state[i])
+        return np.clip(w, *self.bounds), None

@@ -1,0 +1,491 @@
+"""The ``[controller]`` and ``[estimator]`` tables: one kind each, selected by ``kind``.
+
+Each table is a pydantic discriminated union on ``kind``. The keys every kind has live in a
+shared base (:class:`ControllerBase`, :class:`EstimatorBase`), each kind's own keys in its
+member of the union. A file keeps writing the keys flat, beside ``kind``:
+
+* a built-in kind (``"mpc"``, ``"ekf"``) is the member of that name in the table's registry
+  (:data:`CONTROLLERS`, :data:`ESTIMATORS`);
+* any import path ``"package.module:Class"`` is the imported-class member
+  (:class:`ImportedController`, :class:`ImportedEstimator`): ``Class(experiment, **options)``
+  builds the object, which must follow the step protocol of :mod:`flexlink.control.protocol`
+  (:mod:`flexlink.estimation.protocol`).
+
+A key of another kind is an error naming it and the kind it belongs to; inherited from a base
+file (``base = "paper"`` and another ``kind``), it is dropped.
+
+Adding a built-in kind (say a controller ``"lqg"`` with its own keys) takes two things:
+
+1. its member class, deriving from the table's base, with ``kind: Literal["lqg"] = "lqg"`` and
+   its keys (and overriding :meth:`ControllerBase.mpc_settings` or ``loop_keys`` only if it
+   sets what the runner reads from them);
+2. one entry in the registry, ``"lqg": Kind(LQGController, make_lqg)``, where
+   ``make_lqg(section, experiment)`` returns a new controller for one run.
+
+The union, its discriminator, the messages listing the built-in kinds and the dropping of
+inherited keys follow from the registry.
+"""
+
+from __future__ import annotations
+
+import importlib
+import re
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Annotated, Any, ClassVar, Literal, Union
+
+import numpy as np
+from pydantic import Discriminator, Field, Tag, model_validator
+
+from flexlink.control.baselines import LinearQuadratic, PDFeedforward
+from flexlink.control.input_shaping import Shaper
+from flexlink.control.protocol import Controller
+from flexlink.control.settings import MPCSettings, check_horizons, check_model_latency
+from flexlink.dynamics import modal_analysis
+from flexlink.errors import ConfigurationError
+from flexlink.estimation import EKFTuning, Estimator, EstimatorSettings
+from flexlink.experiments.tables import Condition, Table
+from flexlink.simulation.sensors import DEFAULT_GAUGES
+
+if TYPE_CHECKING:
+    from flexlink.experiments.runner import Experiment
+
+__all__ = [
+    "CONTROLLERS",
+    "ESTIMATORS",
+    "IMPORTED",
+    "ControllerBase",
+    "ControllerTable",
+    "EKFEstimator",
+    "EstimatorBase",
+    "EstimatorTable",
+    "ImportedController",
+    "ImportedEstimator",
+    "Kind",
+    "Kinds",
+    "LQGController",
+    "MPCController",
+    "Make",
+    "PDController",
+    "ShapingController",
+    "import_class",
+]
+
+IMPORTED = "package.module:Class"
+"""The union tag of the imported-class member (what an import path ``kind`` selects)."""
+_IMPORT_PATH = re.compile(r"[A-Za-z_][\w.]*:[A-Za-z_]\w*")
+_Positive = Annotated[float, Field(gt=0.0)]
+
+
+# ------------------------------------------------------------------------------- controllers
+class ControllerBase(Table):
+    """The keys of ``[controller]`` that every kind has.
+
+    ``Ts_s`` is the loop's sample time; the torque bounds and rate bound are the motors' limits,
+    handed to every kind (``experiment.mpc``: ``w_min``, ``w_max``, ``w_rate_max``); the
+    relinearisation period and latency time the refresh of the linearised prediction model of a
+    model-based controller; ``delay_steps`` is a one-sample computation delay; the penalised
+    outputs are the elastic rows of the reference preview, after the crank angles.
+    """
+
+    kind: str
+    Ts_s: float = Field(1e-3, ge=1e-5, le=0.1)  # 10 µs .. 100 ms: the structure is 15 Hz-kHz
+    torque_min_Nm: float = -5.0
+    torque_max_Nm: float = 5.0
+    torque_rate_max_Nm_s: float = Field(2000.0, gt=0.0)
+    relinearize_every: int = Field(10, ge=0)
+    model_latency_steps: int = Field(2, ge=0)
+    delay_steps: Literal[0, 1] = 0
+    penalised_outputs: list[str] = Field(default_factory=lambda: list(DEFAULT_GAUGES))
+
+    conditional_keys: ClassVar[Mapping[str, Condition]] = {
+        "model_latency_steps": (
+            "relinearize_every",
+            lambda v: v != 0,
+            "relinearize_every > 0 (0 linearises once)",
+        ),
+    }
+
+    @model_validator(mode="after")
+    def _consistent(self) -> ControllerBase:
+        check_model_latency(self.model_latency_steps, self.relinearize_every)
+        if not self.torque_min_Nm < self.torque_max_Nm:
+            raise ValueError(
+                f"torque_min_Nm ({self.torque_min_Nm}) must be < torque_max_Nm "
+                f"({self.torque_max_Nm})"
+            )
+        return self
+
+    def mpc_settings(self, n_q: int) -> MPCSettings:
+        """What the runner takes as ``mpc_settings``: here the loop's sample time and the torque
+        limits (the MPC's own keys have no effect with this kind).
+
+        Parameters
+        ----------
+        n_q
+            Number of crank angles of the prediction model (controlled outputs before the
+            penalised elastic ones).
+        """
+        return MPCSettings(
+            Ts=self.Ts_s,
+            w_min=self.torque_min_Nm,
+            w_max=self.torque_max_Nm,
+            w_rate_max=self.torque_rate_max_Nm_s,
+        )
+
+    def loop_keys(self) -> dict[str, Any]:
+        """The keyword arguments of :class:`~flexlink.simulation.closed_loop.LoopSettings`
+        this table sets."""
+        return {
+            "relinearize_every": self.relinearize_every,
+            "model_latency_steps": self.model_latency_steps,
+            "delay_steps": self.delay_steps,
+            "penalised_outputs": tuple(self.penalised_outputs),
+        }
+
+
+class MPCController(ControllerBase):
+    """The paper's MPC (eq. 1; :class:`~flexlink.control.settings.MPCSettings`), the runner's
+    own controller, with an optional Butterworth low-pass to the motors it predicts through."""
+
+    kind: Literal["mpc"] = "mpc"
+    Hp: int = Field(5, ge=1, le=500)  # prediction matrices grow as Hp²; 500 samples ~ 0.5 s
+    Hc: int = Field(5, ge=1, le=100)  # QP variables: Hc per motor
+    weight_q: float = Field(4e4, ge=0.0)
+    weight_elastic: float = Field(2e3, ge=0.0)
+    input_weight: float = Field(1.0, gt=0.0)
+    solver: Literal["daqp", "quadprog"] = "daqp"
+    terminal: Literal["none", "output", "dare"] = "none"
+    terminal_factor: float = Field(1.0, gt=0.0)
+    input_filter_Hz: _Positive | Literal[False] = False  # low-pass between MPC and motors
+    input_filter_order: int = Field(2, ge=1, le=4)  # of the Butterworth filter
+    bending_compensation: bool = False  # aim the bent end-effector, not the cranks, at the path
+    outputs: Literal["joints", "end_effector"] = "joints"  # what the crank-angle rows measure
+
+    conditional_keys: ClassVar[Mapping[str, Condition]] = {
+        **ControllerBase.conditional_keys,
+        "terminal_factor": ("terminal", lambda v: v != "none", 'terminal = "output" or "dare"'),
+        "input_filter_order": (
+            "input_filter_Hz",
+            lambda v: v is not False,
+            "input_filter_Hz is a frequency",
+        ),
+    }
+
+    @model_validator(mode="after")
+    def _horizons(self) -> MPCController:
+        check_horizons(self.Hp, self.Hc)
+        return self
+
+    def mpc_settings(self, n_q: int) -> MPCSettings:
+        """The MPC's settings: weights ``weight_q`` on the ``n_q`` crank angles and
+        ``weight_elastic`` on each penalised output."""
+        n_el = len(self.penalised_outputs)
+        return MPCSettings(
+            Ts=self.Ts_s,
+            Hp=self.Hp,
+            Hc=self.Hc,
+            output_weights=(self.weight_q,) * n_q + (self.weight_elastic,) * n_el,
+            input_weights=self.input_weight,
+            w_min=self.torque_min_Nm,
+            w_max=self.torque_max_Nm,
+            w_rate_max=self.torque_rate_max_Nm_s,
+            terminal=self.terminal,
+            terminal_factor=self.terminal_factor,
+            solver=self.solver,
+        )
+
+    def loop_keys(self) -> dict[str, Any]:
+        """As :meth:`ControllerBase.loop_keys`, and the input filter."""
+        return {
+            **super().loop_keys(),
+            "input_filter_Hz": self.input_filter_Hz or None,
+            "input_filter_order": self.input_filter_order,
+            "bending_compensation": self.bending_compensation,
+            "end_effector_outputs": self.outputs == "end_effector",
+        }
+
+
+class PDController(ControllerBase):
+    """Decentralised PD on the crank angles with the rigid-body computed torque of the plan
+    as feedforward (:class:`~flexlink.control.baselines.PDFeedforward`)."""
+
+    kind: Literal["pd-feedforward"] = "pd-feedforward"
+    kp_Nm_rad: float = Field(40.0, ge=0.0)  # proportional gain, each motor
+    kd_Nms_rad: float = Field(0.5, ge=0.0)  # derivative gain, each motor
+    feedforward: bool = True  # add the computed torque (off: PD alone)
+
+
+class ShapingController(PDController):
+    """PD with computed-torque feedforward on the plan shaped by a ZV or ZVD shaper on the
+    prediction model's first modes, motors locked, at the start of the plan
+    (:class:`~flexlink.control.input_shaping.Shaper`; advanced by its centroid)."""
+
+    kind: Literal["input-shaping"] = "input-shaping"  # type: ignore[assignment]
+    shaper: Literal["zv", "zvd"] = "zv"
+    shaper_modes: int = Field(1, ge=1, le=4)  # the lowest modes shaped
+    shaper_advance: bool = True  # advance the shaped plan by the shaper's centroid (no lag)
+
+
+class LQGController(ControllerBase):
+    """LQR from the discrete Riccati equation on the runner's linearised model, around the
+    planned state, with the computed torque as feedforward; with the EKF, LQG
+    (:class:`~flexlink.control.baselines.LinearQuadratic`)."""
+
+    kind: Literal["lqg"] = "lqg"
+    weight_q: float = Field(4e4, ge=0.0)  # per rad², each crank angle
+    weight_elastic: float = Field(2e3, ge=0.0)  # per m², each penalised output
+    input_weight: float = Field(0.1, gt=0.0)  # per (N m)² of torque off the feedforward
+    state_weight: float = Field(1e-9, ge=0.0)  # on every state: keeps the Riccati equation posed
+
+
+class ImportedController(ControllerBase):
+    """A controller class named by import path, built as ``Class(experiment, **options)``."""
+
+    kind: str
+    options: dict[str, Any] = Field(default_factory=dict)  # keyword arguments of the class
+
+
+# -------------------------------------------------------------------------------- estimators
+class EstimatorBase(Table):
+    """The keys of ``[estimator]`` that every kind has: ``perfect_state`` feeds the controller
+    the true plant state instead of the estimate (the estimator still runs and is recorded)."""
+
+    kind: str
+    perfect_state: bool = False
+
+    def estimator_settings(self) -> EstimatorSettings:
+        """The runner's EKF tuning: the defaults with this kind, whose object replaces the EKF
+        (the linear analyses, which know the EKF only, read them)."""
+        return EstimatorSettings()
+
+    def loop_keys(self) -> dict[str, Any]:
+        """The keyword arguments of :class:`~flexlink.simulation.closed_loop.LoopSettings`
+        this table sets."""
+        return {"perfect_state": self.perfect_state}
+
+
+class EKFEstimator(EKFTuning, EstimatorBase):
+    """The extended Kalman filter, the runner's own estimator: its tuning
+    (:class:`~flexlink.estimation.settings.EKFTuning`: standard deviations per sample) and the
+    ROS2 sub-steps of its nonlinear prediction over ``Ts``."""
+
+    kind: Literal["ekf"] = "ekf"
+    substeps: int = Field(4, ge=1, le=1000)
+
+    def loop_keys(self) -> dict[str, Any]:
+        """As :meth:`EstimatorBase.loop_keys`, and the sub-steps."""
+        return {**super().loop_keys(), "ekf_substeps": self.substeps}
+
+
+class ImportedEstimator(EstimatorBase):
+    """An estimator class named by import path, built as ``Class(experiment, **options)``."""
+
+    kind: str
+    options: dict[str, Any] = Field(default_factory=dict)  # keyword arguments of the class
+
+
+# ---------------------------------------------------------------------------------- registry
+Make = Callable[[Any, "Experiment"], Any]
+"""``make(section, experiment)``: a new controller (estimator) of the kind for one run."""
+
+
+@dataclass(frozen=True)
+class Kind:
+    """A built-in kind: its table (a member of the union) and what makes its object.
+
+    Attributes
+    ----------
+    section : type
+        The member class: the shared base's keys and the kind's own.
+    make : callable or None
+        ``make(section, experiment)``, a new object following the step protocol for one run;
+        ``None`` for the runner's own (the MPC of ``experiment.mpc``, the EKF of
+        ``experiment.estimator``).
+    """
+
+    section: type[Table]
+    make: Make | None = None
+
+
+@dataclass(frozen=True)
+class Kinds:
+    """The kinds of one table: the built-in ones by name (the first is the default) and the
+    imported-class member every import path selects."""
+
+    table: str
+    builtin: Mapping[str, Kind]
+    imported: type[Table]
+    protocol: type
+    methods: str  # the protocol's members, for the error of an object that lacks them
+
+    @property
+    def default(self) -> str:
+        """The kind of a table that names none."""
+        return next(iter(self.builtin))
+
+    @property
+    def tags(self) -> tuple[str, ...]:
+        """The union's tags: the built-in kinds and :data:`IMPORTED`."""
+        return (*self.builtin, IMPORTED)
+
+    @property
+    def rule(self) -> str:
+        """What ``kind`` must be: the built-in kinds or an import path."""
+        builtin = ", ".join(f'"{name}"' for name in self.builtin)
+        return f'must be a built-in kind ({builtin}) or the import path of a class, "{IMPORTED}"'
+
+    def tag(self, value: Any) -> str | None:
+        """The member for a table's value (a mapping, or a member's instance); ``None`` for a
+        ``kind`` that is neither built in nor an import path."""
+        if isinstance(value, Mapping):
+            kind = value.get("kind", self.default)
+        else:
+            kind = getattr(value, "kind", self.default)
+        if not isinstance(kind, str):
+            return None
+        if kind in self.builtin:
+            return kind
+        return IMPORTED if _IMPORT_PATH.fullmatch(kind) else None
+
+    def member(self, value: Any) -> type[Table] | None:
+        """The member class for a table's value (``None`` for an invalid ``kind``)."""
+        tag = self.tag(value)
+        if tag is None:
+            return None
+        return self.imported if tag == IMPORTED else self.builtin[tag].section
+
+    def union(self) -> Any:
+        """The table's type: the discriminated union of the members on ``kind``.
+
+        A ``kind`` that selects no member is an error of type ``"kind"`` (message: :attr:`rule`)
+        at the table.
+        """
+        members = [Annotated[k.section, Tag(name)] for name, k in self.builtin.items()]
+        members.append(Annotated[self.imported, Tag(IMPORTED)])
+        discriminator = Discriminator(
+            self.tag, custom_error_type="kind", custom_error_message=self.rule
+        )
+        return Annotated[Union[tuple(members)], discriminator]  # noqa: UP007
+
+    def owners(self, key: str) -> str | None:
+        """What ``kind`` must be for ``key`` to act, or ``None`` if no kind has it."""
+        names = [f'"{n}"' for n, k in self.builtin.items() if key in k.section.model_fields]
+        if names:
+            return f"kind = {' or '.join(names)}"
+        if key in self.imported.model_fields:
+            return f'kind names a class ("{IMPORTED}")'
+        return None
+
+    def check(self, section: Table) -> None:
+        """Raise now what :meth:`make` would (an import path that does not import)."""
+        if isinstance(section, self.imported):
+            import_class(section.kind, f"{self.table}.kind")
+
+    def make(self, section: Any, experiment: Experiment) -> Any:
+        """A new object of ``section``'s kind for one run, or ``None`` for the runner's own.
+
+        Raises
+        ------
+        ConfigurationError
+            If the class cannot be imported, does not take the options, or builds an object
+            that does not follow the step protocol.
+        """
+        if isinstance(section, self.imported):
+            cls = import_class(section.kind, f"{self.table}.kind")
+            try:
+                made = cls(experiment, **section.options)
+            except TypeError as exc:
+                raise ConfigurationError(
+                    f"{self.table}.options: {section.kind} does not take them ({exc})".splitlines()[
+                        0
+                    ]
+                ) from None
+        else:
+            make = self.builtin[section.kind].make
+            if make is None:
+                return None
+            made = make(section, experiment)
+        if not isinstance(made, self.protocol):
+            raise ConfigurationError(
+                f"{self.table}.kind: {section.kind} does not follow the {self.table} step "
+                f"protocol ({self.methods})"
+            )
+        return made
+
+
+def import_class(path: str, key: str) -> type:
+    """The class named ``"package.module:Class"`` (one-line errors naming ``key``)."""
+    module_name, _, name = path.partition(":")
+    try:
+        module = importlib.import_module(module_name)
+    except Exception as exc:  # an ImportError, or any error the module raises on import
+        raise ConfigurationError(
+            f"{key}: cannot import {module_name!r} ({type(exc).__name__}: {exc})".splitlines()[0]
+        ) from None
+    cls = getattr(module, name, None)
+    if not callable(cls):
+        raise ConfigurationError(f"{key}: {module_name} has no class {name!r}")
+    return cls
+
+
+def _torque_bounds(section: ControllerBase) -> tuple[float, float]:
+    return section.torque_min_Nm, section.torque_max_Nm
+
+
+def _make_pd(section: PDController, experiment: Experiment) -> PDFeedforward:
+    shaper = None
+    if isinstance(section, ShapingController):
+        model = experiment.prediction
+        q0 = experiment.trajectory.sample(0.0).q
+        f = modal_analysis(model, q0, "locked").frequencies_hz[: section.shaper_modes]
+        alpha, beta = model.mechanism.rayleigh_alpha_per_s, model.mechanism.rayleigh_beta_s
+        w = 2 * np.pi * np.asarray(f)
+        shaper = Shaper.design(section.shaper, f, alpha / (2 * w) + beta * w / 2)
+    return PDFeedforward(
+        experiment.prediction, experiment.trajectory, section.Ts_s, section.kp_Nm_rad,
+        section.kd_Nms_rad, _torque_bounds(section), section.feedforward, shaper,
+        section.shaper_advance if shaper is not None else True,
+    )  # fmt: skip
+
+
+def _make_lqg(section: LQGController, experiment: Experiment) -> LinearQuadratic:
+    model, loop = experiment.prediction, experiment.loop
+    x0 = model.state(experiment.trajectory.sample(0.0).q)
+    rows = experiment.prediction_model().compute(x0, np.zeros(model.n_q)).C_z
+    weights = [section.weight_q] * model.n_q + [section.weight_elastic] * len(
+        loop.penalised_outputs
+    )
+    return LinearQuadratic(
+        model, experiment.trajectory, section.Ts_s, weights, rows, section.input_weight,
+        _torque_bounds(section), section.state_weight,
+    )  # fmt: skip
+
+
+CONTROLLERS = Kinds(
+    "controller",
+    {
+        "mpc": Kind(MPCController),
+        "pd-feedforward": Kind(PDController, _make_pd),
+        "input-shaping": Kind(ShapingController, _make_pd),
+        "lqg": Kind(LQGController, _make_lqg),
+    },
+    ImportedController,
+    Controller,
+    "horizon, reset(x0, w0), step(x_hat, reference)",
+)
+"""The controller kinds: the MPC (the default), the baselines, or a class by import path."""
+
+ESTIMATORS = Kinds(
+    "estimator",
+    {"ekf": Kind(EKFEstimator)},
+    ImportedEstimator,
+    Estimator,
+    "reset(x0), update(y), predict(w)",
+)
+"""The estimator kinds: the EKF (the default), or a class by import path."""
+
+ControllerTable = CONTROLLERS.union()
+"""The type of ``[controller]``."""
+EstimatorTable = ESTIMATORS.union()
+"""The type of ``[estimator]``."""

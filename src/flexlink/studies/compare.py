@@ -1,0 +1,94 @@
+"""A sweep of cases as one column of a comparison: its nominal run and its worst over the cases.
+
+``flexlink compare`` lays runs side by side. Given the directory of a sweep with a ``nominal``
+case (the robustness set), the column shows that case's first completed run, plus rows for the
+whole sweep: the runs it lost (diverged or failed) and the worst value of every metric over its
+completed runs (``summary.json`` → ``nominal_against_worst``) for the performance metrics
+(:data:`WORST_METRICS`), under the run metrics' names.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from flexlink.errors import ConfigurationError
+from flexlink.studies.aggregate import NOMINAL_CASE, SUMMARY_FILE
+from flexlink.studies.index import INDEX_FILE, read_index
+
+__all__ = ["WORST_METRICS", "WORST_PREFIX", "is_sweep_dir", "sweep_column"]
+
+WORST_PREFIX = "worst over the sweep: "
+"""Prefix of the rows a sweep adds to a comparison."""
+WORST_METRICS = (
+    "joint_error_max_deg", "joint_error_rms_deg", "cartesian_error_max_mm",
+    "cartesian_error_rms_mm", "residual_vibration_mm", "torque_max_Nm", "torque_rate_max_Nm_s",
+    "torque_saturated_fraction", "nis_mean",
+)  # fmt: skip
+"""The metrics (and their per-joint entries) whose worst over the sweep a comparison shows."""
+
+
+def is_sweep_dir(path: str | Path) -> bool:
+    """Whether ``path`` holds a sweep (its index and summary)."""
+    p = Path(path)
+    return (p / SUMMARY_FILE).is_file() and (p / INDEX_FILE).is_file()
+
+
+def _index_name(flat_name: str) -> str:
+    """The index column of a flattened run-metric name (``a[1]`` → ``a_1``, ``a.b`` → ``a_b``)."""
+    return flat_name.replace("[", "_").replace("]", "").replace(".", "_")
+
+
+def sweep_column(path: str | Path, flat_names: list[str]) -> tuple[Path, dict[str, Any]]:
+    """The nominal run directory of a sweep of cases, and the sweep's rows of a comparison.
+
+    Parameters
+    ----------
+    path
+        A directory written by ``flexlink sweep`` over ``[[sweep.case]]`` groups with a
+        ``nominal`` case.
+    flat_names
+        The flattened run-metric names of the comparison (for their worst values).
+
+    Returns
+    -------
+    run_dir, rows
+        The run directory of the first completed nominal run; ``{"runs", "runs lost",
+        "cases with lost runs", WORST_PREFIX + name: worst value}``.
+
+    Raises
+    ------
+    ConfigurationError
+        If the sweep has no ``nominal`` case or no completed nominal run.
+    """
+    p = Path(path)
+    try:
+        summary = json.loads((p / SUMMARY_FILE).read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ConfigurationError(f"cannot read {str(p / SUMMARY_FILE)!r}: {exc}") from None
+    table = summary.get("nominal_against_worst")
+    if not isinstance(table, Mapping):
+        raise ConfigurationError(
+            f"{str(p)!r}: the sweep has no case named {NOMINAL_CASE!r} to compare (a sweep "
+            "of [[sweep.case]] groups with a nominal case, such as robustness-set)"
+        )
+    nominal = [r for r in read_index(p / INDEX_FILE)
+               if r.get("case") == NOMINAL_CASE and r.get("status") == "complete"]  # fmt: skip
+    if not nominal:
+        raise ConfigurationError(f"{str(p)!r}: no completed run of the nominal case")
+    counts = summary.get("counts", {})
+    worst = table.get("metrics", {})
+    rows: dict[str, Any] = {
+        "runs": summary.get("n_runs"),
+        "runs lost": int(counts.get("diverged", 0)) + int(counts.get("failed", 0)),
+        "cases with lost runs": ", ".join(table.get("cases_with_lost_runs", [])) or "none",
+    }
+    for name in flat_names:
+        if name.split("[")[0] not in WORST_METRICS:
+            continue
+        entry = worst.get(_index_name(name))
+        if isinstance(entry, Mapping):
+            rows[WORST_PREFIX + name] = entry.get("worst")
+    return p / "runs" / str(nominal[0]["run_id"]), rows

@@ -1,0 +1,62 @@
+"""The baseline controllers and the end-effector controller on the paper's task, and their parts.
+
+Each shipped controller experiment runs the whole paper circle with noise on, on the same plant,
+sensors, EKF and seed as ``robust``, and must stay within its own documented bounds (its file's
+``[limits]``: healthy). The figures they were chosen with are in the README's comparison.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.linalg
+
+import flexlink
+from flexlink.control.baselines import riccati_iteration
+from flexlink.errors import ConfigurationError
+
+
+def test_the_riccati_iteration_converges_to_the_riccati_equation() -> None:
+    """Against SciPy's direct solver on a lightly damped oscillator chain with two inputs."""
+    rng = np.random.default_rng(1)
+    n, m = 6, 2
+    A = scipy.linalg.expm(0.01 * (rng.normal(size=(n, n)) - 0.5 * np.eye(n)))
+    B = 0.01 * rng.normal(size=(n, m))
+    Q, R = np.diag(rng.uniform(0.1, 2.0, n)), np.diag([0.3, 0.7])
+    exact = scipy.linalg.solve_discrete_are(A, B, Q, R)
+    P = riccati_iteration(A, B, Q, R, Q, 200_000, tolerance=1e-14)
+    np.testing.assert_allclose(P, exact, rtol=1e-8, atol=1e-10)
+    assert not np.allclose(riccati_iteration(A, B, Q, R, Q, 3), exact, rtol=1e-3)
+
+
+@pytest.fixture(scope="module")
+def runs() -> dict[str, flexlink.RunResult]:
+    names = ("robust", "cartesian", "pd-feedforward", "input-shaping", "lqg")
+    return {name: flexlink.run(name) for name in names}
+
+
+@pytest.mark.parametrize("name", ["cartesian", "pd-feedforward", "input-shaping", "lqg"])
+def test_each_controller_completes_the_paper_task_within_its_bounds(runs, name: str) -> None:
+    result = runs[name]
+    assert result.completed, result.record.message
+    assert result.health == "healthy", result.metrics.get("health_reasons")
+    assert result.experiment.config.controller.kind == ("mpc" if name == "cartesian" else name)
+
+
+def test_the_end_effector_controller_beats_joint_space_mpc_on_the_end_effector(runs) -> None:
+    joint, cartesian = runs["robust"].metrics, runs["cartesian"].metrics
+    assert cartesian["cartesian_error_max_mm"] < 0.2 * joint["cartesian_error_max_mm"]
+    assert cartesian["cartesian_error_rms_mm"] < 0.2 * joint["cartesian_error_rms_mm"]
+    assert cartesian["residual_vibration_mm"] <= joint["residual_vibration_mm"]
+    # it leaves the rigid plan on purpose: the cranks bend the end-effector back onto the path
+    assert max(cartesian["joint_error_max_deg"]) > max(joint["joint_error_max_deg"])
+
+
+def test_baselines_reject_the_keys_of_another_kind(tmp_path) -> None:
+    path = tmp_path / "pd.toml"
+    path.write_text('name = "x"\nbase = "pd-feedforward"\n[controller]\nHp = 30\n')
+    with pytest.raises(ConfigurationError, match=r"controller\.Hp.*mpc"):
+        flexlink.Experiment.load(path)
+    path.write_text('name = "x"\nbase = "lqg"\n[controller]\nshaper = "zv"\n')
+    with pytest.raises(ConfigurationError, match=r"controller\.shaper.*input-shaping"):
+        flexlink.Experiment.load(path)
