@@ -147,15 +147,14 @@ def compare(
                    for d, sweep in zip(run_dirs, sweeps, strict=True)]  # fmt: skip
         runs = load_runs(nominal)
         table = compare_metrics(runs, labels=[d.name or str(d) for d in run_dirs])
-        if any(sweeps):
-            names = list(table["metrics"])
-            extra = [sweep_column(d, names)[1] if sweep else {}
-                     for d, sweep in zip(run_dirs, sweeps, strict=True)]  # fmt: skip
-            add_rows(table, extra)
+        names = list(table["metrics"])
+        extra = [sweep_column(d, names)[1] if sweep else {}
+                 for d, sweep in zip(run_dirs, sweeps, strict=True)]  # fmt: skip
+        add_rows(table, extra)
         if out is not None:
             from flexlink.plotting.compare import save_comparison
 
-            save_comparison(runs, out, [r["label"] for r in table["runs"]])
+            save_comparison(runs, out, [r["label"] for r in table["runs"]], worst=extra)
     except FlexlinkError as exc:
         fail(str(exc))
     payload = {**table, "figure": None if out is None else str(out)}

@@ -15,6 +15,7 @@ from pydantic import BaseModel, ConfigDict, model_validator
 
 __all__ = ["Condition", "Table"]
 
+
 class Condition(NamedTuple):
     """When a key acts (a plain 3-tuple in that order works as well)."""
 

@@ -6,14 +6,19 @@ Three stacked panels against time, one colour per run:
 * the norm of the end-effector error (planned ERLS end-effector minus the true one, mm);
 * the penalised elastic displacements on the true plant (mm), one line style per output.
 
+Given the worst values over sweeps (:func:`flexlink.studies.compare.sweep_column`), a row of
+bars below compares each run's nominal joint error, end-effector error and residual vibration
+with the worst over its sweep (log scale).
+
 The PNG is written atomically (temporary file in the same directory, then :func:`os.replace`).
 """
 
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -31,7 +36,18 @@ __all__ = ["plot_comparison", "save_comparison"]
 _STYLES = ("-", "--", ":", "-.")
 
 
-def plot_comparison(runs: Sequence[ResultRun], labels: Sequence[str] | None = None) -> Figure:
+_BARS = (
+    ("joint error max [deg]", ("joint_error_max_deg[1]", "joint_error_max_deg[2]")),
+    ("end-effector error max [mm]", ("cartesian_error_max_mm",)),
+    ("residual vibration [mm]", ("residual_vibration_mm",)),
+)
+
+
+def plot_comparison(
+    runs: Sequence[ResultRun],
+    labels: Sequence[str] | None = None,
+    worst: Sequence[Mapping[str, Any]] | None = None,
+) -> Figure:
     """Overlay the joint errors, end-effector errors and elastic displacements of ``runs``.
 
     Parameters
@@ -40,6 +56,9 @@ def plot_comparison(runs: Sequence[ResultRun], labels: Sequence[str] | None = No
         The loaded runs (:func:`flexlink.results.compare.load_runs`).
     labels
         Legend label per run (default: :func:`flexlink.results.compare.run_labels`).
+    worst
+        Per run, the rows its sweep adds to a comparison (empty for a run without one); with
+        any, the bars of nominal against worst are drawn below.
 
     Returns
     -------
@@ -47,9 +66,13 @@ def plot_comparison(runs: Sequence[ResultRun], labels: Sequence[str] | None = No
         The figure (close it with :func:`matplotlib.pyplot.close` when done).
     """
     labels = list(labels) if labels is not None else run_labels(runs)
-    fig, (ax_q, ax_c, ax_u) = plt.subplots(
-        3, 1, sharex=True, figsize=(8.0, 8.0), layout="constrained"
-    )
+    bars = worst is not None and any(worst)
+    fig = plt.figure(figsize=(8.0, 11.0 if bars else 8.0), layout="constrained")
+    rows = [["q"] * 3, ["c"] * 3, ["u"] * 3] + ([["b0", "b1", "b2"]] if bars else [])
+    axes = fig.subplot_mosaic(rows, height_ratios=[1, 1, 1, 1.1][: len(rows)])
+    ax_q, ax_c, ax_u = axes["q"], axes["c"], axes["u"]
+    ax_c.sharex(ax_q)
+    ax_u.sharex(ax_q)
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for i, (run, label) in enumerate(zip(runs, labels, strict=True)):
         ds = run.dataset
@@ -76,7 +99,32 @@ def plot_comparison(runs: Sequence[ResultRun], labels: Sequence[str] | None = No
         ax.grid(True, alpha=0.3)
         if ax.get_legend_handles_labels()[0]:
             ax.legend(loc="best", fontsize="small")
+    if bars:
+        _draw_bars([axes[f"b{i}"] for i in range(3)], runs, labels, worst, colors)
     return fig
+
+
+def _draw_bars(axes, runs, labels, worst, colors) -> None:
+    """Nominal (solid) against worst over the sweep (hatched) per run, one panel per metric."""
+    from flexlink.results.compare import flatten_metrics
+    from flexlink.studies.compare import WORST_PREFIX
+
+    x = np.arange(len(runs))
+    for ax, (title, names) in zip(axes, _BARS, strict=True):
+        for i, (run, extra) in enumerate(zip(runs, worst, strict=True)):
+            flat = flatten_metrics(run.metrics)
+            nominal = [flat.get(n) for n in names]
+            bad = [extra.get(WORST_PREFIX + n) for n in names]
+            nominal = max((v for v in nominal if v is not None), default=np.nan)
+            bad = max((v for v in bad if v is not None), default=np.nan)
+            color = colors[i % len(colors)]
+            ax.bar(x[i] - 0.2, nominal, 0.4, color=color)
+            ax.bar(x[i] + 0.2, bad, 0.4, color=color, alpha=0.45, hatch="//")
+        ax.set_yscale("log")
+        ax.set_title(title, fontsize="small")
+        ax.set_xticks(x, labels, rotation=60, ha="right", fontsize="x-small")
+        ax.grid(True, axis="y", alpha=0.3)
+    axes[0].set_ylabel("nominal (solid) | worst over the sweep (hatched)", fontsize="x-small")
 
 
 def save_comparison(
@@ -84,6 +132,7 @@ def save_comparison(
     out: str | os.PathLike[str],
     labels: Sequence[str] | None = None,
     dpi: int = 120,
+    worst: Sequence[Mapping[str, Any]] | None = None,
 ) -> Path:
     """Write :func:`plot_comparison` of ``runs`` as a PNG to ``out``, atomically.
 
@@ -97,6 +146,8 @@ def save_comparison(
         Legend label per run.
     dpi
         Resolution.
+    worst
+        Per run, the rows its sweep adds (see :func:`plot_comparison`).
 
     Returns
     -------
@@ -104,5 +155,5 @@ def save_comparison(
         The file written.
     """
     target = Path(out)
-    fig = plot_comparison(runs, labels)
+    fig = plot_comparison(runs, labels, worst)
     return save_png(fig, target, dpi=dpi, close=True)
