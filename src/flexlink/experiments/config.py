@@ -157,6 +157,9 @@ class TrajectorySection(Table):
     k_time: float = Field(1.0, gt=0.0)
     k_jerk: float = Field(5e-6, gt=0.0)
     duration_s: float = Field(1.0, gt=0.0, le=600.0)  # of the polynomial time law only
+    vibration_modes_Hz: list[Annotated[float, Field(gt=0.0)]] = Field(default_factory=list)
+    vibration_damping_ratio: float = Field(0.01, ge=0.0, lt=1.0)  # of those modes
+    k_vibration: float = Field(0.0, ge=0.0)  # per rad² of residual vibration (0: off)
 
     conditional_keys: ClassVar[Mapping[str, Condition]] = {
         **{
@@ -164,6 +167,8 @@ class TrajectorySection(Table):
             for key in ("center_m", "radius_m", "start_angle_deg", "direction")
         },
         "points_m": ("path", lambda v: v in ("line", "polyline"), 'path = "line" or "polyline"'),
+        "vibration_modes_Hz": ("k_vibration", lambda v: v > 0, "k_vibration > 0"),
+        "vibration_damping_ratio": ("k_vibration", lambda v: v > 0, "k_vibration > 0"),
         "duration_s": (
             "primitive",
             lambda v: v == "polynomial",
@@ -180,6 +185,13 @@ class TrajectorySection(Table):
             raise ValueError("a polyline needs points_m with at least 2 points")
         if any(len(p) != 2 for p in self.points_m):
             raise ValueError("every entry of points_m must be a point [x, y] in metres")
+        if self.k_vibration > 0 and not self.vibration_modes_Hz:
+            raise ValueError(
+                "k_vibration > 0 needs vibration_modes_Hz: the modes to leave at rest, e.g. "
+                "[15.5, 18.0] (`flexlink modes`)"
+            )
+        if self.k_vibration > 0 and self.primitive == "polynomial":
+            raise ValueError('k_vibration needs primitive = "quintic" or "cubic"')
         return self
 
 

@@ -29,6 +29,7 @@ from flexlink.experiments.config import (
 from flexlink.experiments.kinds import CONTROLLERS, ESTIMATORS
 from flexlink.experiments.models import build_model
 from flexlink.planning import Circle, PlannerSettings, Polyline, Segment, Trajectory, plan
+from flexlink.planning.residual_vibration import ResidualVibration
 from flexlink.simulation.closed_loop import (
     ClosedLoopResult,
     LoopSettings,
@@ -214,6 +215,8 @@ def build_experiment(config: ExperimentConfig) -> Experiment:
             k_time=config.trajectory.k_time,
             k_jerk=config.trajectory.k_jerk,
             duration_s=config.trajectory.duration_s,
+            vibration=_vibration(config),
+            k_vibration=config.trajectory.k_vibration,
         ),
         prediction.linkage,  # the controller plans with its own model of the geometry
     )
@@ -264,6 +267,14 @@ def build_experiment(config: ExperimentConfig) -> Experiment:
     ESTIMATORS.check(e)
     return Experiment(config, plant, prediction, trajectory, mpc, sensors,
                       e.estimator_settings(), loop, conditions)  # fmt: skip
+
+
+def _vibration(config: ExperimentConfig) -> ResidualVibration | None:
+    """The modes the planner leaves at rest, if the trajectory table names them."""
+    t = config.trajectory
+    if not t.k_vibration:
+        return None
+    return ResidualVibration(tuple(t.vibration_modes_Hz), t.vibration_damping_ratio)
 
 
 def _check_buildable(config: ExperimentConfig, source: str) -> ExperimentConfig:

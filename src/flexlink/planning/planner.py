@@ -21,6 +21,8 @@ import time
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
 
+import numpy as np
+
 from flexlink.errors import PlanningError
 from flexlink.mechanisms import (
     DEFAULT_WORKING_MODE,
@@ -31,6 +33,7 @@ from flexlink.mechanisms import (
 )
 from flexlink.planning.paths import Path, paper_circle
 from flexlink.planning.primitives import PRIMITIVES, polynomial_trajectory, spline_trajectory
+from flexlink.planning.residual_vibration import ResidualVibration
 from flexlink.planning.time_jerk import DEFAULT_K_JERK, DEFAULT_K_TIME, KinematicBounds
 from flexlink.planning.trajectory import Trajectory
 from flexlink.planning.via_points import DEFAULT_END_CLUSTERING, via_parameters, via_points
@@ -68,6 +71,10 @@ class PlannerSettings:
         SLSQP iteration limit per phase.
     samples_per_span
         Points per span where the optimiser imposes the bounds (the result is checked exactly).
+    vibration, k_vibration
+        Modes whose residual vibration the quintic and cubic planners minimise, at the duration
+        the time-jerk objective chose, with weight ``k_vibration`` per rad² (``None`` or 0: off;
+        :class:`~flexlink.planning.residual_vibration.ResidualVibration`).
     """
 
     primitive: str = "quintic"
@@ -81,6 +88,8 @@ class PlannerSettings:
     end_clustering: float = DEFAULT_END_CLUSTERING
     max_iterations: int = 500
     samples_per_span: int = 8
+    vibration: ResidualVibration | None = None
+    k_vibration: float = 0.0
 
     def __post_init__(self) -> None:
         if self.primitive not in PRIMITIVES:
@@ -109,6 +118,12 @@ class PlannerSettings:
             raise PlanningError(f"end_clustering must be in [0, 1], got {beta:g}")
         for name in ("max_iterations", "samples_per_span"):
             positive_int(getattr(self, name), name, PlanningError)
+        if self.vibration is not None and not isinstance(self.vibration, ResidualVibration):
+            raise PlanningError(
+                f"vibration must be ResidualVibration or None, got {type(self.vibration).__name__}"
+            )
+        if not (np.isfinite(self.k_vibration) and self.k_vibration >= 0.0):
+            raise PlanningError(f"k_vibration must be >= 0, got {self.k_vibration!r}")
 
     def with_(self, **changes: object) -> PlannerSettings:
         """A copy with some settings changed (validated again)."""
@@ -152,6 +167,7 @@ def plan(
             via, path, link, degree=5 if cfg.primitive == "quintic" else 3,
             k_time=cfg.k_time, k_jerk=cfg.k_jerk, bounds=cfg.bounds,
             max_iterations=cfg.max_iterations, samples_per_span=cfg.samples_per_span,
+            vibration=cfg.vibration, k_vibration=cfg.k_vibration,
         )  # fmt: skip
     traj.info = replace(traj.info, planning_time_s=time.perf_counter() - start)
     return traj

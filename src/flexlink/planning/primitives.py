@@ -18,6 +18,7 @@ from scipy.interpolate import make_interp_spline
 from flexlink.errors import PlanningError
 from flexlink.mechanisms import Linkage
 from flexlink.planning.paths import Path
+from flexlink.planning.residual_vibration import ResidualVibration
 from flexlink.planning.time_jerk import KinematicBounds, optimise_intervals
 from flexlink.planning.trajectory import PathTimeLaw, PlanInfo, SplineLaw, Trajectory
 from flexlink.planning.via_points import ViaPoints
@@ -50,11 +51,15 @@ def spline_trajectory(
     bounds: KinematicBounds | None = None,
     max_iterations: int = 500,
     samples_per_span: int = 8,
+    vibration: ResidualVibration | None = None,
+    k_vibration: float = 0.0,
 ) -> Trajectory:
-    """Time-jerk optimal spline through the via-points (degree 5: the planner; 3: cubic)."""
+    """Time-jerk optimal spline through the via-points (degree 5: the planner; 3: cubic),
+    optionally redistributed to leave less residual vibration in the modes of ``vibration``."""
     res = optimise_intervals(
         via.q_rad, k_time=k_time, k_jerk=k_jerk, bounds=bounds, degree=degree,
         max_iterations=max_iterations, samples_per_span=samples_per_span,
+        vibration=vibration, k_vibration=k_vibration,
     )  # fmt: skip
     info = PlanInfo(
         primitive="quintic" if degree == 5 else "cubic",

@@ -33,6 +33,7 @@ from scipy.optimize import minimize
 from threadpoolctl import threadpool_limits
 
 from flexlink.errors import PlanningError
+from flexlink.planning.residual_vibration import ResidualVibration
 from flexlink.planning.splines import (
     interpolating_spline,
     jerk_integral,
@@ -246,6 +247,8 @@ def optimise_intervals(
     degree: int = 5,
     max_iterations: int = 500,
     samples_per_span: int = 8,
+    vibration: ResidualVibration | None = None,
+    k_vibration: float = 0.0,
 ) -> TimeJerkResult:
     """Optimal via-point time intervals for the time-jerk objective (see the module docstring).
 
@@ -263,6 +266,10 @@ def optimise_intervals(
         SLSQP iteration limit of each phase.
     samples_per_span
         Points per span at which the bounds are imposed in phase 2.
+    vibration, k_vibration
+        With both (``k_vibration > 0``, per rad²), a third phase redistributes the intervals at
+        the duration found, minimising ``k_J Σ∫q⃛² + k_V V`` with ``V`` the residual vibration
+        of :class:`~flexlink.planning.residual_vibration.ResidualVibration`, under the bounds.
 
     Raises
     ------
@@ -271,7 +278,12 @@ def optimise_intervals(
     """
     q = _check_q(q_via)
     with threadpool_limits(limits=1):  # tiny dense problems: threaded BLAS only adds overhead
-        return _optimise(q, k_time, k_jerk, bounds, degree, max_iterations, samples_per_span)
+        result = _optimise(q, k_time, k_jerk, bounds, degree, max_iterations, samples_per_span)
+        if vibration is None or not k_vibration:
+            return result
+        k_vibration = positive(k_vibration, "k_vibration", PlanningError)
+        return _redistribute(q, result, k_jerk, degree, vibration, k_vibration, max_iterations,
+                             samples_per_span)  # fmt: skip
 
 
 def _optimise(
@@ -351,4 +363,61 @@ def _optimise(
         iterations=iterations,
         message=str(res.message),
         time_scale=scale,
+    )
+
+
+def _redistribute(
+    q: np.ndarray, first: TimeJerkResult, k_jerk: float, degree: int,
+    vibration: ResidualVibration, k_vibration: float, max_iterations: int, samples_per_span: int,
+) -> TimeJerkResult:  # fmt: skip
+    """Phase 3: the intervals of ``first`` moved, at its duration, to leave less vibration."""
+    prob = _Problem(q, degree, 1.0, k_jerk, first.bounds, samples_per_span)
+    duration = first.duration_s
+    prob.h_ref = duration / first.intervals_s.size
+
+    def cost(x: np.ndarray) -> float:
+        s = prob.spline(x * prob.h_ref)
+        return k_jerk * jerk_integral(s) + k_vibration * vibration.measure(s, duration)
+
+    x0 = first.intervals_s / prob.h_ref
+    scale = cost(x0)
+    res = minimize(
+        lambda x: cost(x) / scale, x0, method="SLSQP", bounds=[(1e-6, None)] * x0.size,
+        constraints=[
+            {"type": "eq", "fun": lambda x: x.sum() * prob.h_ref / duration - 1.0,
+             "jac": lambda x: np.full(x.size, prob.h_ref / duration)},
+            {"type": "ineq", "fun": prob.constraints, "jac": prob.constraint_jacobian},
+        ],
+        options={"maxiter": max_iterations, "ftol": 1e-10},
+    )  # fmt: skip
+    if not res.success:
+        raise PlanningError(
+            f"residual-vibration redistribution (phase 3) did not converge after {res.nit} "
+            f"iteration(s): {res.message} (SLSQP status {res.status})"
+        )
+    h = res.x * prob.h_ref
+    spline = prob.spline(h)
+    peaks = np.array([peak_abs(spline, d) for d in (1, 2, 3)])
+    scale = 1.0
+    lam = bound_ratio(peaks, first.bounds)
+    if lam > 1.0 + _ABS_TOL:  # a peak between constraint samples: slow down uniformly
+        scale = lam * (1.0 + 1e-12)
+        h = h * scale
+        spline = prob.spline(h)
+        peaks = np.array([peak_abs(spline, d) for d in (1, 2, 3)])
+    jerk_term = k_jerk * jerk_integral(spline)
+    time_term = first.time_term * float(h.sum()) / duration
+    return TimeJerkResult(
+        intervals_s=h,
+        spline=spline,
+        objective=time_term + jerk_term,
+        time_term=time_term,
+        jerk_term=jerk_term,
+        peaks=peaks,
+        bounds=first.bounds,
+        constraints_satisfied=bool(np.all(peaks <= first.bounds * (1.0 + _ABS_TOL))),
+        phase=f"{first.phase}, vibration",
+        iterations=first.iterations + int(res.nit),
+        message=str(res.message),
+        time_scale=first.time_scale * scale,
     )
