@@ -60,3 +60,12 @@ def test_baselines_reject_the_keys_of_another_kind(tmp_path) -> None:
     path.write_text('name = "x"\nbase = "lqg"\n[controller]\nshaper = "zv"\n')
     with pytest.raises(ConfigurationError, match=r"controller\.shaper.*input-shaping"):
         flexlink.Experiment.load(path)
+
+
+def test_the_end_effector_controller_meets_its_targets_on_a_finer_plant() -> None:
+    """The plant meshed with 4 elements per link, the controller's model with 2: the bending its
+    model predicts is still the plant's, to within the end-effector targets."""
+    metrics = flexlink.run("cartesian", plant__elements_per_link=4).metrics
+    assert metrics["cartesian_error_max_mm"] <= 0.3
+    assert metrics["cartesian_error_rms_mm"] <= 0.1
+    assert metrics["residual_vibration_mm"] <= 0.05
