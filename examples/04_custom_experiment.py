@@ -6,8 +6,8 @@ file and run with ``flexlink run FILE --out DIR``.
 
 from __future__ import annotations
 
-from flexlink.experiments import ExperimentConfig, run_experiment
-from flexlink.results.metrics import compute_metrics
+from flexlink import Experiment
+from flexlink.experiments import ExperimentConfig
 
 DURATION_S = 0.15
 
@@ -29,9 +29,8 @@ def main() -> None:
             "simulation": {"settle_s": 0.1},
         }
     )  # unknown keys, wrong types and out-of-range values raise pydantic's ValidationError
-    experiment, result = run_experiment(config, duration_s=DURATION_S)
-    c = config.controller
-    m = compute_metrics(result, experiment.plant, experiment.trajectory, c.Ts_s, c.Hp, c.Hc)
+    experiment = Experiment.load(config)
+    m = experiment.run(duration=DURATION_S).metrics
     planned = experiment.trajectory.duration_s
     print(f"{config.name}: planned motion {planned:.3f} s, simulated {DURATION_S} s")
     print(f"plant {experiment.plant.n_u} elastic coordinates, model {experiment.prediction.n_u}")
