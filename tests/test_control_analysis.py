@@ -8,7 +8,7 @@ import pytest
 from flexlink.control import MPC, MPCSettings, closed_loop_matrix, closed_loop_poles
 from flexlink.dynamics import ERLSModel
 from flexlink.errors import ParameterError
-from flexlink.simulation.closed_loop import PredictionModel
+from flexlink.simulation.prediction import PredictionModel
 
 
 def test_closed_loop_matrix_reproduces_the_controller_on_its_plant() -> None:

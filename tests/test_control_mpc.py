@@ -527,7 +527,7 @@ def test_reference_lookahead_equals_the_trajectory_preview() -> None:
     from flexlink.mechanisms import Linkage, build_mechanism
     from flexlink.params import load_parameter_set
     from flexlink.planning import Circle, PlannerSettings, plan
-    from flexlink.simulation.closed_loop import ReferenceLookahead
+    from flexlink.simulation.reference import ReferenceLookahead
 
     linkage = Linkage(build_mechanism("five-bar", load_parameter_set("paper-5r"), 2))
     traj = plan(Circle(center_m=(0.15, 0.51), radius_m=0.1), PlannerSettings(duration_s=0.2),

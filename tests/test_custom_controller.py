@@ -100,7 +100,7 @@ def test_the_runner_drives_a_controller_given_from_python(pd_module) -> None:
 def test_the_mpc_is_one_implementation_of_the_protocol() -> None:
     exp = Experiment.load("paper")
     assert exp.make_controller() is None  # the runner builds its MPC
-    from flexlink.simulation.closed_loop import PredictionModel
+    from flexlink.simulation.prediction import PredictionModel
 
     pred = PredictionModel(
         exp.prediction, exp.mpc.Ts, exp.sensors.gauges, exp.loop.penalised_outputs

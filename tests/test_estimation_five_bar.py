@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from flexlink.errors import SimulationError
-from flexlink.estimation import EKFSettings, ExtendedKalmanFilter
+from flexlink.estimation import EKFSettings, EstimatorSettings, ExtendedKalmanFilter
 from flexlink.simulation import PlantSimulator
-from flexlink.simulation.closed_loop import EstimatorSettings, PredictionModel
+from flexlink.simulation.prediction import PredictionModel
 from flexlink.simulation.sensors import DEFAULT_GAUGES, Sensors, SensorSettings
 
 

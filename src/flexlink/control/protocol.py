@@ -60,8 +60,9 @@ class ModelBasedController(Controller, Protocol):
     """A controller predicting with the linearised, discretised model, refreshed by the runner."""
 
     def prepare_model(self, linearization: Any) -> Any:
-        """Everything a model swap needs, from a :class:`~flexlink.simulation.Linearization`
-        (``Ad``, ``Bd``, ``C_z``, ``C_y``); must leave the controller unchanged."""
+        """Everything a model swap needs, from a
+        :class:`~flexlink.simulation.prediction.Linearization` (``Ad``, ``Bd``, ``C_z``,
+        ``C_y``); must leave the controller unchanged."""
         ...
 
     def set_prepared(self, prepared: Any) -> None:

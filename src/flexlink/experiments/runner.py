@@ -32,11 +32,11 @@ from flexlink.planning import Circle, PlannerSettings, Polyline, Segment, Trajec
 from flexlink.simulation.closed_loop import (
     ClosedLoopResult,
     LoopSettings,
-    PredictionModel,
     check_run_size,
     run_closed_loop,
 )
 from flexlink.simulation.conditions import PlantConditions
+from flexlink.simulation.prediction import PredictionModel
 from flexlink.simulation.sensors import SensorSettings
 
 if TYPE_CHECKING:

@@ -29,6 +29,11 @@ prediction as the plant does; its covariance is propagated with ``F = A_d``. Reu
 linearisation's iteration matrix instead (the W-method stays second order with a stale Jacobian)
 mispredicted the fast elastic modes as the mechanism sped up: the NIS rose from 3.5 to 25 and
 the joint errors doubled. A stale exponential Euler step ``x + Γ f(x)`` was worse (NIS ≈ 10³).
+
+The prediction model, its linearisation and its process model are
+:class:`~flexlink.simulation.prediction.PredictionModel`; the reference over the horizon is
+:class:`~flexlink.simulation.reference.ReferenceLookahead`. This module holds the runner, its
+settings (:class:`LoopSettings`) and its record (:class:`ClosedLoopResult`).
 """
 
 from __future__ import annotations
@@ -42,7 +47,6 @@ from contextlib import nullcontext
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.linalg
 from threadpoolctl import threadpool_limits
 
 from flexlink.control import MPCSettings
@@ -51,15 +55,16 @@ from flexlink.control.input_filter import InputFilter
 from flexlink.control.predictive import PredictiveController
 from flexlink.control.protocol import Controller, ModelBasedController
 from flexlink.control.settings import check_model_latency
-from flexlink.dynamics import ERLSModel, compiled
+from flexlink.dynamics import ERLSModel
 from flexlink.errors import FlexlinkError, ParameterError, SimulationError
 from flexlink.estimation import EKFSettings, Estimator, EstimatorSettings, ExtendedKalmanFilter
 from flexlink.planning import Trajectory
 from flexlink.simulation import rosw
 from flexlink.simulation.conditions import PlantConditions
 from flexlink.simulation.divergence import DEFAULT_MAX_ELASTIC_RAD, DivergenceCheck
-from flexlink.simulation.integrator import advance_interval
 from flexlink.simulation.plant import DEFAULT_METHOD, DEFAULT_STEP_S, PlantSimulator
+from flexlink.simulation.prediction import Linearization, PredictionModel
+from flexlink.simulation.reference import ReferenceLookahead
 from flexlink.simulation.sensors import Sensors, SensorSettings
 from flexlink.validation import non_negative, positive
 
@@ -68,10 +73,7 @@ __all__ = [
     "MAX_STEPS_PER_SAMPLE",
     "STEP_PARTS",
     "ClosedLoopResult",
-    "EstimatorSettings",
     "LoopSettings",
-    "PredictionModel",
-    "ReferenceLookahead",
     "check_run_size",
     "run_closed_loop",
 ]
@@ -172,100 +174,6 @@ class LoopSettings:
             )
 
 
-@dataclass(frozen=True)
-class Linearization:
-    """One discretised prediction model: ``A_d``, ``B_d`` and the output rows ``C_z`` (the
-    controlled outputs) and ``C_y`` (the measurements)."""
-
-    Ad: np.ndarray
-    Bd: np.ndarray
-    C_z: np.ndarray
-    C_y: np.ndarray
-
-
-class PredictionModel:
-    """The controller's model: linearised, ZOH-discretised ERLS dynamics and output rows."""
-
-    def __init__(
-        self,
-        model: ERLSModel,
-        Ts: float,
-        gauges: tuple[str, ...],
-        penalised: tuple[str, ...],
-        substeps: int = 4,
-        elastic_unit_m: float = 1.0,
-        end_effector_outputs: bool = False,
-    ) -> None:
-        self.model = model
-        self.Ts = positive(Ts, "Ts")
-        self.substeps = substeps
-        self.elastic_unit_m = elastic_unit_m
-        self.end_effector_outputs = end_effector_outputs
-        for name in (*gauges, *penalised):
-            model.check_output_name(name)
-        self.gauges, self.penalised = gauges, penalised
-        self.Ad = self.Bd = None
-        self.C_z = self.C_y = None
-
-    def linearize(self, x: np.ndarray, w: np.ndarray) -> None:
-        """Linearise at ``(x, w)`` and discretise; refresh the output matrices at ``q``."""
-        self.apply(self.compute(x, w))
-
-    def compute(self, x: np.ndarray, w: np.ndarray) -> Linearization:
-        """The discretised model at ``(x, w)``, without changing this object (thread-safe)."""
-        m = self.model
-        A, B = compiled.jacobian(x, w, m.data)
-        n, n_in = m.n_x, m.n_q
-        block = np.zeros((n + n_in, n + n_in))  # exp([[A, B], [0, 0]] Ts) = [[A_d, B_d], [0, I]]
-        block[:n, :n] = A * self.Ts
-        block[:n, n:] = B * self.Ts
-        e = scipy.linalg.expm(block)
-        q = m.split(x)[1]
-        rows = {name: m.output_row(name, q) for name in {*self.penalised, *self.gauges}}
-        return Linearization(
-            Ad=e[:n, :n],
-            Bd=e[:n, n:],
-            C_z=self._rows(self.penalised, rows, self.elastic_unit_m, q, self.end_effector_outputs),
-            C_y=self._rows(self.gauges, rows, 1.0, q, False),
-        )
-
-    def apply(self, lin: Linearization) -> None:
-        """Make ``lin`` the current model of the EKF and of :attr:`C_z`."""
-        self.Ad, self.Bd, self.C_z, self.C_y = lin.Ad, lin.Bd, lin.C_z, lin.C_y
-
-    def _rows(
-        self, names: tuple[str, ...], rows: dict, unit_m: float, q: np.ndarray, ee: bool
-    ) -> np.ndarray:
-        """Output rows: the crank angles (or with ``ee`` the crank angles that would put a rigid
-        mechanism's end-effector where the bent one's is, ``q + S_C(q)⁻¹ u_C``), then ``names``."""
-        m = self.model
-        c = np.zeros((m.n_q + len(names), m.n_x))
-        c[: m.n_q, m.n_u : m.n_u + m.n_q] = np.eye(m.n_q)
-        if ee:
-            joint = m.mechanism.end_effector
-            cols = [m.dofs.free_index(f"{joint}.{axis}") for axis in "xy"]
-            c[: m.n_q, cols] = np.linalg.inv(m.linkage.end_effector_sensitivity(q))
-        for i, name in enumerate(names):
-            c[m.n_q + i, : m.n_u] = rows[name] / unit_m
-        return c
-
-    def transition(self, x: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The nonlinear model integrated over ``Ts`` (ROS2 sub-steps, Jacobian at ``x``), and
-        ``F = A_d``."""
-        h = self.Ts / self.substeps
-        try:
-            x_next, _, _ = advance_interval(x, w, h, self.substeps, self.model.data, False, False)
-        except np.linalg.LinAlgError:  # the compiled solve refuses a non-finite matrix
-            raise SimulationError(
-                "EKF prediction is not finite: the process model diverged"
-            ) from None
-        return x_next, self.Ad
-
-    def measure(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Predicted measurement ``[q, gauges]`` and its Jacobian."""
-        return self.C_y @ x, self.C_y
-
-
 @dataclass
 class ClosedLoopResult:
     """Everything a closed-loop run recorded, one row per sample ``t_k``.
@@ -359,64 +267,6 @@ def _wait_for_sample_instant() -> None:
 _sched_yield = getattr(os, "sched_yield", None)
 
 
-class ReferenceLookahead:
-    """The MPC's reference ``r(k+1) … r(k+Hp)`` per sample, evaluated a chunk of samples ahead.
-
-    Row ``i`` of sample ``k`` is the planned joint angles at ``k·Ts + Ts·(i+1)`` (the times of
-    :meth:`Trajectory.preview`), zero for the elastic outputs. One vectorised evaluation per
-    chunk, done after a torque went out, replaces a spline evaluation on the critical path.
-
-    Parameters
-    ----------
-    trajectory : Trajectory
-        The planned joint motion.
-    Hp : int
-        Prediction horizon (rows per sample).
-    Ts : float
-        Sample time, s.
-    n_z : int
-        Number of controlled outputs; the joint angles fill the first columns.
-    chunk : int
-        Samples evaluated at once.
-    rows : callable, optional
-        ``rows(t)`` → the reference rows at the times ``t``, shape (len(t), n_z), in place of
-        the planned joint angles (e.g. :meth:`~flexlink.control.bending_compensation.
-        BendingCompensation.rows`).
-    """
-
-    def __init__(
-        self,
-        trajectory: Trajectory,
-        Hp: int,
-        Ts: float,
-        n_z: int,
-        chunk: int = 256,
-        rows: Callable[[np.ndarray], np.ndarray] | None = None,
-    ) -> None:
-        self._traj, self._Hp, self._Ts, self._n_z, self._chunk = trajectory, Hp, Ts, n_z, chunk
-        self._rows = rows
-        self._k0, self._table = 0, np.zeros((0, Hp, n_z))
-
-    def at(self, k: int) -> np.ndarray:
-        """The (Hp, n_z) reference of sample ``k`` (a view: do not modify)."""
-        self.prefetch(k)
-        return self._table[k - self._k0]
-
-    def prefetch(self, k: int) -> None:
-        """Make sure sample ``k`` is in the table (evaluating the chunk that starts at ``k``)."""
-        if self._k0 <= k < self._k0 + self._table.shape[0]:
-            return
-        ks = np.arange(k, k + self._chunk)
-        t = (ks * self._Ts)[:, None] + self._Ts * np.arange(1, self._Hp + 1)[None, :]
-        if self._rows is not None:
-            table = self._rows(t.reshape(-1)).reshape(self._chunk, self._Hp, self._n_z)
-        else:
-            q = self._traj.sample(t.reshape(-1)).q.reshape(self._chunk, self._Hp, -1)
-            table = np.zeros((self._chunk, self._Hp, self._n_z))
-            table[:, :, : q.shape[2]] = q
-        self._k0, self._table = k, table
-
-
 def check_run_size(duration_s: float, Ts: float, step_s: float) -> int:
     """The number of samples of a run of ``duration_s`` at ``Ts``; raise if it cannot be run.
 
@@ -447,6 +297,73 @@ def check_run_size(duration_s: float, Ts: float, step_s: float) -> int:
             f"{Ts / MAX_STEPS_PER_SAMPLE:g} s"
         )
     return n
+
+
+def _estimator(
+    estimator: Estimator | None,
+    pred: PredictionModel,
+    sensors: Sensors,
+    settings: EstimatorSettings,
+    x0_hat: np.ndarray,
+) -> Estimator:
+    """``estimator`` checked against the protocol, or by default the EKF of ``settings`` on
+    ``pred``, its measurement noise that of ``sensors``."""
+    if estimator is not None:
+        if not isinstance(estimator, Estimator):
+            raise ParameterError(
+                "estimator must implement the Estimator protocol (reset(x0), update(y), "
+                f"predict(w)), got {type(estimator).__name__}"
+            )
+        return estimator
+    m = pred.model
+    # a floor keeps the innovation covariance invertible for noise-free sensors
+    noise = np.maximum(sensors.noise_variances() * settings.measurement_noise_factor, 1e-18)
+    return ExtendedKalmanFilter(
+        pred.transition,
+        pred.measure,
+        EKFSettings(
+            process_noise=settings.block_vector("process", m.n_u, m.n_q),
+            measurement_noise=noise,
+            initial_covariance=settings.block_vector("initial", m.n_u, m.n_q),
+        ),
+        x0_hat,
+        defer_covariance=True,  # its covariance update waits until the torque is out
+    )
+
+
+def _controller(
+    controller: Controller | None,
+    mpc_settings: MPCSettings,
+    pred: PredictionModel,
+    loop: LoopSettings,
+) -> Controller:
+    """``controller`` checked against the protocol, or by default the MPC of ``mpc_settings``
+    on ``pred`` behind ``loop``'s input filter, if any."""
+    if controller is not None:
+        if not isinstance(controller, Controller):
+            raise ParameterError(
+                "controller must implement the Controller protocol (horizon, reset(x0, w0), "
+                f"step(x_hat, reference)), got {type(controller).__name__}"
+            )
+        return controller
+    return PredictiveController(
+        mpc_settings, pred, loop.input_filter(mpc_settings.Ts, pred.model.n_q)
+    )
+
+
+def _lookahead(
+    trajectory: Trajectory, pred: PredictionModel, horizon: int, Ts: float, loop: LoopSettings
+) -> ReferenceLookahead:
+    """The controller's reference over its ``horizon`` at ``Ts``, one column per controlled
+    output of ``pred``: the planned joint angles, or with ``loop.bending_compensation`` the
+    reference shifted by the bending predicted along the plan."""
+    compensation = (
+        BendingCompensation(pred.model, trajectory, Ts, loop.penalised_outputs,
+                            loop.elastic_output_unit_m, not loop.end_effector_outputs)
+        if loop.bending_compensation else None
+    )  # fmt: skip
+    return ReferenceLookahead(trajectory, horizon, Ts, pred.C_z.shape[0],
+                              rows=compensation.rows if compensation else None)  # fmt: skip
 
 
 def run_closed_loop(
@@ -531,43 +448,12 @@ def run_closed_loop(
     x0_hat = prediction.state(q0)
     w = np.zeros(plant.n_q)
     pred.linearize(x0_hat, w)
-    if estimator is None:
-        # a floor keeps the innovation covariance invertible for noise-free sensors
-        noise = np.maximum(
-            sensors.noise_variances() * estimator_settings.measurement_noise_factor, 1e-18
-        )
-        estimator = ExtendedKalmanFilter(
-            pred.transition,
-            pred.measure,
-            EKFSettings(
-                process_noise=estimator_settings.block_vector(
-                    "process", prediction.n_u, prediction.n_q
-                ),
-                measurement_noise=noise,
-                initial_covariance=estimator_settings.block_vector(
-                    "initial", prediction.n_u, prediction.n_q
-                ),
-            ),
-            x0_hat,
-            defer_covariance=True,  # its covariance update waits until the torque is out
-        )
-    elif not isinstance(estimator, Estimator):
-        raise ParameterError(
-            "estimator must implement the Estimator protocol (reset(x0), update(y), "
-            f"predict(w)), got {type(estimator).__name__}"
-        )
+    estimator = _estimator(estimator, pred, sensors, estimator_settings, x0_hat)
     estimator.reset(x0_hat)
     n_y = len(sensors.names)
-    if controller is None:
-        controller = PredictiveController(mpc_settings, pred, loop.input_filter(Ts, prediction.n_q))
-    elif not isinstance(controller, Controller):
-        raise ParameterError(
-            "controller must implement the Controller protocol (horizon, reset(x0, w0), "
-            f"step(x_hat, reference)), got {type(controller).__name__}"
-        )
+    controller = _controller(controller, mpc_settings, pred, loop)
     controller.reset(x0_hat, w)
     model_based = isinstance(controller, ModelBasedController)
-    n_z = pred.C_z.shape[0]
     signals = ("t", "x_true", "x_hat", "q_ref", "qd_ref", "y", "innovation", "tau", "qp_status",
                "qp_iterations", "step_time_s", "nis", "trace_p")  # fmt: skip
     rec: dict[str, list] = {k: [] for k in signals}
@@ -590,13 +476,7 @@ def run_closed_loop(
     background = loop.background and loop.model_latency_steps > 0
     executor = ThreadPoolExecutor(max_workers=1) if background else None
     parts = np.zeros((n_steps, len(STEP_PARTS) + 1))
-    compensation = (
-        BendingCompensation(prediction, trajectory, Ts, loop.penalised_outputs,
-                            loop.elastic_output_unit_m, not loop.end_effector_outputs)
-        if loop.bending_compensation else None
-    )  # fmt: skip
-    lookahead = ReferenceLookahead(trajectory, controller.horizon, Ts, n_z,
-                                   rows=compensation.rows if compensation else None)  # fmt: skip
+    lookahead = _lookahead(trajectory, pred, controller.horizon, Ts, loop)
     lookahead.prefetch(0)  # the first chunk too is evaluated before a step needs it
     wall0 = time.perf_counter()
     with threadpool_limits(limits=1, user_api="blas"), executor or nullcontext():

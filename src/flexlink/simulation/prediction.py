@@ -1,0 +1,145 @@
+"""The controller's prediction model: the ERLS model linearised and discretised with a ZOH.
+
+:class:`PredictionModel` holds the linearised, zero-order-hold discretised model the MPC predicts
+with and the EKF propagates its covariance with (``A_d = e^{A Ts}``, ``B_d = ∫₀^Ts e^{Aτ} dτ B``),
+and the output rows of the controlled outputs and of the measurements. It may be built on a
+different model than the plant (mesh, parameters). :class:`Linearization` is one such model,
+computed without changing the object in force (e.g. in a worker thread) and applied later.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+from flexlink.dynamics import ERLSModel, compiled
+from flexlink.errors import SimulationError
+from flexlink.simulation.integrator import advance_interval
+from flexlink.validation import positive
+
+__all__ = ["Linearization", "PredictionModel"]
+
+
+@dataclass(frozen=True)
+class Linearization:
+    """One discretised prediction model: ``A_d``, ``B_d`` and the output rows ``C_z`` (the
+    controlled outputs) and ``C_y`` (the measurements)."""
+
+    Ad: np.ndarray
+    Bd: np.ndarray
+    C_z: np.ndarray
+    C_y: np.ndarray
+
+
+class PredictionModel:
+    """The controller's model: linearised, ZOH-discretised ERLS dynamics and output rows.
+
+    Until :meth:`linearize` or :meth:`apply` gives it a model, :attr:`Ad`, :attr:`Bd`,
+    :attr:`C_z` and :attr:`C_y` are ``None``.
+
+    Parameters
+    ----------
+    model : ERLSModel
+        The model linearised (the prediction model; it may differ from the plant).
+    Ts : float
+        Sample time, s.
+    gauges : tuple of str
+        The measured outputs after the crank angles: the rows of :attr:`C_y`.
+    penalised : tuple of str
+        The controlled outputs after the crank angles: the rows of :attr:`C_z`.
+    substeps : int
+        ROS2 steps of :meth:`transition` over ``Ts``.
+    elastic_unit_m : float
+        The unit of the ``penalised`` rows of :attr:`C_z`, m.
+    end_effector_outputs : bool
+        Control, in the first rows of :attr:`C_z`, the crank angles that would put a rigid
+        mechanism's end-effector where the bent one's is, instead of the crank angles.
+    """
+
+    def __init__(
+        self,
+        model: ERLSModel,
+        Ts: float,
+        gauges: tuple[str, ...],
+        penalised: tuple[str, ...],
+        substeps: int = 4,
+        elastic_unit_m: float = 1.0,
+        end_effector_outputs: bool = False,
+    ) -> None:
+        self.model = model
+        self.Ts = positive(Ts, "Ts")
+        self.substeps = substeps
+        self.elastic_unit_m = elastic_unit_m
+        self.end_effector_outputs = end_effector_outputs
+        for name in (*gauges, *penalised):
+            model.check_output_name(name)
+        self.gauges, self.penalised = gauges, penalised
+        self.Ad: np.ndarray | None = None
+        self.Bd: np.ndarray | None = None
+        self.C_z: np.ndarray | None = None
+        self.C_y: np.ndarray | None = None
+
+    def linearize(self, x: np.ndarray, w: np.ndarray) -> None:
+        """Linearise at ``(x, w)`` and discretise; refresh the output matrices at ``q``."""
+        self.apply(self.compute(x, w))
+
+    def compute(self, x: np.ndarray, w: np.ndarray) -> Linearization:
+        """The discretised model at ``(x, w)``, without changing this object (thread-safe)."""
+        m = self.model
+        A, B = compiled.jacobian(x, w, m.data)
+        n, n_in = m.n_x, m.n_q
+        block = np.zeros((n + n_in, n + n_in))  # exp([[A, B], [0, 0]] Ts) = [[A_d, B_d], [0, I]]
+        block[:n, :n] = A * self.Ts
+        block[:n, n:] = B * self.Ts
+        e = scipy.linalg.expm(block)
+        q = m.split(x)[1]
+        rows = {name: m.output_row(name, q) for name in {*self.penalised, *self.gauges}}
+        return Linearization(
+            Ad=e[:n, :n],
+            Bd=e[:n, n:],
+            C_z=self._rows(self.penalised, rows, self.elastic_unit_m, q, self.end_effector_outputs),
+            C_y=self._rows(self.gauges, rows, 1.0, q, False),
+        )
+
+    def apply(self, lin: Linearization) -> None:
+        """Make ``lin`` the current model of the EKF and of :attr:`C_z`."""
+        self.Ad, self.Bd, self.C_z, self.C_y = lin.Ad, lin.Bd, lin.C_z, lin.C_y
+
+    def _rows(
+        self,
+        names: tuple[str, ...],
+        rows: dict[str, np.ndarray],
+        unit_m: float,
+        q: np.ndarray,
+        ee: bool,
+    ) -> np.ndarray:
+        """Output rows: the crank angles (or with ``ee`` the crank angles that would put a rigid
+        mechanism's end-effector where the bent one's is, ``q + S_C(q)⁻¹ u_C``), then ``names``."""
+        m = self.model
+        c = np.zeros((m.n_q + len(names), m.n_x))
+        c[: m.n_q, m.n_u : m.n_u + m.n_q] = np.eye(m.n_q)
+        if ee:
+            joint = m.mechanism.end_effector
+            cols = [m.dofs.free_index(f"{joint}.{axis}") for axis in "xy"]
+            c[: m.n_q, cols] = np.linalg.inv(m.linkage.end_effector_sensitivity(q))
+        for i, name in enumerate(names):
+            c[m.n_q + i, : m.n_u] = rows[name] / unit_m
+        return c
+
+    def transition(self, x: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The nonlinear model integrated over ``Ts`` (ROS2 sub-steps, Jacobian at ``x``), and
+        ``F = A_d``."""
+        h = self.Ts / self.substeps
+        try:
+            x_next, _, _ = advance_interval(x, w, h, self.substeps, self.model.data, False, False)
+        except np.linalg.LinAlgError:  # the compiled solve refuses a non-finite matrix
+            raise SimulationError(
+                "EKF prediction is not finite: the process model diverged"
+            ) from None
+        return x_next, self.Ad
+
+    def measure(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Predicted measurement ``[q, gauges]`` and its Jacobian."""
+        return self.C_y @ x, self.C_y
