@@ -340,14 +340,7 @@ def _optimise(
         spline = prob.spline(h)
         peaks = np.array([peak_abs(spline, d) for d in (1, 2, 3)])
 
-    # Exact verification; restore feasibility lost between constraint samples by a slow-down.
-    scale = 1.0
-    lam = bound_ratio(peaks, bnd)
-    if lam > 1.0 + _ABS_TOL:
-        scale = lam * (1.0 + 1e-12)
-        h = h * scale
-        spline = prob.spline(h)
-        peaks = np.array([peak_abs(spline, d) for d in (1, 2, 3)])
+    h, peaks, scale = _verified(prob, h, peaks, bnd)
     time_term, jerk_term, spline = prob.terms(h)
     satisfied = bool(np.all(peaks <= bnd * (1.0 + _ABS_TOL)))
     return TimeJerkResult(
@@ -364,6 +357,20 @@ def _optimise(
         message=str(res.message),
         time_scale=scale,
     )
+
+
+def _verified(
+    prob: _Problem, h: np.ndarray, peaks: np.ndarray, bounds: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """Exact verification: the intervals slowed down uniformly by the smallest factor that
+    restores every bound a peak between constraint samples broke; their peaks; that factor."""
+    lam = bound_ratio(peaks, bounds)
+    if lam <= 1.0 + _ABS_TOL:
+        return h, peaks, 1.0
+    scale = lam * (1.0 + 1e-12)
+    h = h * scale
+    spline = prob.spline(h)
+    return h, np.array([peak_abs(spline, d) for d in (1, 2, 3)]), scale
 
 
 def _redistribute(
@@ -396,15 +403,9 @@ def _redistribute(
             f"iteration(s): {res.message} (SLSQP status {res.status})"
         )
     h = res.x * prob.h_ref
+    peaks = np.array([peak_abs(prob.spline(h), d) for d in (1, 2, 3)])
+    h, peaks, scale = _verified(prob, h, peaks, first.bounds)
     spline = prob.spline(h)
-    peaks = np.array([peak_abs(spline, d) for d in (1, 2, 3)])
-    scale = 1.0
-    lam = bound_ratio(peaks, first.bounds)
-    if lam > 1.0 + _ABS_TOL:  # a peak between constraint samples: slow down uniformly
-        scale = lam * (1.0 + 1e-12)
-        h = h * scale
-        spline = prob.spline(h)
-        peaks = np.array([peak_abs(spline, d) for d in (1, 2, 3)])
     jerk_term = k_jerk * jerk_integral(spline)
     time_term = first.time_term * float(h.sum()) / duration
     return TimeJerkResult(
