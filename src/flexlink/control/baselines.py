@@ -22,8 +22,8 @@ import scipy.linalg
 
 from flexlink.control.discretize import zoh_discretize
 from flexlink.control.input_shaping import Shaper
+from flexlink.control.planned_motion import PlannedMotion
 from flexlink.dynamics import ERLSModel
-from flexlink.dynamics.quasi_static import quasi_static_motion
 from flexlink.errors import ParameterError
 from flexlink.planning import Trajectory
 from flexlink.validation import non_negative, positive
@@ -34,7 +34,6 @@ __all__ = [
     "RICCATI_TOLERANCE",
     "LinearQuadratic",
     "PDFeedforward",
-    "PlannedMotion",
     "riccati_iteration",
 ]
 
@@ -70,53 +69,6 @@ def riccati_iteration(
         if settled:
             break
     return P
-
-
-class PlannedMotion:
-    """The plan tabulated every ``Ts``: the state to track and the computed torque.
-
-    Row ``k`` holds the sample at ``k·Ts``; past the end of the plan the last row holds.
-
-    Parameters
-    ----------
-    model
-        The controller's model.
-    trajectory
-        The planned joint motion.
-    Ts
-        Sample time, s.
-    shaper
-        An input shaper applied to the plan, or ``None``.
-    advance
-        Advance the shaped plan by the shaper's centroid (:meth:`Shaper.apply`).
-    """
-
-    def __init__(
-        self,
-        model: ERLSModel,
-        trajectory: Trajectory,
-        Ts: float,
-        shaper: Shaper | None = None,
-        advance: bool = True,
-    ) -> None:
-        positive(Ts, "Ts")
-        lag = shaper.duration_s if shaper is not None else 0.0
-        n = int(np.ceil((trajectory.duration_s + lag) / Ts)) + 2
-        t = np.arange(n) * Ts
-        if shaper is None:
-            s = trajectory.sample(t)
-            q, qd, qdd = s.q, s.qd, s.qdd
-        else:
-            q, qd, qdd = shaper.apply(trajectory, t, advance)
-        motion = quasi_static_motion(model, q, qd, qdd)
-        self.state = np.column_stack((motion.u, q, np.zeros_like(motion.u), qd))
-        """The planned states ``[u, q, 0, q̇]`` with the quasi-static bending ``u``, (N, n_x)."""
-        self.torque = motion.tau
-        """The rigid-body computed torque, N m, (N, n_q)."""
-
-    def row(self, k: int) -> int:
-        """The table row of step ``k``."""
-        return min(k, self.torque.shape[0] - 1)
 
 
 class PDFeedforward:

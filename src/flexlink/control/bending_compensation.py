@@ -3,7 +3,7 @@
 Tracking the planned crank angles exactly still leaves the end-effector off the path by the
 links' bending under the motion's inertial loads (≈ 1 mm on the paper's circle, against
 ≈ 0.01 mm from the joint errors). :class:`BendingCompensation` predicts that bending along the
-plan with the controller's model (:func:`~flexlink.dynamics.quasi_static.quasi_static_motion`)
+plan with the controller's model (:class:`~flexlink.control.planned_motion.PlannedMotion`)
 and shifts the reference so that the bent mechanism's end-effector lies on the path:
 
 * crank angles ``q*(t) = q(t) − S_C(q(t))⁻¹ u_C(t)``, with ``S_C = ∂C/∂q`` the end-effector
@@ -19,10 +19,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from flexlink.control.planned_motion import PlannedMotion
 from flexlink.dynamics import ERLSModel
-from flexlink.dynamics.quasi_static import quasi_static_motion
 from flexlink.planning import Trajectory
-from flexlink.validation import positive
 
 __all__ = ["BendingCompensation"]
 
@@ -56,23 +55,19 @@ class BendingCompensation:
         elastic_unit_m: float = 1.0,
         shift_cranks: bool = True,
     ) -> None:
-        positive(Ts, "Ts")
-        n = int(np.ceil(trajectory.duration_s / Ts)) + 1
-        self._t = np.arange(n) * Ts
-        s = trajectory.sample(self._t)
-        motion = quasi_static_motion(model, s.q, s.qd, s.qdd)
+        plan = PlannedMotion(model, trajectory, Ts)
+        n_u, n_q = model.n_u, model.n_q
+        u, q = plan.state[:, :n_u], plan.state[:, n_u : n_u + n_q]
         ee = model.mechanism.end_effector
-        u_ee = motion.u[:, [model.dofs.free_index(f"{ee}.{axis}") for axis in "xy"]]
-        table = np.empty((n, model.n_q + len(penalised)))
-        for k in range(n):
-            s_c = model.linkage.end_effector_sensitivity(s.q[k])
-            table[k, : model.n_q] = s.q[k] - np.linalg.solve(s_c, u_ee[k]) * shift_cranks
+        u_ee = u[:, [model.dofs.free_index(f"{ee}.{axis}") for axis in "xy"]]
+        table = np.empty((q.shape[0], n_q + len(penalised)))
+        for k in range(q.shape[0]):
+            s_c = model.linkage.end_effector_sensitivity(q[k])
+            table[k, :n_q] = q[k] - np.linalg.solve(s_c, u_ee[k]) * shift_cranks
             for i, name in enumerate(penalised):
-                table[k, model.n_q + i] = model.output_row(name, s.q[k]) @ motion.u[k]
-        table[:, model.n_q :] /= elastic_unit_m
-        self._table = table
-        self.torque = motion.tau
-        """The rigid-body computed torque at the table's times, N m, shape (N, n_q)."""
+                table[k, n_q + i] = model.output_row(name, q[k]) @ u[k]
+        table[:, n_q:] /= elastic_unit_m
+        self._t, self._table = plan.times, table
 
     @property
     def times(self) -> np.ndarray:

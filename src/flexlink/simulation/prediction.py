@@ -12,8 +12,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
+from flexlink.control.discretize import zoh_discretize
 from flexlink.dynamics import ERLSModel, compiled
 from flexlink.errors import SimulationError
 from flexlink.simulation.integrator import advance_interval
@@ -89,16 +89,12 @@ class PredictionModel:
         """The discretised model at ``(x, w)``, without changing this object (thread-safe)."""
         m = self.model
         A, B = compiled.jacobian(x, w, m.data)
-        n, n_in = m.n_x, m.n_q
-        block = np.zeros((n + n_in, n + n_in))  # exp([[A, B], [0, 0]] Ts) = [[A_d, B_d], [0, I]]
-        block[:n, :n] = A * self.Ts
-        block[:n, n:] = B * self.Ts
-        e = scipy.linalg.expm(block)
+        Ad, Bd = zoh_discretize(A, B, self.Ts)
         q = m.split(x)[1]
         rows = {name: m.output_row(name, q) for name in {*self.penalised, *self.gauges}}
         return Linearization(
-            Ad=e[:n, :n],
-            Bd=e[:n, n:],
+            Ad=Ad,
+            Bd=Bd,
             C_z=self._rows(self.penalised, rows, self.elastic_unit_m, q, self.end_effector_outputs),
             C_y=self._rows(self.gauges, rows, 1.0, q, False),
         )
