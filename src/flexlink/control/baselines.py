@@ -15,12 +15,12 @@ tabulated every ``Ts`` from their reset on (the ``k``-th step after a reset is t
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 import scipy.linalg
 
-from flexlink.control.discretize import zoh_discretize
 from flexlink.control.input_shaping import Shaper
 from flexlink.control.planned_motion import PlannedMotion
 from flexlink.dynamics import ERLSModel
@@ -69,6 +69,12 @@ def riccati_iteration(
         if settled:
             break
     return P
+
+
+def _feedback(P: np.ndarray, Ad: np.ndarray, Bd: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """The LQR gain ``(R + BᵀPB)⁻¹ BᵀPA`` of a Riccati solution ``P``."""
+    BtP = Bd.T @ P
+    return np.linalg.solve(R + BtP @ Bd, BtP @ Ad)
 
 
 class PDFeedforward:
@@ -153,8 +159,11 @@ class LinearQuadratic:
         Sample time, s.
     output_weights
         ``W``: one weight per controlled output (crank angles per rad², elastic outputs per m²).
-    C_z
-        The controlled outputs' rows at the start, (n_z, n_x).
+    linearize
+        ``linearize(x, w)``: the discretised model (``Ad``, ``Bd``, ``C_z``) at a state and
+        torque, as the runner prepares them (e.g.
+        :meth:`~flexlink.simulation.prediction.PredictionModel.compute`); called once, at the
+        start of the plan.
     input_weight
         ``r``, per (N m)².
     torque_bounds_Nm
@@ -171,37 +180,36 @@ class LinearQuadratic:
         trajectory: Trajectory,
         Ts: float,
         output_weights: np.ndarray,
-        C_z: np.ndarray,
+        linearize: Callable[[np.ndarray, np.ndarray], Any],
         input_weight: float,
         torque_bounds_Nm: tuple[float, float],
         state_weight: float = 1e-9,
     ) -> None:
-        self.weights = np.asarray(output_weights, dtype=float).reshape(-1)
-        if self.weights.size != np.shape(C_z)[0] or np.any(self.weights < 0):
-            raise ParameterError(
-                f"output_weights must be {np.shape(C_z)[0]} non-negative numbers, one per output"
-            )
         self.r = positive(input_weight, "input_weight")
         self.state_weight = non_negative(state_weight, "state_weight")
         self.Ts = positive(Ts, "Ts")
         self.plan = PlannedMotion(model, trajectory, Ts)
         self.bounds = torque_bounds_Nm
-        A, B = model.linearize(self.plan.state[0], self.plan.torque[0])
-        Ad, Bd = zoh_discretize(A, B, Ts)
-        self.gain = self._gain(Ad, Bd, np.asarray(C_z, dtype=float))
+        first = linearize(self.plan.state[0], self.plan.torque[0])
+        n_z = first.C_z.shape[0]
+        self.weights = np.asarray(output_weights, dtype=float).reshape(-1)
+        if self.weights.size != n_z or np.any(self.weights < 0):
+            raise ParameterError(
+                f"output_weights must be {n_z} non-negative numbers, one per output"
+            )
+        Q, R = self._weights(first)
+        try:
+            self._P = scipy.linalg.solve_discrete_are(first.Ad, first.Bd, Q, R)
+        except (ValueError, np.linalg.LinAlgError):  # too ill-conditioned: iterate from Q
+            self._P = riccati_iteration(first.Ad, first.Bd, Q, R, Q, RICCATI_FIRST_ITERATIONS)
+        self.gain = _feedback(self._P, first.Ad, first.Bd, R)
         self._k = 0
 
-    def _weights(self, Ad: np.ndarray, Bd: np.ndarray, C_z: np.ndarray) -> tuple:
-        Q = C_z.T @ (self.weights[:, None] * C_z) + self.state_weight * np.eye(Ad.shape[0])
-        return Q, self.r * np.eye(Bd.shape[1])
-
-    def _gain(self, Ad: np.ndarray, Bd: np.ndarray, C_z: np.ndarray) -> np.ndarray:
-        Q, R = self._weights(Ad, Bd, C_z)
-        try:
-            self._P = scipy.linalg.solve_discrete_are(Ad, Bd, Q, R)
-        except (ValueError, np.linalg.LinAlgError):  # too ill-conditioned: iterate from Q
-            self._P = riccati_iteration(Ad, Bd, Q, R, Q, RICCATI_FIRST_ITERATIONS)
-        return np.linalg.solve(R + Bd.T @ self._P @ Bd, Bd.T @ self._P @ Ad)
+    def _weights(self, lin: Any) -> tuple[np.ndarray, np.ndarray]:
+        """``Q`` on the states of ``lin`` (from its ``C_z``) and ``R`` on its inputs."""
+        C_z = lin.C_z
+        Q = C_z.T @ (self.weights[:, None] * C_z) + self.state_weight * np.eye(lin.Ad.shape[0])
+        return Q, self.r * np.eye(lin.Bd.shape[1])
 
     def prepare_model(self, linearization: Any) -> tuple[np.ndarray, np.ndarray]:
         """The Riccati solution and gain of a new model (``Ad``, ``Bd``, ``C_z``).
@@ -211,10 +219,9 @@ class LinearQuadratic:
         52-state model: it is too ill-conditioned); nothing changes here.
         """
         Ad, Bd = linearization.Ad, linearization.Bd
-        Q, R = self._weights(Ad, Bd, linearization.C_z)
+        Q, R = self._weights(linearization)
         P = riccati_iteration(Ad, Bd, Q, R, self._P, RICCATI_ITERATIONS)
-        BtP = Bd.T @ P
-        return P, np.linalg.solve(R + BtP @ Bd, BtP @ Ad)
+        return P, _feedback(P, Ad, Bd, R)
 
     def set_prepared(self, prepared: tuple[np.ndarray, np.ndarray]) -> None:
         """Use a Riccati solution and gain from :meth:`prepare_model`."""

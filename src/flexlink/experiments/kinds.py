@@ -450,15 +450,14 @@ def _make_pd(section: PDController, experiment: Experiment) -> PDFeedforward:
 
 
 def _make_lqg(section: LQGController, experiment: Experiment) -> LinearQuadratic:
-    model, loop = experiment.prediction, experiment.loop
-    x0 = model.state(experiment.trajectory.sample(0.0).q)
-    rows = experiment.prediction_model().compute(x0, np.zeros(model.n_q)).C_z
+    model = experiment.prediction
     weights = [section.weight_q] * model.n_q + [section.weight_elastic] * len(
-        loop.penalised_outputs
+        experiment.loop.penalised_outputs
     )
     return LinearQuadratic(
-        model, experiment.trajectory, section.Ts_s, weights, rows, section.input_weight,
-        _torque_bounds(section), section.state_weight,
+        model, experiment.trajectory, section.Ts_s, weights,
+        experiment.prediction_model().compute, section.input_weight, _torque_bounds(section),
+        section.state_weight,
     )  # fmt: skip
 
 
