@@ -143,13 +143,12 @@ def compare(
                 check_result_dir(d)
         if out is not None:
             check_writable_file(out, "--out", force, (".png",))
-        nominal = [sweep_column(d, [])[0] if sweep else d
+        columns = [sweep_column(d) if sweep else None
                    for d, sweep in zip(run_dirs, sweeps, strict=True)]  # fmt: skip
-        runs = load_runs(nominal)
+        runs = load_runs([c.run_dir if c else d for c, d in zip(columns, run_dirs, strict=True)])
         table = compare_metrics(runs, labels=[d.name or str(d) for d in run_dirs])
         names = list(table["metrics"])
-        extra = [sweep_column(d, names)[1] if sweep else {}
-                 for d, sweep in zip(run_dirs, sweeps, strict=True)]  # fmt: skip
+        extra = [c.rows(names) if c else {} for c in columns]
         add_rows(table, extra)
         if out is not None:
             from flexlink.plotting.compare import save_comparison

@@ -6,7 +6,7 @@ Three stacked panels against time, one colour per run:
 * the norm of the end-effector error (planned ERLS end-effector minus the true one, mm);
 * the penalised elastic displacements on the true plant (mm), one line style per output.
 
-Given the worst values over sweeps (:func:`flexlink.studies.compare.sweep_column`), a row of
+Given the worst values over sweeps (:meth:`flexlink.studies.compare.SweepColumn.rows`), a row of
 bars below compares each run's nominal joint error, end-effector error and residual vibration
 with the worst over its sweep (log scale).
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -18,7 +19,7 @@ from flexlink.errors import ConfigurationError
 from flexlink.studies.aggregate import NOMINAL_CASE, SUMMARY_FILE
 from flexlink.studies.index import INDEX_FILE, read_index
 
-__all__ = ["WORST_METRICS", "WORST_PREFIX", "is_sweep_dir", "sweep_column"]
+__all__ = ["WORST_METRICS", "WORST_PREFIX", "SweepColumn", "is_sweep_dir", "sweep_column"]
 
 WORST_PREFIX = "worst over the sweep: "
 """Prefix of the rows a sweep adds to a comparison."""
@@ -41,22 +42,47 @@ def _index_name(flat_name: str) -> str:
     return flat_name.replace("[", "_").replace("]", "").replace(".", "_")
 
 
-def sweep_column(path: str | Path, flat_names: list[str]) -> tuple[Path, dict[str, Any]]:
-    """The nominal run directory of a sweep of cases, and the sweep's rows of a comparison.
+@dataclass(frozen=True)
+class SweepColumn:
+    """A sweep of cases read once: its nominal run directory and its summary."""
+
+    run_dir: Path
+    summary: Mapping[str, Any]
+
+    def rows(self, flat_names: list[str]) -> dict[str, Any]:
+        """The sweep's rows of a comparison: ``{"runs", "runs lost", "cases with lost runs",
+        WORST_PREFIX + name: worst value}`` for the performance metrics among ``flat_names``
+        (the flattened run-metric names of the comparison)."""
+        table = self.summary["nominal_against_worst"]
+        counts = self.summary.get("counts", {})
+        worst = table.get("metrics", {})
+        rows: dict[str, Any] = {
+            "runs": self.summary.get("n_runs"),
+            "runs lost": int(counts.get("diverged", 0)) + int(counts.get("failed", 0)),
+            "cases with lost runs": ", ".join(table.get("cases_with_lost_runs", [])) or "none",
+        }
+        for name in flat_names:
+            if name.split("[")[0] not in WORST_METRICS:
+                continue
+            entry = worst.get(_index_name(name))
+            if isinstance(entry, Mapping):
+                rows[WORST_PREFIX + name] = entry.get("worst")
+        return rows
+
+
+def sweep_column(path: str | Path) -> SweepColumn:
+    """Read a sweep of cases for a comparison (its summary and index, once).
 
     Parameters
     ----------
     path
         A directory written by ``flexlink sweep`` over ``[[sweep.case]]`` groups with a
         ``nominal`` case.
-    flat_names
-        The flattened run-metric names of the comparison (for their worst values).
 
     Returns
     -------
-    run_dir, rows
-        The run directory of the first completed nominal run; ``{"runs", "runs lost",
-        "cases with lost runs", WORST_PREFIX + name: worst value}``.
+    SweepColumn
+        With the run directory of the first completed nominal run.
 
     Raises
     ------
@@ -68,8 +94,7 @@ def sweep_column(path: str | Path, flat_names: list[str]) -> tuple[Path, dict[st
         summary = json.loads((p / SUMMARY_FILE).read_text())
     except (OSError, json.JSONDecodeError) as exc:
         raise ConfigurationError(f"cannot read {str(p / SUMMARY_FILE)!r}: {exc}") from None
-    table = summary.get("nominal_against_worst")
-    if not isinstance(table, Mapping):
+    if not isinstance(summary.get("nominal_against_worst"), Mapping):
         raise ConfigurationError(
             f"{str(p)!r}: the sweep has no case named {NOMINAL_CASE!r} to compare (a sweep "
             "of [[sweep.case]] groups with a nominal case, such as robustness-set)"
@@ -78,17 +103,4 @@ def sweep_column(path: str | Path, flat_names: list[str]) -> tuple[Path, dict[st
                if r.get("case") == NOMINAL_CASE and r.get("status") == "complete"]  # fmt: skip
     if not nominal:
         raise ConfigurationError(f"{str(p)!r}: no completed run of the nominal case")
-    counts = summary.get("counts", {})
-    worst = table.get("metrics", {})
-    rows: dict[str, Any] = {
-        "runs": summary.get("n_runs"),
-        "runs lost": int(counts.get("diverged", 0)) + int(counts.get("failed", 0)),
-        "cases with lost runs": ", ".join(table.get("cases_with_lost_runs", [])) or "none",
-    }
-    for name in flat_names:
-        if name.split("[")[0] not in WORST_METRICS:
-            continue
-        entry = worst.get(_index_name(name))
-        if isinstance(entry, Mapping):
-            rows[WORST_PREFIX + name] = entry.get("worst")
-    return p / "runs" / str(nominal[0]["run_id"]), rows
+    return SweepColumn(p / "runs" / str(nominal[0]["run_id"]), summary)
