@@ -12,7 +12,7 @@ import pytest
 import scipy.linalg
 
 import flexlink
-from flexlink.control.baselines import riccati_iteration
+from flexlink.control.riccati import riccati_iteration
 from flexlink.errors import ConfigurationError
 
 

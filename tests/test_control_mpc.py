@@ -18,6 +18,8 @@ from flexlink.control import (
     PredictiveController,
     zoh_discretize,
 )
+from flexlink.control.mpc import planned_increment_map
+from flexlink.control.riccati import riccati_doubling, riccati_iteration
 from flexlink.errors import ConfigurationError, FlexlinkError, ParameterError
 
 # ----------------------------------------------------------------------------- helpers
@@ -224,13 +226,13 @@ def test_constrained_qp_kkt_conditions():
 # ----------------------------------------------------------------------------- terminal cost
 
 
-def test_dare_terminal_gives_infinite_horizon_lqr_move():
+def test_riccati_terminal_gives_infinite_horizon_lqr_move():
     """With the Riccati terminal cost the first move equals the LQR move of the augmented model."""
     Ts = 0.05
     Ad, Bd = zoh_discretize(np.array([[0.0, 1.0], [0.0, 0.0]]), np.array([[0.0], [1.0]]), Ts)
     C = np.array([[1.0, 0.0]])
     q, r = 100.0, 0.1
-    s = MPCSettings(Ts=Ts, Hp=5, Hc=5, output_weights=q, input_weights=r, terminal="dare")
+    s = MPCSettings(Ts=Ts, Hp=5, Hc=5, output_weights=q, input_weights=r, terminal="riccati")
     mpc = MPC(s, Ad, Bd, C)
     Aa = np.block([[Ad, np.zeros((2, 1))], [C @ Ad, np.eye(1)]])
     Ba = np.vstack([Bd, C @ Bd])
@@ -242,6 +244,57 @@ def test_dare_terminal_gives_infinite_horizon_lqr_move():
     w, _ = mpc.step(x_k, np.full((5, 1), ref))
     xa = np.r_[x_k - x_prev, C @ x_k - ref]
     np.testing.assert_allclose(w, -K @ xa, rtol=1e-8, atol=1e-10)
+
+
+def test_riccati_terminal_tracks_a_ramp_only_with_the_planned_increment():
+    """A unit mass following a constant-speed ramp, previewed over the horizon.
+
+    The exact ramp costs nothing once the terminal cost asks for the plan's own increment at the
+    end of the horizon, so the loop settles onto it; a terminal cost that asks the state to be
+    at rest there (no map) pulls the mass off it.
+    """
+    Ts, Hp, speed = 0.01, 10, 0.5
+    A, B, C = double_integrators(Ts, n=1)
+    s = MPCSettings(Ts=Ts, Hp=Hp, Hc=3, output_weights=1e3, input_weights=1e-2,
+                    terminal="riccati")  # fmt: skip
+    T = planned_increment_map(0, 1, Hp, 1, Ts)
+    lag = {}
+    for name, reference_map in (("plan", T), ("at rest", None)):
+        mpc = MPC(s)
+        mpc.set_model(A, B, C, reference_map)
+        x = np.array([0.0, speed])  # already moving with the ramp
+        mpc.reset(np.zeros(1), x_prev=x - np.array([speed * Ts, 0.0]))
+        for k in range(400):
+            preview = speed * Ts * (k + 1 + np.arange(Hp))[:, None]
+            w, _ = mpc.step(x, preview)
+            x = A @ x + B @ w
+        lag[name] = speed * Ts * 400 - x[0]
+    assert abs(lag["plan"]) < 1e-9
+    assert abs(lag["at rest"]) > 5e-4  # 1.2 mm off the ramp
+
+
+def test_planned_increment_map_reads_the_last_three_reference_rows():
+    T = planned_increment_map(n_u=2, n_q=1, Hp=4, n_z=2, Ts=0.1, n_extra=1)
+    ref = np.array([[1.0, 9.0], [2.0, 9.0], [4.0, 9.0], [7.0, 9.0]])  # q rows 1, 2, 4, 7
+    dx = T @ ref.reshape(-1)
+    # x = [u1, u2, q, u1', u2', q', filter]: Δq = 7 − 4, Δq̇ = ((7 − 4) − (4 − 2)) / Ts
+    np.testing.assert_allclose(dx, [0, 0, 3.0, 0, 0, 10.0, 0])
+    with pytest.raises(ParameterError, match="Hp >= 3"):
+        planned_increment_map(2, 1, 2, 2, 0.1)
+
+
+def test_riccati_doubling_is_the_recursion_and_settles_on_the_riccati_equation():
+    rng = np.random.default_rng(3)
+    A = rng.normal(size=(4, 4)) * 0.6
+    B = rng.normal(size=(4, 2))
+    Q, R = np.diag([1.0, 2.0, 0.5, 1.0]), np.diag([0.3, 0.7])
+    for k in (0, 1, 3, 5):  # 2^k stages: the recursion run 2^k − 1 times from Q (one stage)
+        np.testing.assert_allclose(
+            riccati_doubling(A, B, Q, R, k), riccati_iteration(A, B, Q, R, Q, 2**k - 1, 0.0),
+            rtol=1e-9,
+        )
+    exact = scipy.linalg.solve_discrete_are(A, B, Q, R)
+    np.testing.assert_allclose(riccati_doubling(A, B, Q, R, 30, 1e-14), exact, rtol=1e-9)
 
 
 def test_output_terminal_factor_scales_last_stage(problem):
@@ -266,7 +319,7 @@ def double_integrators(Ts: float, n: int = 2):
     return Ad, Bd, np.hstack([np.eye(n), np.zeros((n, n))])
 
 
-@pytest.mark.parametrize("terminal", ["none", "dare"])
+@pytest.mark.parametrize("terminal", ["none", "riccati"])
 def test_closed_loop_tracks_step_with_bounds_and_disturbance(terminal):
     Ts = 0.01
     A, B, C = double_integrators(Ts)
@@ -302,7 +355,7 @@ def test_closed_loop_mass_spring_paper_horizon_needs_terminal_cost():
     A, B = zoh_discretize(Ac, Bc, Ts)
     C = np.array([[1.0, 0.0]])
     final = {}
-    for terminal in ("none", "dare"):
+    for terminal in ("none", "riccati"):
         s = MPCSettings(Ts=Ts, output_weights=4e4, input_weights=1e-3, w_min=-1e12,
                         w_max=1e12, terminal=terminal)  # fmt: skip
         mpc = MPC(s, A, B, C)
@@ -313,7 +366,7 @@ def test_closed_loop_mass_spring_paper_horizon_needs_terminal_cost():
             x = A @ x + B @ w
         final[terminal] = x
     assert abs(final["none"][0]) > 1.0  # diverged
-    assert abs(final["dare"][0] - 0.01) < 1e-8 and abs(final["dare"][1]) < 1e-6
+    assert abs(final["riccati"][0] - 0.01) < 1e-8 and abs(final["riccati"][1]) < 1e-6
 
 
 # ----------------------------------------------------------------------------- fallback

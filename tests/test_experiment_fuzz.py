@@ -130,7 +130,7 @@ _scalars = st.one_of(
     st.floats(allow_nan=True, allow_infinity=True),
     st.sampled_from([0.0, -1.0, 1e-300, 1e300, 0.5, 2.0]),
     _text,
-    st.sampled_from(["circle", "line", "polyline", "five-bar", "paper-5r", "daqp", "dare"]),
+    st.sampled_from(["circle", "line", "polyline", "five-bar", "paper-5r", "daqp", "riccati"]),
     st.datetimes(min_value=dt.datetime(1, 1, 1, 0, 0)),
     st.dates(),
     st.times(),

@@ -23,6 +23,7 @@ import scipy.linalg
 
 from flexlink.control.input_shaping import Shaper
 from flexlink.control.planned_motion import PlannedMotion
+from flexlink.control.riccati import riccati_iteration
 from flexlink.dynamics import ERLSModel
 from flexlink.errors import ParameterError
 from flexlink.planning import Trajectory
@@ -31,44 +32,14 @@ from flexlink.validation import non_negative, positive
 __all__ = [
     "RICCATI_FIRST_ITERATIONS",
     "RICCATI_ITERATIONS",
-    "RICCATI_TOLERANCE",
     "LinearQuadratic",
     "PDFeedforward",
-    "riccati_iteration",
 ]
 
 RICCATI_ITERATIONS = 200
 """Most Riccati iterations per model refresh of :class:`LinearQuadratic`."""
-RICCATI_TOLERANCE = 1e-10
-"""Relative change of the Riccati solution at which the iteration stops."""
 RICCATI_FIRST_ITERATIONS = 20_000
 """Most Riccati iterations for the first gain, when the direct solver fails."""
-
-
-def riccati_iteration(
-    Ad: np.ndarray,
-    Bd: np.ndarray,
-    Q: np.ndarray,
-    R: np.ndarray,
-    P: np.ndarray,
-    iterations: int,
-    tolerance: float = RICCATI_TOLERANCE,
-) -> np.ndarray:
-    """The discrete Riccati recursion from ``P`` until it settles or ``iterations`` are done.
-
-    ``P ← Q + AᵀPA − AᵀPB (R + BᵀPB)⁻¹ BᵀPA``; it stops when the relative change of ``P``
-    falls below ``tolerance``. Its fixed point solves the discrete algebraic Riccati equation.
-    """
-    for _ in range(iterations):
-        BtP = Bd.T @ P
-        gain = np.linalg.solve(R + BtP @ Bd, BtP @ Ad)
-        P_next = Q + Ad.T @ P @ Ad - (Ad.T @ BtP.T) @ gain
-        P_next = 0.5 * (P_next + P_next.T)
-        settled = np.linalg.norm(P_next - P) <= tolerance * np.linalg.norm(P_next)
-        P = P_next
-        if settled:
-            break
-    return P
 
 
 def _feedback(P: np.ndarray, Ad: np.ndarray, Bd: np.ndarray, R: np.ndarray) -> np.ndarray:

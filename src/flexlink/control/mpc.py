@@ -24,6 +24,14 @@ Over the horizon ``Z = F x_a + Φ ΔU`` with ``Z = [z(k+1); …; z(k+Hp)]`` and
 ``K_r``, ``L`` and the solver's factorisation are built in :meth:`MPC.set_model`; a step only forms
 ``x_a``, ``f`` and the bound vectors. The velocity form makes the controller offset-free for
 constant disturbances and insensitive to the affine term of a linearisation (it cancels in ``Δx``).
+
+**Riccati terminal cost** (``terminal="riccati"``): the last step's output cost becomes
+``(x_a(k+Hp) − x_a*)ᵀ P (x_a(k+Hp) − x_a*)``, ``P`` the cost-to-go of the unconstrained problem
+over a long horizon (:func:`~flexlink.control.riccati.riccati_doubling`), a remedy for a horizon
+short against the structure's periods. Its reference ``x_a* = [Δx*; r(k+Hp)]`` holds the state
+increment the plan asks for at the end of the horizon, ``Δx* = T R_s`` with the map ``T`` of
+:meth:`MPC.set_model` (:func:`planned_increment_map` for the project's state layout); without a
+map ``Δx* = 0``, which is right only at rest and drags a moving reference.
 """
 
 from __future__ import annotations
@@ -35,6 +43,7 @@ import scipy.linalg
 
 from flexlink.control._kernels import apply_increment, condensed_model, qp_vectors
 from flexlink.control.qp import DenseQP, QPMatrices, factor_qp
+from flexlink.control.riccati import riccati_doubling
 from flexlink.control.settings import MPCSettings
 from flexlink.errors import ConfigurationError, ParameterError, SimulationError
 
@@ -42,9 +51,17 @@ __all__ = [
     "MPC",
     "MPCStepInfo",
     "PreparedModel",
+    "TERMINAL_DOUBLINGS",
     "augment_velocity_form",
+    "planned_increment_map",
     "prediction_matrices",
 ]
+
+TERMINAL_DOUBLINGS = 12
+"""Doublings of the Riccati terminal cost's horizon: 2¹² = 4096 samples (4 s at 1 kHz), long
+against the structure's slowest decay; it stops earlier where the cost settles."""
+TERMINAL_TOLERANCE = 1e-12
+"""Relative change of the Riccati terminal cost at which its doubling stops."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -166,6 +183,52 @@ def prediction_matrices(
     return F, Phi, Gamma
 
 
+def planned_increment_map(
+    n_u: int, n_q: int, Hp: int, n_z: int, Ts: float, n_extra: int = 0
+) -> np.ndarray:
+    """The map ``T`` from the stacked reference to the plan's state increment at ``k+Hp``.
+
+    For the state layout ``x = [u, q, u̇, q̇]`` (``n_u`` elastic coordinates, ``n_q`` crank
+    angles; then ``n_extra`` states, e.g. an input filter's) whose first ``n_q`` controlled
+    outputs follow the planned crank angles: ``Δq* = r(k+Hp) − r(k+Hp−1)`` and
+    ``Δq̇* = (r(k+Hp) − 2 r(k+Hp−1) + r(k+Hp−2)) / Ts`` from the reference rows. The elastic
+    increments are taken as zero: the bending along a plan changes slowly against ``Ts``.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``T``, shape (2 (n_u + n_q) + n_extra, Hp · n_z), with ``Δx* = T R_s``.
+
+    Raises
+    ------
+    ParameterError
+        ``Hp < 3`` (the rate increment needs three reference rows) or ``n_z < n_q``.
+    """
+    if Hp < 3:
+        raise ParameterError(f"a terminal state reference needs Hp >= 3, got Hp = {Hp}")
+    if n_z < n_q:
+        raise ParameterError(f"the first {n_q} outputs must be the crank angles, got n_z = {n_z}")
+    n_x = 2 * (n_u + n_q) + n_extra
+    T = np.zeros((n_x, Hp * n_z))
+    last, before, second = ((Hp - i) * n_z for i in (1, 2, 3))
+    for j in range(n_q):
+        q, q_dot = n_u + j, 2 * n_u + n_q + j
+        T[q, last + j], T[q, before + j] = 1.0, -1.0
+        T[q_dot, last + j], T[q_dot, before + j], T[q_dot, second + j] = 1 / Ts, -2 / Ts, 1 / Ts
+    return T
+
+
+def _terminal_cost(
+    Aa: np.ndarray, Ba: np.ndarray, Ca: np.ndarray, q: np.ndarray, r: np.ndarray
+) -> np.ndarray:
+    """``P`` of the Riccati terminal cost: the augmented model's long-horizon cost-to-go."""
+    Qa = Ca.T @ (q[:, None] * Ca)
+    P = riccati_doubling(Aa, Ba, Qa, np.diag(r), TERMINAL_DOUBLINGS, TERMINAL_TOLERANCE)
+    if not np.all(np.isfinite(P)):
+        raise SimulationError("terminal='riccati': the Riccati cost is not finite")
+    return P
+
+
 class MPC:
     """Velocity-form linear MPC with input and input-rate bounds (paper eq. 1).
 
@@ -246,10 +309,16 @@ class MPC:
         return self._H.copy()
 
     # ------------------------------------------------------------------ model
-    def set_model(self, A: np.ndarray, B: np.ndarray, C: np.ndarray) -> None:
+    def set_model(
+        self,
+        A: np.ndarray,
+        B: np.ndarray,
+        C: np.ndarray,
+        terminal_reference: np.ndarray | None = None,
+    ) -> None:
         """Set the discrete-time prediction model and rebuild the QP matrices.
 
-        Equivalent to ``set_prepared(prepare_model(A, B, C))``.
+        Equivalent to ``set_prepared(prepare_model(A, B, C, terminal_reference))``.
 
         Parameters
         ----------
@@ -259,6 +328,10 @@ class MPC:
             Input matrix (n_x × n_u).
         C : numpy.ndarray
             Controlled-output matrix (n_z × n_x), ``z = C x``.
+        terminal_reference : numpy.ndarray, optional
+            With ``terminal="riccati"``: the map ``T`` (n_x × Hp·n_z) from the stacked
+            reference to the state increment the plan asks for at ``k+Hp``
+            (:func:`planned_increment_map`). Default: none, the horizon ends at rest.
 
         Raises
         ------
@@ -268,11 +341,17 @@ class MPC:
             The settings' vectors do not match ``n_z`` or ``n_u``, or the dimensions changed
             from the previous model.
         SimulationError
-            ``terminal="dare"`` and the Riccati equation has no stabilising solution.
+            ``terminal="riccati"`` and the Riccati cost is not finite.
         """
-        self.set_prepared(self.prepare_model(A, B, C))
+        self.set_prepared(self.prepare_model(A, B, C, terminal_reference))
 
-    def prepare_model(self, A: np.ndarray, B: np.ndarray, C: np.ndarray) -> PreparedModel:
+    def prepare_model(
+        self,
+        A: np.ndarray,
+        B: np.ndarray,
+        C: np.ndarray,
+        terminal_reference: np.ndarray | None = None,
+    ) -> PreparedModel:
         """Build the QP matrices of a model without changing the controller (thread-safe).
 
         The result is applied with :meth:`set_prepared`; raises as :meth:`set_model`.
@@ -291,6 +370,11 @@ class MPC:
         nu, nz = B.shape[1], C.shape[0]
         self._check_dimensions(nx, nu, nz)
         s = self.settings
+        if terminal_reference is not None and terminal_reference.shape != (nx, s.Hp * nz):
+            raise ParameterError(
+                f"terminal_reference must have shape (n_x, Hp·n_z) = ({nx}, {s.Hp * nz}), "
+                f"got {terminal_reference.shape}"
+            )
         q = s.output_vector(nz)
         r, w_min, w_max, dw_max = s.input_vectors(nu)
         Hp, Hc = s.Hp, s.Hc
@@ -298,17 +382,19 @@ class MPC:
         qbar = np.tile(q, Hp)
         if s.terminal == "output":
             qbar[-nz:] *= s.terminal_factor
-        elif s.terminal == "dare":
+        elif s.terminal == "riccati":
             qbar[-nz:] = 0.0
         # compiled and GIL-free: this runs in the loop's worker thread
         F, Phi, Gamma, H, Kx = condensed_model(Aa, Ba, Ca, Hp, Hc, qbar, np.tile(r, Hc))
         Kr = (qbar[:, None] * Phi).T.copy()
-        if s.terminal == "dare":
-            P = self._solve_dare(Aa, Ba, Ca, q, r)
+        if s.terminal == "riccati":
+            P = s.terminal_factor * _terminal_cost(Aa, Ba, Ca, q, r)
             GP = Gamma.T @ P
             H += GP @ Gamma
             Kx += GP @ np.linalg.matrix_power(Aa, Hp)
             Kr[:, -nz:] += GP[:, nx:]
+            if terminal_reference is not None:
+                Kr += GP[:, :nx] @ terminal_reference
         H = 0.5 * (H + H.T)
         try:
             H_chol = np.linalg.cholesky(H)
@@ -380,21 +466,6 @@ class MPC:
                 f"model dimensions changed from (n_x, n_u, n_z) = {(self.nx, self.nu, self.nz)} "
                 f"to {(nx, nu, nz)}; create a new MPC instead"
             )
-
-    def _solve_dare(
-        self, Aa: np.ndarray, Ba: np.ndarray, Ca: np.ndarray, q: np.ndarray, r: np.ndarray
-    ) -> np.ndarray:
-        Qa = Ca.T @ (q[:, None] * Ca)
-        try:
-            P = scipy.linalg.solve_discrete_are(Aa, Ba, Qa, np.diag(r))
-        except (np.linalg.LinAlgError, ValueError) as exc:
-            raise SimulationError(
-                f"terminal='dare': the Riccati equation of the augmented model has no stabilising "
-                f"solution ({exc}); use terminal='output' or 'none'"
-            ) from None
-        if not np.all(np.isfinite(P)):
-            raise SimulationError("terminal='dare': the Riccati solution is not finite")
-        return 0.5 * (P + P.T)
 
     def _require_model(self) -> None:
         if not self._ready:

@@ -4,7 +4,9 @@
 step protocol around :class:`~flexlink.control.mpc.MPC`. With an
 :class:`~flexlink.control.input_filter.InputFilter` the MPC predicts with the model augmented by
 the filter's states (which it knows exactly: it runs the filter) and the motors get the filtered
-command, clipped into the torque bounds.
+command, clipped into the torque bounds. With the Riccati terminal cost, the state the plan asks
+for at the end of the horizon comes from the reference preview
+(:func:`~flexlink.control.mpc.planned_increment_map`).
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from flexlink.control.input_filter import InputFilter
-from flexlink.control.mpc import MPC, MPCStepInfo, PreparedModel
+from flexlink.control.mpc import MPC, MPCStepInfo, PreparedModel, planned_increment_map
 from flexlink.control.settings import MPCSettings
 
 __all__ = ["PredictiveController"]
@@ -38,7 +40,9 @@ class PredictiveController:
     ) -> None:
         self.settings = settings
         self.input_filter = input_filter
-        self.mpc = MPC(settings, *self._model(linearization))
+        self._terminal_reference = self._terminal_map(linearization)
+        self.mpc = MPC(settings)
+        self.mpc.set_model(*self._model(linearization), self._terminal_reference)
         self._bounds = (settings.w_min, settings.w_max)
 
     @property
@@ -50,6 +54,17 @@ class PredictiveController:
     def failures(self) -> int:
         """QP solves that failed since the last reset (the safe fallback was applied)."""
         return self.mpc.failures
+
+    def _terminal_map(self, lin: Any) -> np.ndarray | None:
+        """The plan's state increment at ``k+Hp`` from the preview (Riccati terminal only)."""
+        if self.settings.terminal != "riccati":
+            return None
+        n_q = lin.Bd.shape[1]  # one motor per crank
+        n_u = lin.Ad.shape[0] // 2 - n_q
+        n_extra = self.input_filter.n_states if self.input_filter is not None else 0
+        return planned_increment_map(
+            n_u, n_q, self.settings.Hp, lin.C_z.shape[0], self.settings.Ts, n_extra
+        )
 
     def _model(self, lin: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         if self.input_filter is None:
@@ -74,7 +89,7 @@ class PredictiveController:
 
     def prepare_model(self, linearization: Any) -> PreparedModel:
         """The QP matrices of a new model (thread-safe: nothing changes here)."""
-        return self.mpc.prepare_model(*self._model(linearization))
+        return self.mpc.prepare_model(*self._model(linearization), self._terminal_reference)
 
     def set_prepared(self, prepared: PreparedModel) -> None:
         """Swap in a model from :meth:`prepare_model`."""

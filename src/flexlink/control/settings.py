@@ -24,9 +24,9 @@ PAPER_OUTPUT_WEIGHTS: tuple[float, ...] = (4.0e4, 4.0e4, 2.0e3, 2.0e3)
 """The paper's output weights for ``z = (q1, q2, u1, u18)``: 4·10⁴ on the crank angles, 2·10³ on
 the two penalised elastic displacements."""
 
-TERMINAL_OPTIONS: tuple[str, ...] = ("none", "output", "dare")
+TERMINAL_OPTIONS: tuple[str, ...] = ("none", "output", "riccati")
 """Terminal-cost options: none; the last prediction step's output weight scaled by
-``terminal_factor``; the discrete algebraic Riccati solution of the augmented model."""
+``terminal_factor``; the augmented model's long-horizon Riccati cost-to-go."""
 
 _SOLVERS = ("daqp", "quadprog")
 _ERR = ConfigurationError
@@ -135,15 +135,17 @@ class MPCSettings:
     w_rate_max : float or sequence of float
         Symmetric input-rate bound [N·m/s], > 0; the increment per sample is bounded by
         ``w_rate_max * Ts``. ``inf`` for none (default).
-    terminal : {"none", "output", "dare"}
+    terminal : {"none", "output", "riccati"}
         Terminal cost (default ``"none"``, the paper's eq. 1). ``"output"`` multiplies the output
-        weight of the last prediction step by ``terminal_factor``. ``"dare"`` replaces the last
-        step's cost by ``e_aᵀ P e_a`` with ``P`` the stabilising solution of the discrete algebraic
-        Riccati equation of the augmented model (state weight ``C_aᵀ Q C_a``, input weight ``R``)
-        and ``e_a = x_a(k+Hp) − [0; r(k+Hp)]``: the infinite-horizon cost-to-go of the
-        unconstrained problem, a remedy for the short horizon.
+        weight of the last prediction step by ``terminal_factor``. ``"riccati"`` replaces the
+        last step's cost by ``e_aᵀ P e_a`` with ``P`` the cost-to-go of the unconstrained problem
+        of the augmented model (state weight ``C_aᵀ Q C_a``, input weight ``R``) over 2¹²
+        samples, the stabilising solution of the discrete algebraic Riccati equation where one
+        exists, and ``e_a`` the augmented state's error from the plan at ``k+Hp``: the
+        infinite-horizon cost-to-go, a remedy for the short horizon.
     terminal_factor : float
-        Scale of the last step's output weight for ``terminal="output"``, ≥ 0. Default 1.
+        Scale of the last step's output weight for ``terminal="output"``, or of ``P`` for
+        ``terminal="riccati"``, ≥ 0. Default 1.
     solver : {"daqp", "quadprog"}
         QP solver. Default daqp.
     retry_with_quadprog : bool
@@ -160,7 +162,7 @@ class MPCSettings:
     w_min: float | tuple[float, ...] = -math.inf
     w_max: float | tuple[float, ...] = math.inf
     w_rate_max: float | tuple[float, ...] = math.inf
-    terminal: Literal["none", "output", "dare"] = "none"
+    terminal: Literal["none", "output", "riccati"] = "none"
     terminal_factor: float = 1.0
     solver: Literal["daqp", "quadprog"] = "daqp"
     retry_with_quadprog: bool = True

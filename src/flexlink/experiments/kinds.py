@@ -155,7 +155,7 @@ class MPCController(ControllerBase):
     weight_elastic: float = Field(2e3, ge=0.0)
     input_weight: float = Field(1.0, gt=0.0)
     solver: Literal["daqp", "quadprog"] = "daqp"
-    terminal: Literal["none", "output", "dare"] = "none"
+    terminal: Literal["none", "output", "riccati"] = "none"
     terminal_factor: float = Field(1.0, gt=0.0)
     input_filter_Hz: _Positive | Literal[False] = False  # low-pass between MPC and motors
     input_filter_order: int = Field(2, ge=1, le=4)  # of the Butterworth filter
@@ -164,7 +164,7 @@ class MPCController(ControllerBase):
 
     conditional_keys: ClassVar[Mapping[str, Condition]] = {
         **ControllerBase.conditional_keys,
-        "terminal_factor": ("terminal", lambda v: v != "none", 'terminal = "output" or "dare"'),
+        "terminal_factor": ("terminal", lambda v: v != "none", 'terminal = "output" or "riccati"'),
         "input_filter_order": (
             "input_filter_Hz",
             lambda v: v is not False,
