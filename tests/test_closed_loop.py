@@ -82,7 +82,8 @@ def test_paper_experiment_file_loads_and_validates() -> None:
             "robust",
             {
                 ("controller", "input_filter_Hz"): 40.0,
-                ("controller", "input_weight"): 3.0,
+                ("controller", "terminal"): "riccati",
+                ("controller", "input_weight"): 10.0,
                 ("limits", "nis_band"): "mean",
                 ("limits", "nis_probability"): 0.95,
             },

@@ -86,9 +86,11 @@ def test_every_task_stays_10_mm_inside_the_workspace(robustness_set) -> None:
     assert not _clear_of_the_boundary(linkage, np.array([0.15, 0.88]), 0.010)
 
 
-# Cases of R on which the paper's tuning is lost (it diverges) and the shipped robust tuning holds
-# the bounds of the robustness goal; one seed each, whole runs.
-HELD_BY_ROBUST = ("E1.0-mass1.1", "gauge-noise-3um", "payload-50g")
+# Cases of R that the shipped robust tuning holds within the bounds of the robustness goal, one
+# seed each, whole runs: the paper's tuning diverges on the undamped rig and with 3 µm gauge
+# noise, and the low-pass without the Riccati terminal cost oscillated at 6° on the stiff, light
+# corner.
+HELD_BY_ROBUST = ("E1.2-mass0.8", "damping-x0", "gauge-noise-3um")
 
 
 @pytest.mark.parametrize("case", HELD_BY_ROBUST)
