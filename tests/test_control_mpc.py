@@ -290,7 +290,8 @@ def test_riccati_doubling_is_the_recursion_and_settles_on_the_riccati_equation()
     Q, R = np.diag([1.0, 2.0, 0.5, 1.0]), np.diag([0.3, 0.7])
     for k in (0, 1, 3, 5):  # 2^k stages: the recursion run 2^k − 1 times from Q (one stage)
         np.testing.assert_allclose(
-            riccati_doubling(A, B, Q, R, k), riccati_iteration(A, B, Q, R, Q, 2**k - 1, 0.0),
+            riccati_doubling(A, B, Q, R, k),
+            riccati_iteration(A, B, Q, R, Q, 2**k - 1, 0.0),
             rtol=1e-9,
         )
     exact = scipy.linalg.solve_discrete_are(A, B, Q, R)

@@ -49,9 +49,9 @@ from flexlink.errors import ConfigurationError, ParameterError, SimulationError
 
 __all__ = [
     "MPC",
+    "TERMINAL_DOUBLINGS",
     "MPCStepInfo",
     "PreparedModel",
-    "TERMINAL_DOUBLINGS",
     "augment_velocity_form",
     "planned_increment_map",
     "prediction_matrices",
