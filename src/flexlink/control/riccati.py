@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from flexlink.errors import ParameterError
+
 __all__ = ["RICCATI_TOLERANCE", "riccati_doubling", "riccati_iteration"]
 
 RICCATI_TOLERANCE = 1e-10
@@ -40,10 +42,8 @@ def riccati_iteration(
     for _ in range(iterations):
         BtP = Bd.T @ P
         gain = np.linalg.solve(R + BtP @ Bd, BtP @ Ad)
-        P_next = Q + Ad.T @ P @ Ad - (Ad.T @ BtP.T) @ gain
-        P_next = 0.5 * (P_next + P_next.T)
-        settled = np.linalg.norm(P_next - P) <= tolerance * np.linalg.norm(P_next)
-        P = P_next
+        P_next = _symmetric(Q + Ad.T @ P @ Ad - (Ad.T @ BtP.T) @ gain)
+        P, settled = P_next, _settled(P_next, P, tolerance)
         if settled:
             break
     return P
@@ -69,7 +69,7 @@ def riccati_doubling(
     gain it implies on the others settles: ``doublings`` then sets the horizon.
     """
     if doublings < 0:
-        raise ValueError(f"doublings must be >= 0, got {doublings}")
+        raise ParameterError(f"doublings must be >= 0, got {doublings}")
     eye = np.eye(Ad.shape[0])
     A = np.array(Ad, dtype=float)
     G = Bd @ np.linalg.solve(R, Bd.T)
@@ -78,13 +78,19 @@ def riccati_doubling(
         W = eye + G @ H
         WA = np.linalg.solve(W, A)
         WG = np.linalg.solve(W, G)
-        H_next = H + A.T @ H @ WA
-        G = G + A @ WG @ A.T
+        H_next = _symmetric(H + A.T @ H @ WA)
+        G = _symmetric(G + A @ WG @ A.T)
         A = A @ WA
-        H_next = 0.5 * (H_next + H_next.T)
-        G = 0.5 * (G + G.T)
-        settled = np.linalg.norm(H_next - H) <= tolerance * np.linalg.norm(H_next)
-        H = H_next
+        H, settled = H_next, _settled(H_next, H, tolerance)
         if settled:
             break
     return H
+
+
+def _symmetric(P: np.ndarray) -> np.ndarray:
+    return 0.5 * (P + P.T)
+
+
+def _settled(new: np.ndarray, old: np.ndarray, tolerance: float) -> bool:
+    """The relative change from ``old`` to ``new`` is at most ``tolerance``."""
+    return bool(np.linalg.norm(new - old) <= tolerance * np.linalg.norm(new))
