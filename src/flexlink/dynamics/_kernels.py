@@ -3,14 +3,19 @@
 Private to :mod:`flexlink.dynamics`: code elsewhere uses :mod:`flexlink.dynamics.compiled`, which
 documents the equations and exports the kernels defined here (:func:`rhs`, :func:`jacobian`,
 :func:`energies`, :func:`power_terms`) together with the data they take. The helpers below
-(kinematics, assembly, forces, a Cholesky solve) are for this package only.
+(kinematics, assembly, forces, a Cholesky factorisation) are for this package only.
 
 ``data`` is a :class:`~flexlink.dynamics.compiled.ModelData` built by
 :class:`~flexlink.dynamics.ERLSModel`; ``kin`` and ``fem`` name its
 :class:`~flexlink.dynamics.compiled.KinematicsData` and
 :class:`~flexlink.dynamics.compiled.FemData` fields, whose comments give units and shapes. The
-link angles and ERLS points, with derivatives up to third order, come from
-:mod:`flexlink.mechanisms._kernels`.
+link angles, with derivatives up to third order, come from :mod:`flexlink.mechanisms._kernels`;
+the ERLS points' derivatives follow from them term by term as in its ``point_derivatives``.
+
+The mass matrix is assembled row by row over the columns its elements couple, and the coupled
+mass matrix of eq. 2 is factored within its envelope (the Cholesky factor of a matrix whose row
+``i`` starts at column ``first[i]`` starts there too), which skips the zeros of the element
+blocks. Both sum the same non-zero terms in the same order as the dense products would.
 
 Each function reads the fields it needs before its first call of another kernel: a tuple still
 in use after a call is reference-counted array by array, which made ``f(x, τ)`` 4–7 % slower.
@@ -21,7 +26,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from flexlink.mechanisms._kernels import angle_derivatives, point_derivatives
+from flexlink.mechanisms._kernels import angle_derivatives
 
 __all__ = ["energies", "jacobian", "power_terms", "rhs"]
 
@@ -30,87 +35,128 @@ __all__ = ["energies", "jacobian", "power_terms", "rhs"]
 def _kinematics(q, kin, order):
     """``(φ, J, H, S, ∂S/∂q, ∂²S/∂q²)``: link angles, ``∂φ/∂q``, ``∂²φ/∂q²`` and ``S = ∂r/∂q``.
 
-    ``S`` and its derivatives have one row per full coordinate; derivatives above ``order`` are
-    zero.
+    ``S`` and its derivatives have one row per full coordinate; ``H`` above ``order`` is zero and
+    the derivatives of ``S`` above ``order`` have no rows.
     """
     # every field is read before the first call, so that ``kin`` is released at once
     n_links, ind, dep = kin.n_links, kin.actuated_links, kin.dependent_links
     loop_c, loop_w = kin.loop_offset, kin.loop_weights
     loop_dep, loop_sign = kin.loop_dyad_links, kin.loop_branch
     kind, point, link = kin.dof_kind, kin.dof_point, kin.dof_link
-    pc, pw = kin.point_offset, kin.point_weights
+    pw = kin.point_weights
     phi, J, H, T, _ = angle_derivatives(
         q, n_links, ind, dep, loop_c, loop_w, loop_dep, loop_sign, order
     )
-    p, dp, ddp, dddp = point_derivatives(pc, pw, phi, J, H, T, order)
     n = kind.size
     m = ind.size
+    m2 = m if order >= 2 else 0
+    m3 = m if order >= 3 else 0
     S = np.zeros((n, m))
-    Hr = np.zeros((n, m, m))
-    Tr = np.zeros((n, m, m, m))
+    Hr = np.zeros((n if order >= 2 else 0, m, m))
+    Tr = np.zeros((n if order >= 3 else 0, m, m, m))
+    cs, sn = np.cos(phi), np.sin(phi)
     for d in range(n):
-        if kind[d] == 2:
-            S[d] = J[link[d]]
-            Hr[d] = H[link[d]]
-            Tr[d] = T[link[d]]
-        else:
-            S[d] = dp[point[d], kind[d]]
-            Hr[d] = ddp[point[d], kind[d]]
-            Tr[d] = dddp[point[d], kind[d]]
+        if kind[d] == 2:  # rotation: the link angle's derivatives
+            k = link[d]
+            for a in range(m):
+                S[d, a] = J[k, a]
+                for b in range(m2):
+                    Hr[d, a, b] = H[k, a, b]
+                    for c in range(m3):
+                        Tr[d, a, b, c] = T[k, a, b, c]
+            continue
+        # translation of a point c + Σ_k w_k e(φ_k), term by term as in point_derivatives
+        i, x_axis = point[d], kind[d] == 0
+        for k in range(n_links):
+            w = pw[i, k]
+            if w == 0.0:
+                continue
+            ex, ey = w * cs[k], w * sn[k]
+            tk = -ey if x_axis else ex  # component of w e⊥(φ_k)
+            ek = ex if x_axis else ey  # component of w e(φ_k)
+            for a in range(m):
+                S[d, a] += tk * J[k, a]
+                for b in range(m2):
+                    Hr[d, a, b] += tk * H[k, a, b] - ek * (J[k, a] * J[k, b])
+                    for c in range(m3):
+                        s = H[k, a, b] * J[k, c] + H[k, a, c] * J[k, b] + H[k, b, c] * J[k, a]
+                        t3 = T[k, a, b, c] - J[k, a] * J[k, b] * J[k, c]
+                        Tr[d, a, b, c] += tk * t3 - ek * s
     return phi, J, H, S, Hr, Tr
 
 
 @njit(cache=True, nogil=True)
-def _add_rotated(target, dofs, a, c, s, scale):
-    """``target[dofs, dofs] += scale · Tᵀ a T`` with ``T = blkdiag(Rᵀ, 1, Rᵀ, 1)``, ``R = rot(φ)``.
+def _rotate(out, at, a, c, s):
+    """``out = Tᵀ a T`` with ``T = blkdiag(Rᵀ, 1, Rᵀ, 1)``, ``R = rot(φ)``; ``at`` is workspace.
 
-    ``c, s = cos φ, sin φ``. Column ``j`` of ``T`` has non-zeros in rows ``r0[j]`` and
-    ``r1[j]`` with values ``v0[j]`` and ``v1[j]``.
+    ``c, s = cos φ, sin φ``: ``T`` rotates the ``(x, y)`` pair of each node into the link frame.
     """
-    r0 = (0, 0, 2, 3, 3, 5)
-    r1 = (1, 1, 2, 4, 4, 5)
-    v0 = (c, s, 1.0, c, s, 1.0)
-    v1 = (-s, c, 0.0, -s, c, 0.0)
-    at = np.empty((6, 6))
-    for i in range(6):
-        for j in range(6):
-            at[i, j] = a[i, r0[j]] * v0[j] + a[i, r1[j]] * v1[j]
-    for i in range(6):
-        di = dofs[i]
-        for j in range(6):
-            target[di, dofs[j]] += scale * (v0[i] * at[r0[i], j] + v1[i] * at[r1[i], j])
+    for i in range(6):  # at = a T
+        for p in (0, 3):
+            x, y = a[i, p], a[i, p + 1]
+            at[i, p] = x * c - y * s
+            at[i, p + 1] = x * s + y * c
+            at[i, p + 2] = a[i, p + 2]
+    for j in range(6):  # out = Tᵀ at
+        for p in (0, 3):
+            x, y = at[p, j], at[p + 1, j]
+            out[p, j] = c * x - s * y
+            out[p + 1, j] = s * x + c * y
+            out[p + 2, j] = at[p + 2, j]
 
 
 @njit(cache=True, nogil=True)
-def _cholesky_solve(A, b):
-    """Solve ``A x = b`` for a symmetric positive definite ``A`` (``b`` of shape (n,) or (n, k))."""
+def _add_rotated(target, dofs, a, c, s, scale):
+    """``target[dofs, dofs] += scale · Tᵀ a T`` with ``T`` as in :func:`_rotate`."""
+    at = np.empty((6, 6))
+    local = np.empty((6, 6))
+    _rotate(local, at, a, c, s)
+    for i in range(6):
+        di = dofs[i]
+        for j in range(6):
+            target[di, dofs[j]] += scale * local[i, j]
+
+
+@njit(cache=True, nogil=True)
+def _cholesky_factor(A, first):
+    """Overwrite the lower triangle of a symmetric positive definite ``A`` with its Cholesky factor.
+
+    Row ``i`` of ``A`` is zero left of column ``first[i]`` (its envelope), and so is row ``i`` of
+    the factor: those entries are neither read nor written. Returns False, with ``A`` part
+    overwritten, when ``A`` is not positive definite.
+    """
     n = A.shape[0]
-    L = np.zeros((n, n))
-    for j in range(n):
-        d = A[j, j]
-        for k in range(j):
-            d -= L[j, k] * L[j, k]
-        if not d > 0.0:
-            return np.full(b.shape, np.nan)
-        L[j, j] = np.sqrt(d)
-        for i in range(j + 1, n):
+    for i in range(n):
+        fi = first[i]
+        for j in range(fi, i):
             v = A[i, j]
-            for k in range(j):
-                v -= L[i, k] * L[j, k]
-            L[i, j] = v / L[j, j]
-    x = b.copy().reshape(n, -1)
+            for k in range(max(fi, first[j]), j):
+                v -= A[i, k] * A[j, k]
+            A[i, j] = v / A[j, j]
+        d = A[i, i]
+        for k in range(fi, i):
+            d -= A[i, k] * A[i, k]
+        if not d > 0.0:
+            return False
+        A[i, i] = np.sqrt(d)
+    return True
+
+
+@njit(cache=True, nogil=True)
+def _cholesky_substitute(L, first, x):
+    """Overwrite ``x`` (shape (n, k)) with ``A⁻¹ x`` from the factor of :func:`_cholesky_factor`."""
+    n = L.shape[0]
     for c in range(x.shape[1]):
         for i in range(n):
             v = x[i, c]
-            for k in range(i):
+            for k in range(first[i], i):
                 v -= L[i, k] * x[k, c]
             x[i, c] = v / L[i, i]
         for i in range(n - 1, -1, -1):
-            v = x[i, c]
-            for k in range(i + 1, n):
-                v -= L[k, i] * x[k, c]
-            x[i, c] = v / L[i, i]
-    return x.reshape(b.shape)
+            v = x[i, c] / L[i, i]
+            x[i, c] = v
+            for k in range(first[i], i):
+                x[k, c] -= L[i, k] * v
 
 
 @njit(cache=True, nogil=True)
@@ -160,7 +206,103 @@ def _convective(Hr, qd):
 
 
 @njit(cache=True, nogil=True)
+def _mass_rows(cs, sn, fem, n_full):
+    """Global ``M`` at link angles ``φ`` (``cs, sn = cos φ, sin φ``), row by row.
+
+    Returns ``(vals, ptr, lo, hi)``: ``M[i, j] = vals[ptr[i] + j − lo[i]]`` for ``lo[i] ≤ j ≤
+    hi[i]`` and zero elsewhere. Entries are summed in the order of :func:`_assemble`, so they are
+    the same numbers.
+    """
+    el_link, el_dofs, m_loc = fem.element_link, fem.element_dofs, fem.element_mass
+    hub_diag = fem.lumped_inertia
+    lo = np.arange(n_full)
+    hi = np.arange(n_full)
+    for e in range(el_link.size):
+        dofs = el_dofs[e]
+        d_min, d_max = dofs[0], dofs[0]
+        for i in range(1, 6):
+            d_min, d_max = min(d_min, dofs[i]), max(d_max, dofs[i])
+        for i in range(6):
+            lo[dofs[i]] = min(lo[dofs[i]], d_min)
+            hi[dofs[i]] = max(hi[dofs[i]], d_max)
+    ptr = np.empty(n_full + 1, dtype=np.int64)
+    ptr[0] = 0
+    for i in range(n_full):
+        ptr[i + 1] = ptr[i] + hi[i] - lo[i] + 1
+    vals = np.zeros(ptr[n_full])
+    at = np.empty((6, 6))
+    me = np.empty((6, 6))
+    for e in range(el_link.size):
+        k = el_link[e]
+        _rotate(me, at, m_loc[e], cs[k], sn[k])
+        dofs = el_dofs[e]
+        for i in range(6):
+            row = ptr[dofs[i]] - lo[dofs[i]]
+            for j in range(6):
+                vals[row + dofs[j]] += me[i, j]
+    for d in range(n_full):
+        vals[ptr[d] + d - lo[d]] += hub_diag[d]
+    return vals, ptr, lo, hi
+
+
+@njit(cache=True, nogil=True)
+def _coupled_mass(cs, sn, S, fem, n_full):
+    """Lower triangle of the coupled mass matrix ``[[PᵀMP, PᵀMS], [SᵀMP, SᵀMS]]`` of eq. 2.
+
+    Built from the rows of :func:`_mass_rows`, without a dense global ``M``. Returns
+    ``(Mm, first)``: row ``i`` of ``Mm`` is zero left of column ``first[i]`` (see
+    :func:`_cholesky_factor`); entries right of the diagonal and left of ``first`` are not set.
+    """
+    free = fem.free_dofs
+    vals, ptr, lo, hi = _mass_rows(cs, sn, fem, n_full)
+    m = S.shape[1]
+    n_u = free.size
+    slot = np.full(n_full, -1)
+    for i in range(n_u):
+        slot[free[i]] = i
+    n_c = n_u + m
+    Mm = np.empty((n_c, n_c))  # only the envelope of the lower triangle is written
+    first = np.empty(n_c, dtype=np.int64)
+    for si in range(n_u):
+        fi = free[si]
+        f = si
+        for j in range(lo[fi], hi[fi] + 1):
+            if slot[j] >= 0:
+                f = min(f, slot[j])
+        first[si] = f
+        for j in range(f, si + 1):
+            Mm[si, j] = 0.0
+    MS = np.zeros((n_full, m))
+    for i in range(n_full):
+        row = ptr[i] - lo[i]
+        si = slot[i]
+        for j in range(lo[i], hi[i] + 1):
+            mij = vals[row + j]
+            if mij != 0.0:
+                for a in range(m):
+                    MS[i, a] += mij * S[j, a]
+                if 0 <= slot[j] <= si:
+                    Mm[si, slot[j]] = mij
+        if si >= 0:
+            for a in range(m):
+                Mm[n_u + a, si] = MS[i, a]
+    for a in range(m):
+        for b in range(m):
+            acc = 0.0
+            for d in range(n_full):
+                acc += S[d, a] * MS[d, b]
+            Mm[n_u + a, n_u + b] = acc
+        r = n_u + a
+        f = 0
+        while f < r and Mm[r, f] == 0.0:
+            f += 1
+        first[r] = f
+    return Mm, first
+
+
+@njit(cache=True, nogil=True)
 def _mass_matrix(M, S, free):
+    """The full coupled mass matrix from a dense global ``M`` (for :meth:`ERLSModel.matrices`)."""
     n_full, m = S.shape
     n_u = free.size
     MS = np.zeros((n_full, m))
@@ -197,21 +339,7 @@ def _forces(M, K, MG, S, Sdq, uf, udf, tau, alpha, beta, fem):
 
 
 @njit(cache=True, nogil=True)
-def _mass_only(phi, fem, n_full):
-    """Global ``M`` at link angles ``φ`` (the part of :func:`_assemble` that :func:`rhs` needs)."""
-    el_link, el_dofs, m_loc = fem.element_link, fem.element_dofs, fem.element_mass
-    hub_diag = fem.lumped_inertia
-    M = np.zeros((n_full, n_full))
-    for e in range(el_link.size):
-        k = el_link[e]
-        _add_rotated(M, el_dofs[e], m_loc[e], np.cos(phi[k]), np.sin(phi[k]), 1.0)
-    for d in range(n_full):
-        M[d, d] += hub_diag[d]
-    return M
-
-
-@njit(cache=True, nogil=True)
-def _element_forces(phi, omega, uf, udf, acc_g, alpha, beta, fem, n_full):
+def _element_forces(cs, sn, omega, uf, udf, acc_g, alpha, beta, fem, n_full):
     """``(2M_G + αM) u̇_f + M a`` and ``βK u̇_f + K u_f``, element by element in local frames.
 
     Equal to the products with the assembled matrices of :func:`_assemble` (which the Jacobian
@@ -229,7 +357,7 @@ def _element_forces(phi, omega, uf, udf, acc_g, alpha, beta, fem, n_full):
     lu = np.empty(6)
     for e in range(el_link.size):
         k = el_link[e]
-        c, s = np.cos(phi[k]), np.sin(phi[k])
+        c, s = cs[k], sn[k]
         dofs = el_dofs[e]
         for b0 in (0, 3):  # local = T global: (c x + s y, −s x + c y, θ)
             for vec, src in ((va, udf), (vb, uf), (vg, acc_g)):
@@ -301,17 +429,28 @@ def rhs(x, tau, data):
     alpha, beta = data.rayleigh_alpha, data.rayleigh_beta
     free = fem.free_dofs
     n_full = kin.dof_kind.size
+    g_full = fem.gravity
     u, q, ud, qd, uf, udf = _split(x, n_u, n_q, free, n_full)
     phi, J, H, S, Hr, Tr = _kinematics(q, kin, 2)
-    omega = J @ qd
-    M = _mass_only(phi, fem, n_full)
-    acc_g = _convective(Hr, qd) - fem.gravity
-    q_row, u_row = _element_forces(phi, omega, uf, udf, acc_g, alpha, beta, fem, n_full)
+    omega = np.zeros(J.shape[0])
+    for k in range(J.shape[0]):
+        for a in range(n_q):
+            omega[k] += J[k, a] * qd[a]
+    acc_g = _convective(Hr, qd)
+    for d in range(n_full):
+        acc_g[d] -= g_full[d]
+    cs, sn = np.cos(phi), np.sin(phi)
+    q_row, u_row = _element_forces(cs, sn, omega, uf, udf, acc_g, alpha, beta, fem, n_full)
     h = _generalised_forces(q_row, u_row, S, tau, fem)
-    acc = _cholesky_solve(_mass_matrix(M, S, free), h)
+    Mm, first = _coupled_mass(cs, sn, S, fem, n_full)
+    nr = n_u + n_q
     out = np.empty(x.size)
-    out[: n_u + n_q] = x[n_u + n_q :]
-    out[n_u + n_q :] = acc
+    out[:nr] = x[nr:]
+    if _cholesky_factor(Mm, first):
+        _cholesky_substitute(Mm, first, h.reshape(nr, 1))
+        out[nr:] = h
+    else:
+        out[nr:] = np.nan
     return out
 
 
@@ -349,9 +488,13 @@ def jacobian(x, tau, data):
     omega = J @ qd
     M, K, MG = _assemble(phi, omega, fem, n_full)
     Sdq = _convective(Hr, qd)
-    Mm = _mass_matrix(M, S, free)
+    cs, sn = np.cos(phi), np.sin(phi)
+    Mm, first = _coupled_mass(cs, sn, S, fem, n_full)
     h = _forces(M, K, MG, S, Sdq, uf, udf, tau, alpha, beta, fem)
-    acc = _cholesky_solve(Mm, h)
+    definite = _cholesky_factor(Mm, first)  # factored once for both solves
+    acc = h.copy() if definite else np.full(h.size, np.nan)
+    if definite:
+        _cholesky_substitute(Mm, first, acc.reshape(acc.size, 1))
     accf_u = np.zeros(n_full)
     accf_u[free] = acc[:n_u]
     acc_q = acc[n_u:]
@@ -371,7 +514,6 @@ def jacobian(x, tau, data):
                 acc_s += S[d, a] * D[d, fj]
             rhs_cols[n_u + a, nr + j] = -acc_s
     # ∂h/∂q̇ and ∂h/∂q, element by element for the matrices that depend on them
-    cs, sn = np.cos(phi), np.sin(phi)
     for c in range(n_q):
         MG1 = np.zeros((n_full, n_full))
         dM = np.zeros((n_full, n_full))
@@ -421,7 +563,11 @@ def jacobian(x, tau, data):
         rhs_cols[n_u:, n_u + c] = dhq - corr_q
     # ∂h/∂τ
     rhs_cols[n_u:, nx:] = S.T @ b_full
-    sol = _cholesky_solve(Mm, rhs_cols)
+    sol = rhs_cols
+    if definite:
+        _cholesky_substitute(Mm, first, sol)
+    else:
+        sol[:, :] = np.nan
     A = np.zeros((nx, nx))
     for i in range(nr):
         A[i, nr + i] = 1.0
