@@ -286,12 +286,8 @@ def _coupled_mass(cs, sn, S, fem, n_full):
         if si >= 0:
             for a in range(m):
                 Mm[n_u + a, si] = MS[i, a]
+    _add_sms(Mm, S, MS, n_u)
     for a in range(m):
-        for b in range(m):
-            acc = 0.0
-            for d in range(n_full):
-                acc += S[d, a] * MS[d, b]
-            Mm[n_u + a, n_u + b] = acc
         r = n_u + a
         f = 0
         while f < r and Mm[r, f] == 0.0:
@@ -320,13 +316,20 @@ def _mass_matrix(M, S, free):
         for a in range(m):
             Mm[i, n_u + a] = MS[fi, a]
             Mm[n_u + a, i] = MS[fi, a]
+    _add_sms(Mm, S, MS, n_u)
+    return Mm
+
+
+@njit(cache=True, nogil=True)
+def _add_sms(Mm, S, MS, n_u):
+    """Write ``Sᵀ (M S)`` into the trailing ``m × m`` block of the coupled mass matrix ``Mm``."""
+    n_full, m = S.shape
     for a in range(m):
         for b in range(m):
             acc = 0.0
             for d in range(n_full):
                 acc += S[d, a] * MS[d, b]
             Mm[n_u + a, n_u + b] = acc
-    return Mm
 
 
 @njit(cache=True, nogil=True)
