@@ -84,6 +84,8 @@ def test_paper_experiment_file_loads_and_validates() -> None:
                 ("controller", "input_filter_Hz"): 40.0,
                 ("controller", "terminal"): "riccati",
                 ("controller", "input_weight"): 10.0,
+                ("controller", "input_smoothing_Hz"): 2000.0,
+                ("controller", "elastic_reference"): "planned",
                 ("limits", "nis_band"): "mean",
                 ("limits", "nis_probability"): 0.95,
             },

@@ -8,7 +8,8 @@ import pytest
 from flexlink.control.bending_compensation import BendingCompensation
 from flexlink.dynamics import ERLSModel
 from flexlink.dynamics.quasi_static import quasi_static_motion
-from flexlink.experiments import build_experiment, load_experiment
+from flexlink.errors import ConfigurationError
+from flexlink.experiments import build_experiment, load_experiment, with_overrides
 from flexlink.mechanisms import five_bar
 from flexlink.params import Gravity, load_parameter_set
 from test_model_simulation import _rigid_five_bar_rhs
@@ -101,3 +102,37 @@ def test_the_compensated_reference_puts_the_bent_end_effector_on_the_path() -> N
     after = comp.rows(np.array([traj.duration_s + 1.0]))[0]  # at rest again: no bending
     np.testing.assert_allclose(after[:2], traj.sample(traj.duration_s).q, atol=1e-12)
     assert after[2] == pytest.approx(0.0, abs=1e-15)
+
+
+def test_a_fraction_of_the_compensation_shifts_the_cranks_part_way() -> None:
+    """``crank_fraction`` scales the crank shift linearly; the elastic rows follow their switch."""
+    exp = build_experiment(load_experiment("paper"))
+    model, traj, Ts = exp.prediction, exp.trajectory, exp.mpc.Ts
+    penalised = ("L2_mid_transverse",)
+    full = BendingCompensation(model, traj, Ts, penalised)
+    none = BendingCompensation(model, traj, Ts, penalised, crank_fraction=0.0)
+    part = BendingCompensation(model, traj, Ts, penalised, crank_fraction=0.3)
+    zero = BendingCompensation(model, traj, Ts, penalised, crank_fraction=0.3,
+                               planned_elastic=False)  # fmt: skip
+    t = full.times[::40]
+    np.testing.assert_allclose(none.rows(t)[:, :2], traj.sample(t).q, atol=1e-15)
+    shift = full.rows(t)[:, :2] - none.rows(t)[:, :2]
+    assert np.abs(shift).max() > 1e-3  # about 0.1°: the bending is not negligible
+    np.testing.assert_allclose(part.rows(t)[:, :2], none.rows(t)[:, :2] + 0.3 * shift, atol=1e-15)
+    np.testing.assert_array_equal(part.rows(t)[:, 2], full.rows(t)[:, 2])
+    np.testing.assert_array_equal(zero.rows(t)[:, :2], part.rows(t)[:, :2])
+    assert np.all(zero.rows(t)[:, 2] == 0.0)
+    with pytest.raises(ConfigurationError, match="crank_fraction"):
+        BendingCompensation(model, traj, Ts, penalised, crank_fraction=1.5)
+
+
+def test_compensation_settings_accept_a_fraction_or_a_switch() -> None:
+    """``true``/``false`` mean the whole shift or none; out-of-range values name the key."""
+    robust = load_experiment("robust")
+    for value, fraction in ((True, 1.0), (False, 0.0), (0.25, 0.25)):
+        config = with_overrides(robust, {"controller.bending_compensation": value})
+        assert config.controller.bending_compensation == fraction
+    with pytest.raises(ConfigurationError, match="bending_compensation"):
+        with_overrides(load_experiment("robust"), {"controller.bending_compensation": 1.5})
+    with pytest.raises(ConfigurationError, match=r"elastic_reference.*'zero' or 'planned'"):
+        with_overrides(load_experiment("robust"), {"controller.elastic_reference": "bent"})

@@ -12,7 +12,10 @@ and shifts the reference so that the bent mechanism's end-effector lies on the p
   their weight acts on the vibration about it only.
 
 The correction is first order in the bending (``u`` at the shifted motion differs from ``u`` at
-the planned one by second-order terms).
+the planned one by second-order terms). A fraction ``f < 1`` of the crank shift,
+``q + f (q* − q)``, trades the end-effector's error against the cranks' distance from the rigid
+plan; ``f = 0`` keeps the planned crank angles and only aims the elastic outputs' reference at
+the predicted bending.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ import numpy as np
 
 from flexlink.control.planned_motion import PlannedMotion
 from flexlink.dynamics import ERLSModel
+from flexlink.errors import ConfigurationError
 from flexlink.planning import Trajectory
 
 __all__ = ["BendingCompensation"]
@@ -41,9 +45,12 @@ class BendingCompensation:
         Names of the penalised elastic outputs (columns after the crank angles).
     elastic_unit_m
         Unit of the elastic outputs (their rows are divided by it).
-    shift_cranks
-        Shift the crank angles (off: the planned ones, for a controller whose crank outputs
-        already see the end-effector's bending).
+    crank_fraction
+        Fraction ``f`` in [0, 1] of the crank shift applied (module docstring; 0: the planned
+        angles, for instance for a controller whose crank outputs already see the
+        end-effector's bending).
+    planned_elastic
+        Aim the penalised elastic outputs at the predicted bending (off: at zero).
     """
 
     def __init__(
@@ -53,8 +60,11 @@ class BendingCompensation:
         Ts: float,
         penalised: tuple[str, ...],
         elastic_unit_m: float = 1.0,
-        shift_cranks: bool = True,
+        crank_fraction: float = 1.0,
+        planned_elastic: bool = True,
     ) -> None:
+        if not 0.0 <= crank_fraction <= 1.0:
+            raise ConfigurationError(f"crank_fraction must be in [0, 1], got {crank_fraction}")
         plan = PlannedMotion(model, trajectory, Ts)
         n_u, n_q = model.n_u, model.n_q
         u, q = plan.state[:, :n_u], plan.state[:, n_u : n_u + n_q]
@@ -63,10 +73,10 @@ class BendingCompensation:
         table = np.empty((q.shape[0], n_q + len(penalised)))
         for k in range(q.shape[0]):
             s_c = model.linkage.end_effector_sensitivity(q[k])
-            table[k, :n_q] = q[k] - np.linalg.solve(s_c, u_ee[k]) * shift_cranks
+            table[k, :n_q] = q[k] - crank_fraction * np.linalg.solve(s_c, u_ee[k])
             for i, name in enumerate(penalised):
                 table[k, n_q + i] = model.output_row(name, q[k]) @ u[k]
-        table[:, n_q:] /= elastic_unit_m
+        table[:, n_q:] *= planned_elastic / elastic_unit_m
         self._t, self._table = plan.times, table
 
     @property

@@ -18,6 +18,7 @@ import numpy as np
 from flexlink.control.input_filter import InputFilter
 from flexlink.control.mpc import MPC, MPCStepInfo, PreparedModel, planned_increment_map
 from flexlink.control.settings import MPCSettings
+from flexlink.errors import ConfigurationError
 
 __all__ = ["PredictiveController"]
 
@@ -69,7 +70,16 @@ class PredictiveController:
     def _model(self, lin: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         if self.input_filter is None:
             return lin.Ad, lin.Bd, lin.C_z
-        return self.input_filter.augment(lin.Ad, lin.Bd, lin.C_z)
+        n = self.input_filter.substeps
+        if n == 1:
+            return self.input_filter.augment(lin.Ad, lin.Bd, lin.C_z)
+        gains = getattr(lin, "input_gains", None)
+        if gains is None or gains.shape[0] != n:
+            raise ConfigurationError(
+                f"the input filter runs {n} times per sample: the prediction model must be "
+                f"linearised over {n} sub-intervals (PredictionModel input_substeps)"
+            )
+        return self.input_filter.augment(lin.Ad_sub, lin.Bd_sub, lin.C_z)
 
     def _state(self, x: np.ndarray) -> np.ndarray:
         return x if self.input_filter is None else np.concatenate([x, self.input_filter.state])
@@ -81,10 +91,13 @@ class PredictiveController:
         self.mpc.reset(w0, self._state(x0))
 
     def step(self, x_hat: np.ndarray, reference: np.ndarray) -> tuple[np.ndarray, MPCStepInfo]:
-        """The torque for this sample and the MPC's step record."""
+        """The torque for this sample (one row per sub-interval when the filter runs faster
+        than the sample) and the MPC's step record."""
         w, info = self.mpc.step(self._state(x_hat), reference)
         if self.input_filter is not None:  # the motors get the filtered command, within bounds
             w = np.clip(self.input_filter.step(w), *self._bounds)
+            if self.input_filter.substeps == 1:
+                w = w[0]
         return w, info
 
     def prepare_model(self, linearization: Any) -> PreparedModel:

@@ -35,7 +35,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Annotated, Any, ClassVar, Literal, Union
 
 import numpy as np
-from pydantic import Discriminator, Field, Tag, model_validator
+from pydantic import Discriminator, Field, Tag, field_validator, model_validator
 
 from flexlink.control.baselines import LinearQuadratic, PDFeedforward
 from flexlink.control.input_shaping import Shaper
@@ -159,7 +159,11 @@ class MPCController(ControllerBase):
     terminal_factor: float = Field(1.0, gt=0.0)
     input_filter_Hz: _Positive | Literal[False] = False  # low-pass between MPC and motors
     input_filter_order: int = Field(2, ge=1, le=4)  # of the Butterworth filter
-    bending_compensation: bool = False  # aim the bent end-effector, not the cranks, at the path
+    input_smoothing_Hz: _Positive | Literal[False] = False  # the drive's 2nd-order smoothing
+    input_smoothing_substeps: int = Field(10, ge=2, le=50)  # its steps per sample
+    # the fraction of the crank shift that aims the bent end-effector at the path (true: 1)
+    bending_compensation: float = Field(0.0, ge=0.0, le=1.0)
+    elastic_reference: Literal["zero", "planned"] = "zero"  # or the bending predicted on the plan
     outputs: Literal["joints", "end_effector"] = "joints"  # what the crank-angle rows measure
 
     conditional_keys: ClassVar[Mapping[str, Condition]] = {
@@ -170,7 +174,23 @@ class MPCController(ControllerBase):
             lambda v: v is not False,
             "input_filter_Hz is a frequency",
         ),
+        "input_smoothing_Hz": (
+            "input_filter_Hz",
+            lambda v: v is not False,
+            "input_filter_Hz is a frequency",
+        ),
+        "input_smoothing_substeps": (
+            "input_smoothing_Hz",
+            lambda v: v is not False,
+            "input_smoothing_Hz is a frequency",
+        ),
     }
+
+    @field_validator("bending_compensation", mode="before")
+    @classmethod
+    def _all_or_nothing(cls, value: Any) -> Any:
+        """``true`` is the whole shift, ``false`` none."""
+        return float(value) if isinstance(value, bool) else value
 
     @model_validator(mode="after")
     def _horizons(self) -> MPCController:
@@ -201,7 +221,10 @@ class MPCController(ControllerBase):
             **super().loop_keys(),
             "input_filter_Hz": self.input_filter_Hz or None,
             "input_filter_order": self.input_filter_order,
-            "bending_compensation": self.bending_compensation,
+            "input_smoothing_Hz": self.input_smoothing_Hz or None,
+            "input_smoothing_substeps": self.input_smoothing_substeps,
+            "bending_compensation": float(self.bending_compensation),
+            "elastic_reference": self.elastic_reference,
             "end_effector_outputs": self.outputs == "end_effector",
         }
 

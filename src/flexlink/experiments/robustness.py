@@ -75,7 +75,7 @@ class LinearizedLoop:
         lin = self.experiment.prediction_model(model).compute(x, np.zeros(model.n_q))
         if self.input_filter is None:
             return lin.Ad, lin.Bd, lin.C_y
-        return self.input_filter.augment(lin.Ad, lin.Bd, lin.C_y)
+        return self.input_filter.augment(*lin.sub_sample_model(), lin.C_y)
 
 
 def require_mpc(config: ExperimentConfig) -> None:
@@ -106,7 +106,7 @@ def linearized_loop(config: ExperimentConfig, at_s: float | None = 0.0) -> Linea
     filt = exp.loop.input_filter(exp.mpc.Ts, model.n_q)
     A, B, C_y = lin.Ad, lin.Bd, lin.C_y
     if filt is not None:  # the filter's states are known exactly: no process noise
-        A, B, C_y = filt.augment(A, B, C_y)
+        A, B, C_y = filt.augment(*lin.sub_sample_model(), C_y)
         process = np.concatenate([process, np.zeros(filt.n_states)])
     L = steady_state_kalman_gain(A, C_y, process, np.maximum(noise, 1e-18))
     mpc = PredictiveController(exp.mpc, lin, filt).mpc

@@ -123,6 +123,7 @@ class Experiment:
         return PredictionModel(
             model or self.prediction, self.mpc.Ts, self.sensors.gauges, loop.penalised_outputs,
             loop.ekf_substeps, loop.elastic_output_unit_m, loop.end_effector_outputs,
+            loop.input_substeps,
         )  # fmt: skip
 
     def make_controller(self) -> Controller | None:

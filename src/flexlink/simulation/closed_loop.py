@@ -21,7 +21,10 @@ Step order at every sample ``t_k = k·Ts``:
    waited for the GIL or the worker's result, for up to 10 ms). Each sample then starts by
    yielding the processor, as a controller woken at the sample instant would;
 5. the plant is integrated over ``[t_k, t_k+1]`` with that torque held (or the previous one with a
-   one-sample computation delay).
+   one-sample computation delay). A controller may instead return one row of torques per equal
+   sub-interval of the sample (the drive smoothing the input filter's output in
+   ``input_smoothing_substeps`` steps per sample); each is then held over its sub-interval, and
+   the record keeps their mean.
 
 The EKF's process model is the nonlinear ERLS model integrated over ``Ts`` by ``ekf_substeps``
 ROS2 steps, with the iteration matrix from the exact Jacobian at the estimate, recomputed at every
@@ -69,6 +72,7 @@ from flexlink.simulation.sensors import Sensors, SensorSettings
 from flexlink.validation import non_negative, positive
 
 __all__ = [
+    "ELASTIC_REFERENCES",
     "MAX_SAMPLES",
     "MAX_STEPS_PER_SAMPLE",
     "STEP_PARTS",
@@ -79,6 +83,8 @@ __all__ = [
 ]
 
 
+ELASTIC_REFERENCES: tuple[str, ...] = ("zero", "planned")
+"""References of the penalised elastic outputs: zero, or the bending predicted along the plan."""
 MAX_SAMPLES = 300_000
 """Most controller samples of one run (5 min at 1 kHz): every sample records about 1 kB, and a
 longer run would take hours of wall time; split longer studies into runs."""
@@ -110,11 +116,16 @@ class LoopSettings:
 
     ``input_filter_Hz`` puts a Butterworth low-pass of ``input_filter_order`` between the MPC and
     the motors (:class:`~flexlink.control.input_filter.InputFilter`; ``None``: none); the MPC
-    predicts through it.
+    predicts through it. ``input_smoothing_Hz`` adds the drive's second-order smoothing
+    low-pass, run ``input_smoothing_substeps`` times per sample: the torque is then held over
+    that many equal sub-intervals of each sample.
 
-    ``bending_compensation`` shifts the controller's reference by the links' bending predicted
-    along the plan (:class:`~flexlink.control.bending_compensation.BendingCompensation`): the
-    end-effector, not the rigid crank angles, is then aimed at the path.
+    ``bending_compensation`` (a fraction in [0, 1]) shifts the controller's crank reference by
+    that fraction of the links' bending predicted along the plan
+    (:class:`~flexlink.control.bending_compensation.BendingCompensation`): at 1 the
+    end-effector, not the rigid crank angles, is aimed at the path. ``elastic_reference`` is
+    the penalised elastic outputs' reference: ``"zero"`` (the paper's) or ``"planned"``, the
+    bending predicted along the plan, so that their weight acts on the vibration about it.
 
     ``elastic_output_unit_m`` is the unit in which the MPC sees the penalised elastic outputs
     (default: metres, the unit of the experiment files' ``weight_elastic``, per m²). A unit ``d``
@@ -138,14 +149,26 @@ class LoopSettings:
     elastic_output_unit_m: float = 1.0
     input_filter_Hz: float | None = None
     input_filter_order: int = 2
-    bending_compensation: bool = False
+    input_smoothing_Hz: float | None = None
+    input_smoothing_substeps: int = 10
+    bending_compensation: float = 0.0
+    elastic_reference: str = "zero"
     end_effector_outputs: bool = False
 
     def input_filter(self, Ts: float, n_inputs: int) -> InputFilter | None:
         """A new filter of :attr:`input_filter_Hz` at the sample time ``Ts``, or ``None``."""
         if not self.input_filter_Hz:
             return None
-        return InputFilter(self.input_filter_Hz, self.input_filter_order, Ts, n_inputs)
+        return InputFilter(
+            self.input_filter_Hz, self.input_filter_order, Ts, n_inputs,
+            self.input_smoothing_Hz or None, self.input_smoothing_substeps,
+        )  # fmt: skip
+
+    @property
+    def input_substeps(self) -> int:
+        """Equal sub-intervals of a sample over which the plant's torque is held."""
+        smoothed = self.input_filter_Hz and self.input_smoothing_Hz
+        return self.input_smoothing_substeps if smoothed else 1
 
     def __post_init__(self) -> None:
         if not isinstance(self.relinearize_every, int) or self.relinearize_every < 0:
@@ -171,6 +194,15 @@ class LoopSettings:
         if not isinstance(self.ekf_substeps, int) or self.ekf_substeps < 1:
             raise ParameterError(
                 f"loop.ekf_substeps must be an integer >= 1, got {self.ekf_substeps!r}"
+            )
+        if not 0.0 <= self.bending_compensation <= 1.0:
+            raise ParameterError(
+                f"loop.bending_compensation must be in [0, 1], got {self.bending_compensation!r}"
+            )
+        if self.elastic_reference not in ELASTIC_REFERENCES:
+            raise ParameterError(
+                f"loop.elastic_reference must be one of {', '.join(ELASTIC_REFERENCES)}, "
+                f"got {self.elastic_reference!r}"
             )
 
 
@@ -355,12 +387,15 @@ def _lookahead(
     trajectory: Trajectory, pred: PredictionModel, horizon: int, Ts: float, loop: LoopSettings
 ) -> ReferenceLookahead:
     """The controller's reference over its ``horizon`` at ``Ts``, one column per controlled
-    output of ``pred``: the planned joint angles, or with ``loop.bending_compensation`` the
-    reference shifted by the bending predicted along the plan."""
+    output of ``pred``: the planned joint angles and zero, or with ``loop.bending_compensation``
+    or ``loop.elastic_reference = "planned"`` a reference informed by the bending predicted
+    along the plan."""
     compensation = (
         BendingCompensation(pred.model, trajectory, Ts, loop.penalised_outputs,
-                            loop.elastic_output_unit_m, not loop.end_effector_outputs)
-        if loop.bending_compensation else None
+                            loop.elastic_output_unit_m,
+                            0.0 if loop.end_effector_outputs else loop.bending_compensation,
+                            loop.elastic_reference == "planned")
+        if loop.bending_compensation or loop.elastic_reference == "planned" else None
     )  # fmt: skip
     return ReferenceLookahead(trajectory, horizon, Ts, pred.C_z.shape[0],
                               rows=compensation.rows if compensation else None)  # fmt: skip
@@ -433,7 +468,7 @@ def run_closed_loop(
     sensors = Sensors(plant, sensor_settings)
     pred = PredictionModel(
         prediction, Ts, sensor_settings.gauges, loop.penalised_outputs, loop.ekf_substeps,
-        loop.elastic_output_unit_m, loop.end_effector_outputs,
+        loop.elastic_output_unit_m, loop.end_effector_outputs, loop.input_substeps,
     )  # fmt: skip
     sim = PlantSimulator(
         plant, loop.integrator_step_s, method=loop.integrator_method,
@@ -458,8 +493,9 @@ def run_closed_loop(
                "qp_iterations", "step_time_s", "nis", "trace_p")  # fmt: skip
     rec: dict[str, list] = {k: [] for k in signals}
     completed, message = True, ""
-    w_computed = w.copy()
-    w_applied = w.copy()  # the torque held over the last interval: x(t_k) is its result
+    n_sub = loop.input_substeps
+    w_computed = w.reshape(1, -1).copy()
+    w_applied = w.copy()  # the mean torque over the last interval: x(t_k) is its result
 
     def relinearize(x_lin: np.ndarray, w_lin: np.ndarray) -> tuple[Linearization, object]:
         try:
@@ -509,14 +545,17 @@ def run_closed_loop(
             ref = lookahead.at(k)
             t3 = time.perf_counter()
             w, info = controller.step(x_hat, ref)
-            w = np.array(w, dtype=float).reshape(-1)  # a copy: the controller may reuse it
-            if w.shape != (plant.n_q,) or not np.all(np.isfinite(w)):
+            w = np.array(w, dtype=float)  # a copy: the controller may reuse it
+            rows = w.shape[0] if w.ndim == 2 else 1
+            if w.size != rows * plant.n_q or rows not in (1, n_sub) or not np.all(np.isfinite(w)):
                 completed = False
                 message = (
                     f"stopped at t = {t:.4g} s: the controller returned {w.tolist()}, "
                     f"not {plant.n_q} finite torques"
+                    + (f" (or {n_sub} rows of them, one per sub-interval)" if n_sub > 1 else "")
                 )
                 break
+            w = w.reshape(rows, plant.n_q)  # the torques of the sample's equal sub-intervals
             info = _StepRecord.of(info)
             t4 = time.perf_counter()
             job = None
@@ -539,18 +578,21 @@ def run_closed_loop(
             # with a one-sample computation delay the torque computed now is applied next sample
             w_next = w if loop.delay_steps == 0 else w_computed
             w_computed = w
-            w_applied = w_next
-            values = (t, x_true, x_hat, sample.q, sample.qd, y, upd.innovation, w_next,
+            w_applied = w_next.mean(axis=0)  # the mean torque: its impulse over the sample
+            values = (t, x_true, x_hat, sample.q, sample.qd, y, upd.innovation, w_applied,
                       info.status, info.iterations, step_time, upd.nis, upd.trace_P)  # fmt: skip
             for key, value in zip(signals, values, strict=True):
                 rec[key].append(value)
-            x_true, _, _ = sim.advance(x_true, conditions.applied_torque(w_next, t), Ts)
+            h_sub = Ts / w_next.shape[0]
+            for j, w_held in enumerate(w_next):
+                w_plant = conditions.applied_torque(w_held, t + j * h_sub)
+                x_true, _, _ = sim.advance(x_true, w_plant, h_sub)
             reason = diverged(x_true)
             if reason is not None:
                 completed, message = False, f"diverged at t = {t + Ts:.4g} s: {reason}"
                 break
             try:  # for the next sample: off the measurement-to-torque path
-                estimator.predict(w_next)
+                estimator.predict(w_next if w_next.shape[0] > 1 else w_next[0])
             except SimulationError as exc:
                 completed, message = False, f"stopped at t = {t + Ts:.4g} s: {exc}"
                 break
