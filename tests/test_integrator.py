@@ -8,6 +8,9 @@ of the end-effector (ERLS position plus its elastic displacement).
 
 from __future__ import annotations
 
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -15,7 +18,7 @@ from flexlink.dynamics import ERLSModel
 from flexlink.mechanisms import five_bar
 from flexlink.params import load_parameter_set
 from flexlink.results.timeseries import erls_end_effector
-from flexlink.simulation import simulate, warm_up
+from flexlink.simulation import kernels_cached, simulate, warm_up
 from flexlink.simulation.rosw import TABLEAU, transformed_coefficients
 
 Q0 = np.radians([161.35, 18.65])
@@ -184,3 +187,20 @@ def test_open_loop_angles_converge_monotonically_with_the_mesh() -> None:
 def test_warm_up_reports_what_it_did() -> None:
     report = warm_up()
     assert report.seconds >= 0.0 and isinstance(report.compiled, bool)
+    again = warm_up()  # everything is loaded now: nothing to compile, no helper process
+    assert not again.compiled and again.processes == 1
+    assert kernels_cached() and kernels_cached(energy=False)
+
+
+def test_the_warm_up_helper_does_its_phases_in_step() -> None:
+    warm_up()  # its kernels are on disk, so the helper only loads them
+    code = "from flexlink.simulation.warmup import helper_main; helper_main()"
+    done = subprocess.run(
+        [sys.executable, "-c", code], input="go\n", capture_output=True, text=True, timeout=600
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["1", "2", "done"]
+    alone = subprocess.run(  # stdin closed before the second phase: it stops there
+        [sys.executable, "-c", code], input="", capture_output=True, text=True, timeout=600
+    )
+    assert alone.returncode == 0 and alone.stdout.split() == ["1"], alone.stderr

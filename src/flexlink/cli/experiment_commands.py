@@ -20,6 +20,9 @@ from flexlink.progress import ProgressBar
 
 __all__ = ["bench_control", "paper", "poles", "robustness", "run"]
 
+CLOSED_LOOP_KERNELS = "flexlink.experiments.runner:compile_closed_loop"
+"""Compiled by the warm-up's helper process after the model's kernels, before a run."""
+
 
 def _run(
     file: Path,
@@ -44,9 +47,10 @@ def _run(
                                config.simulation.integrator_step_s)  # fmt: skip
             if out is not None:
                 check_output_dir(out, force)
-            if not kernels_cached():  # say why the first run pauses; its wall time excludes it
-                typer.echo(f"{COMPILING_MESSAGE} ...", err=True)
-                typer.echo(f"compiled in {warm_up().seconds:.1f} s", err=True)
+            if not kernels_cached(energy=False):  # say why the first run pauses; its wall
+                typer.echo(f"{COMPILING_MESSAGE} ...", err=True)  # time excludes it
+                done = warm_up(energy=False, extra=CLOSED_LOOP_KERNELS)
+                typer.echo(f"compiled in {done.seconds:.1f} s", err=True)
             with ProgressBar(quiet) as bar:
                 outcome = run_into(config, out, guard, duration, report=report, progress=bar)
         except FlexlinkError as exc:

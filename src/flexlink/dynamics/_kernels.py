@@ -434,7 +434,7 @@ def rhs(x, tau, data):
     n_full = kin.dof_kind.size
     g_full = fem.gravity
     u, q, ud, qd, uf, udf = _split(x, n_u, n_q, free, n_full)
-    phi, J, H, S, Hr, Tr = _kinematics(q, kin, 2)
+    phi, J, H, S, Hr, Tr = _kinematics(q, kin, np.int64(2))
     omega = np.zeros(J.shape[0])
     for k in range(J.shape[0]):
         for a in range(n_q):
@@ -487,7 +487,7 @@ def jacobian(x, tau, data):
     b_full, g_full = fem.torque_map, fem.gravity
     n_full = kin.dof_kind.size
     u, q, ud, qd, uf, udf = _split(x, n_u, n_q, free, n_full)
-    phi, J, H, S, Hr, Tr = _kinematics(q, kin, 3)
+    phi, J, H, S, Hr, Tr = _kinematics(q, kin, np.int64(3))
     omega = J @ qd
     M, K, MG = _assemble(phi, omega, fem, n_full)
     Sdq = _convective(Hr, qd)
@@ -602,7 +602,7 @@ def energies(x, data):
     n_u, n_q = data.n_u, data.n_q
     n_full = kin.dof_kind.size
     u, q, ud, qd, uf, udf = _split(x, n_u, n_q, fem.free_dofs, n_full)
-    phi, J, H, S, Hr, Tr = _kinematics(q, kin, 1)
+    phi, J, H, S, Hr, Tr = _kinematics(q, kin, np.int64(1))
     M, K, MG = _assemble(phi, np.zeros(phi.size), fem, n_full)
     v = udf + S @ qd
     return 0.5 * v @ (M @ v), 0.5 * uf @ (K @ uf)
@@ -634,7 +634,7 @@ def power_terms(x, tau, data):
     b_full, g_full = fem.torque_map, fem.gravity
     n_full = kin.dof_kind.size
     u, q, ud, qd, uf, udf = _split(x, n_u, n_q, fem.free_dofs, n_full)
-    phi, J, H, S, Hr, Tr = _kinematics(q, kin, 1)
+    phi, J, H, S, Hr, Tr = _kinematics(q, kin, np.int64(1))
     M, K, MG = _assemble(phi, np.zeros(phi.size), fem, n_full)
     v = udf + S @ qd
     p_in = (b_full @ tau) @ (S @ qd) + (M @ g_full) @ v

@@ -46,6 +46,7 @@ if TYPE_CHECKING:
 __all__ = [
     "Experiment",
     "build_experiment",
+    "compile_closed_loop",
     "load_experiment",
     "run_experiment",
     "validate_by_building",
@@ -327,6 +328,18 @@ def with_overrides(
         Naming ``source`` and the key, if a key does not exist or a value is invalid.
     """
     return _check_buildable(apply_overrides(config, overrides, source), source)
+
+
+def compile_closed_loop() -> None:
+    """Compile (or load) the kernels of a closed-loop run: two samples of the paper's experiment.
+
+    The plant runs with fixed ROS2 steps, so that this compiles the estimator's, the
+    controller's and the kinematics' kernels without waiting for the error-controlled
+    integrator; nothing is recorded or written.
+    """
+    config = with_overrides(load_experiment("paper"), {"simulation.method": "ros2"})
+    experiment = build_experiment(config)
+    experiment.simulate(duration_s=2 * config.controller.Ts_s)
 
 
 def run_experiment(

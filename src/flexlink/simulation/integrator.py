@@ -32,7 +32,7 @@ METHODS = {"ros2": GAMMA, "trapezoidal": 0.5}
 """Integration methods and the ``γ`` of their iteration matrix ``W = I − γ h J``."""
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def integrate_steps(x, tau, w_inv, h, n_steps, data, track_energy, trapezoidal):
     """Advance ``x`` by ``n_steps`` steps of size ``h`` with the torque ``tau`` held.
 

@@ -141,7 +141,7 @@ def new_workspace(n_x: int) -> tuple[np.ndarray, ...]:
     )
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _refresh_jacobian(x, tau, data, a21, a22):
     A, _ = compiled.jacobian(x, tau, data)
     nr = a21.shape[0]
