@@ -434,7 +434,8 @@ def rhs(x, tau, data):
     n_full = kin.dof_kind.size
     g_full = fem.gravity
     u, q, ud, qd, uf, udf = _split(x, n_u, n_q, free, n_full)
-    phi, J, H, S, Hr, Tr = _kinematics(q, kin, np.int64(2))
+    # a constant order: numba compiles a specialisation for it, a few % faster in the loop
+    phi, J, H, S, Hr, Tr = _kinematics(q, kin, 2)
     omega = np.zeros(J.shape[0])
     for k in range(J.shape[0]):
         for a in range(n_q):
@@ -487,6 +488,7 @@ def jacobian(x, tau, data):
     b_full, g_full = fem.torque_map, fem.gravity
     n_full = kin.dof_kind.size
     u, q, ud, qd, uf, udf = _split(x, n_u, n_q, free, n_full)
+    # a typed order: one compilation, shared with energies, power_terms and Python callers
     phi, J, H, S, Hr, Tr = _kinematics(q, kin, np.int64(3))
     omega = J @ qd
     M, K, MG = _assemble(phi, omega, fem, n_full)

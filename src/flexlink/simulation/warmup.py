@@ -8,8 +8,11 @@ the run's own wall time excludes it.
 Compilation is single-threaded, so on a machine with more than one core :func:`warm_up` shares
 it with one helper process that writes the same on-disk cache: the two halves of the model
 (right-hand side, Jacobian), then the two integrators (error-controlled, fixed-step) that call
-both. Every kernel compiled by both processes has one type signature, so the two write the
-same cache entries; if the helper fails or is slow, this process compiles what is missing.
+both. numba's cache is not safe for two processes that compile different type signatures of
+one function at the same time (an index entry may be lost or name the other's code): the
+helper starts after this process has compiled the kinematics that both halves share with a
+typed order, so that what the two compile at once is either the same entry or different
+functions. If the helper fails or is slow, this process compiles what is missing.
 """
 
 from __future__ import annotations
@@ -99,8 +102,10 @@ class _Inputs:
         from flexlink.mechanisms import five_bar
 
         model = ERLSModel(five_bar())
+        q = np.radians([161.35, 18.65])
+        model.matrices(q)  # the kinematics' typed-order specialisation, before any helper
         self.n_x = model.n_x
-        self.x = model.state(np.radians([161.35, 18.65]))
+        self.x = model.state(q)
         self.tau = np.zeros(model.n_q)
         self.data = model.data
 
@@ -278,6 +283,7 @@ def warm_up(
         notify(COMPILING_MESSAGE)
     misses = _cache_misses(energy)
     start = time.perf_counter()
+    inputs = _Inputs()
     helper = None
     if parallel and not cached and _usable_cores() > 1 and sys.executable:
         try:
@@ -285,7 +291,6 @@ def warm_up(
         except OSError:  # no new process here: compile alone
             helper = None
     try:
-        inputs = _Inputs()
         for phase, (mine, theirs) in enumerate(_PHASES):
             for job in mine:
                 job(inputs)
