@@ -398,7 +398,6 @@ def simulate_command(
         if atol_v <= 0:
             fail(f"--atol must be > 0, got {atol_v:g}")
         n_el = _elements(elements)
-        _warm_up_visibly(as_json)
         model = _model(mechanism, n_el, damping=not no_damping)
         tau = parse_floats(torque, "--torque", model.n_q, MAX_ABS_TORQUE_N_M, " N m")
         sample_s = min(sample_s, t_end)
@@ -408,6 +407,7 @@ def simulate_command(
         files: dict[str, Path] = {}
         if out is not None:
             files = check_output_files(out, (NETCDF_NAME, PLOT_NAME), force)
+        _warm_up_visibly(as_json)  # after every check of the input: bad input fails at once
         guard = InterruptGuard.active()
         with guard.deferred() if guard is not None else contextlib.nullcontext():
             result = simulate(

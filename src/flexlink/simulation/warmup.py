@@ -160,7 +160,8 @@ def helper_main(extra: str = "") -> None:
     """Entry point of the helper process: its share of each phase, in step with :func:`warm_up`.
 
     It prints the number of each phase it finished on stdout and, before the next, waits for a
-    line on stdin (this process has finished the phase too); it exits when stdin closes.
+    line on stdin (the process warming up has finished its share of the phase before); it
+    returns when stdin closes first.
 
     Parameters
     ----------
