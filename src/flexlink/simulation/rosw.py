@@ -10,10 +10,21 @@ stage, no product with ``J``)::
     x_new = x + Σ m_i U_i,      error estimate  e = Σ (m_i − m̂_i) U_i
 
 The exact Jacobian is evaluated only when it is needed — at the start, when the crank angles
-have moved by more than ``jac_dq_rad`` since it was taken, and when a step is rejected — and
-``W`` is refactored only when ``h`` or ``J`` changes: each zero-order-hold interval is cut into
-equal steps no longer than the controller's proposal, and a proposal grows only by a factor
-≥ 1.25, so that intervals of equal length reuse the factorisation.
+have moved by more than ``jac_dq_rad`` since it was taken, and when a step is rejected twice —
+and ``W`` is refactored whenever ``h`` or ``J`` changes: each zero-order-hold interval is cut
+into equal steps no longer than the proposal, and a proposal that would change the step by a
+factor between 1 and 1.1 keeps it. ``W`` is always formed with the ``h`` of the step: reusing
+the factorisation of a step up to 25 % longer or shorter (a W-method with ``J + δI``) made the
+error estimate of the retried step 10–40 times larger after a rejection, the closed loop's
+crank angles drifted 2.6 times further and 6 of 30 steps per millisecond were rejected.
+
+The step size follows a PI controller (Gustafsson), ``h_new = 0.9 h err^(−0.7/3)
+err_prev^(0.4/3)``, not the elementary ``0.9 h err^(−1/3)``: the error of the crank speeds, which
+sets the step in the closed loop, varies from step to step with the phase of the vibration, and
+the elementary rule grew the step after each small estimate into a rejection. Along the torques
+of the paper's closed loop (1.27 s) the PI controller took 32 steps per millisecond with 0.06
+rejections (the elementary rule with exact ``W``: 22 and 3.9) and the crank angles stayed 6 times
+closer to the converged solution (6e-5° against 3.6e-4°).
 
 The Jacobian of the ERLS state equations has the form ``[[0, I], [A21, A22]]``; the solve with
 ``W`` reduces to one with the half-size matrix ``c² I − c A22 − A21`` (``c = 1/(hγ)``).
@@ -74,6 +85,17 @@ error a stale one causes: on the stiffened five-bar (E × 1e4, a large rigid mot
 angles drifted from a separate rigid-body model by 1.6e-4, 1.3e-5 and 1.3e-6 rad with refreshes
 every 0.01, 0.001 and 0.0001 rad, at the same tolerances.
 """
+
+_PI_ALPHA = 0.7 / 3.0
+_PI_BETA = 0.4 / 3.0
+"""Exponents of the PI step-size controller: ``h_new = 0.9 h err^(−α) err_prev^β`` (Gustafsson's
+PI.3.4 for an error estimate of order 3)."""
+_GROW_MIN = 1.1
+"""A proposal above the current step by less than this factor keeps the step (and ``W``)."""
+_GROW_MAX = 2.0
+"""Largest growth of the step after an accepted step."""
+_SAME_C = 1e-9
+"""Relative change of ``c = 1/(hγ)`` below which ``W`` is not refactored (round-off of ``h``)."""
 
 GAMMA_W = 0.435866521508459
 """Diagonal ``γ`` of ROS34PW2."""
@@ -209,6 +231,7 @@ def advance_adaptive(
     t = 0.0
     fresh = False  # the Jacobian was taken at the current x
     rejected_here = 0
+    err_prev = 1.0
     n_st = _M.size
     U = np.empty((n_st, n_x))
     while duration - t > 1e-12 * duration:
@@ -216,11 +239,11 @@ def advance_adaptive(
         n_left = np.ceil(remaining / min(h_prop, h_max) * (1.0 - 1e-9))
         h = remaining / max(n_left, 1.0)
         c = 1.0 / (h * GAMMA_W)
-        if ctrl[1] <= 0.0 or not 0.8 <= c / ctrl[1] <= 1.25:
+        if ctrl[1] <= 0.0 or abs(c - ctrl[1]) > _SAME_C * c:
             _factor(a21, a22, c, r_inv)
             ctrl[1] = c
             stats[4] += 1
-        c_w = ctrl[1]  # W = c_w I − J is W = I/(hγ) − J̃ with J̃ = J + (c − c_w) I: a W-method
+        c_w = ctrl[1]
         for i in range(n_st):
             xi = x.copy()
             for j in range(i):
@@ -249,7 +272,7 @@ def advance_adaptive(
             err = max(err, abs(err_vec[k]) / sc)
         if not np.isfinite(err):
             err = 1e10
-        fac = 0.9 * (max(err, 1e-10) ** (-1.0 / 3.0))
+        err = max(err, 1e-10)
         if err <= 1.0:
             stats[0] += 1
             t += h
@@ -264,11 +287,13 @@ def advance_adaptive(
             x = x_new
             fresh = False
             rejected_here = 0
-            # grow only by a clear factor, so that W is refactored rarely
-            h_prop = h * min(fac, 4.0) if fac >= 1.25 else max(h_prop, h)
+            fac = min(max(0.9 * err ** (-_PI_ALPHA) * err_prev**_PI_BETA, 0.2), _GROW_MAX)
+            err_prev = max(err, 1e-4)
+            # keep the step (and W) unless the proposal changes it clearly
+            h_prop = h * fac if (fac >= _GROW_MIN or fac < 1.0) else max(h_prop, h)
         else:
             stats[1] += 1
-            h_prop = h * max(fac, 0.2)
+            h_prop = h * max(0.9 * err ** (-1.0 / 3.0), 0.2)
             rejected_here += 1
             if not fresh and rejected_here >= 2:  # a stale Jacobian may be the cause
                 _refresh_jacobian(x, tau, data, a21, a22)
