@@ -72,6 +72,7 @@ class ERLSModel:
         self.n_x = 2 * (self.n_u + self.n_q)
         self._data = self._pack()
         self.observables = self._default_observables()
+        self._output_cache: dict[str, tuple[Observable | None, tuple]] = {}
 
     # ------------------------------------------------------------------ construction
     def _pack(self) -> ModelData:
@@ -259,31 +260,74 @@ class ERLSModel:
 
     def output_row(self, name: str, q: np.ndarray | list[float]) -> np.ndarray:
         """Row ``c`` with ``y = c · u`` for an observable or an elastic coordinate (``u18``)."""
-        row = np.zeros(self.n_u)
-        if name in self.dofs.free_names or name in self.dofs.free_labels:
-            row[self.dofs.free_index(name)] = 1.0
-            return row
-        obs = self.observable(name)
+        return self.output_rows((name,), q)[0]
+
+    def output_rows(
+        self, names: tuple[str, ...] | list[str], q: np.ndarray | list[float]
+    ) -> np.ndarray:
+        """Rows :meth:`output_row` of ``names`` at ``q``, one per name, ``(len(names), n_u)``.
+
+        The link angles are computed once for all of them.
+        """
+        parts = [self._output_parts(name) for name in names]
+        rows = np.empty((len(parts), self.n_u))
+        phi = None
+        for i, (link, const, cos_part, sin_part) in enumerate(parts):
+            if link < 0:
+                rows[i] = const
+                continue
+            if phi is None:
+                phi = self.linkage.angles(q, order=0).phi
+            rows[i] = np.cos(phi[link]) * cos_part + np.sin(phi[link]) * sin_part + const
+        return rows
+
+    def _output_parts(self, name: str) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
+        """``(link, r0, rc, rs)`` with the row ``r0 + cos φ_link rc + sin φ_link rs`` of
+        ``name`` (``link`` -1 and ``r0`` the row for a row independent of ``q``).
+
+        A beam observable's row is the shape functions times the element's rotation
+        ``blkdiag(R(φ)ᵀ, 1, R(φ)ᵀ, 1)``, affine in ``cos φ`` and ``sin φ``; the parts are computed
+        once per name and kept while the name denotes the same observable.
+        """
+        obs = self.observables.get(name)
+        cached = self._output_cache.get(name)
+        if cached is not None and cached[0] is obs:
+            return cached[1]
+        parts = self._new_output_parts(name)
+        self._output_cache[name] = (obs, parts)
+        return parts
+
+    def _new_output_parts(self, name: str) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
+        """The parts :meth:`_output_parts` keeps, computed."""
+        zero = np.zeros(self.n_u)
         d = self.dofs
-        full = np.zeros(d.n_full)
+        if name in d.free_names or name in d.free_labels:
+            row = zero.copy()
+            row[d.free_index(name)] = 1.0
+            return -1, row, zero, zero
+        obs = self.observable(name)
+        full = np.zeros((3, d.n_full))
         if obs.kind in ("x", "y"):
             node = self._joint_translation(obs.joint)
-            full[node[0 if obs.kind == "x" else 1]] = 1.0
+            full[0, node[0 if obs.kind == "x" else 1]] = 1.0
+            link = -1
         else:
-            phi = self.linkage.angles(q, order=0).phi[obs.link]
-            link = self.mechanism.links[obs.link]
-            le = link.length_m / link.n_elements
-            e = min(int(obs.s // le), link.n_elements - 1)
-            xi = obs.s / le - e
-            n = shape_functions(xi, le)[0 if obs.kind == "axial" else 1]
-            c, s = np.cos(phi), np.sin(phi)
-            t = np.eye(6)
-            for b in (0, 3):
-                t[b : b + 2, b : b + 2] = [[c, s], [-s, c]]
-            nodes = d.node_dofs[obs.link]
+            link = obs.link
+            mech_link = self.mechanism.links[link]
+            le = mech_link.length_m / mech_link.n_elements
+            e = min(int(obs.s // le), mech_link.n_elements - 1)
+            n = shape_functions(obs.s / le - e, le)[0 if obs.kind == "axial" else 1]
+            const, cos_part, sin_part = np.zeros(6), np.zeros(6), np.zeros(6)
+            for b in (0, 3):  # (n T)_b = c n_b − s n_{b+1}, (n T)_{b+1} = s n_b + c n_{b+1}
+                cos_part[b : b + 2] = n[b : b + 2]
+                sin_part[b : b + 2] = -n[b + 1], n[b]
+                const[b + 2] = n[b + 2]
+            nodes = d.node_dofs[link]
             dofs = np.concatenate((nodes[e], nodes[e + 1]))
-            np.add.at(full, dofs, n @ t)
-        return full[d.free]
+            for k, part in enumerate((const, cos_part, sin_part)):
+                np.add.at(full[k], dofs, part)
+        free = full[:, d.free]
+        return link, free[0].copy(), free[1].copy(), free[2].copy()
 
     def _check_point_masses(self, masses: Mapping[str, float]) -> dict[str, float]:
         ground = {j.name for j in self.mechanism.joints if j.ground is not None}

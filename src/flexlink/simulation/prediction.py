@@ -91,7 +91,8 @@ class PredictionModel:
         A, B = compiled.jacobian(x, w, m.data)
         Ad, Bd = zoh_discretize(A, B, self.Ts)
         q = m.split(x)[1]
-        rows = {name: m.output_row(name, q) for name in {*self.penalised, *self.gauges}}
+        names = tuple({*self.penalised, *self.gauges})
+        rows = dict(zip(names, m.output_rows(names, q), strict=True))
         return Linearization(
             Ad=Ad,
             Bd=Bd,

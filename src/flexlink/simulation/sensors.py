@@ -72,7 +72,7 @@ class Sensors:
 
     def gauge_matrix(self, q: np.ndarray) -> np.ndarray:
         """Rows ``c(q)`` of the gauges over ``u`` at configuration ``q``."""
-        return np.array([self.model.output_row(name, q) for name in self.settings.gauges])
+        return self.model.output_rows(self.settings.gauges, q)
 
     def measure(self, x: np.ndarray, t: float = 0.0) -> np.ndarray:
         """One noisy, quantised measurement of the true state ``x`` at time ``t`` (s)."""
