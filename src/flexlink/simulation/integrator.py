@@ -65,11 +65,58 @@ def advance_interval(x, tau, h, n_steps, data, track_energy, trapezoidal):
     """Exact Jacobian at ``x``, ``W⁻¹``, then ``n_steps`` steps (ROS2, or the trapezoidal rule).
 
     Returns ``(x, work, dissipated)`` as :func:`integrate_steps`; one compiled call per interval.
+    The Jacobian has the form ``[[0, I], [A21, A22]]``, so ``W = γh (cI − J)`` with
+    ``c = 1/(γh)`` is solved with the half-size matrix ``c² I − c A22 − A21``, as in
+    :mod:`flexlink.simulation.rosw` (whose kernels keep their own copy of the two helpers: numba
+    renews a cached kernel only when its own source file changes).
     """
     A, _ = compiled.jacobian(x, tau, data)
     gamma = 0.5 if trapezoidal else GAMMA
-    w = -gamma * h * A
-    for i in range(A.shape[0]):
-        w[i, i] += 1.0
-    w_inv = np.linalg.inv(w)
-    return integrate_steps(x, tau, w_inv, h, n_steps, data, track_energy, trapezoidal)
+    nr = A.shape[0] // 2
+    a21 = A[nr:, :nr].copy()
+    a22 = A[nr:, nr:].copy()
+    c = 1.0 / (gamma * h)
+    r_inv = np.empty((nr, nr))
+    _factor_reduced(a21, a22, c, r_inv)
+    work = 0.0
+    dissipated = 0.0
+    if track_energy:
+        p_in, p_d = compiled.power_terms(x, tau, data)
+    for _ in range(n_steps):
+        k1 = _solve_reduced(a22, r_inv, c, compiled.rhs(x, tau, data)) * c
+        if trapezoidal:
+            x = x + h * k1
+        else:
+            g = compiled.rhs(x + h * k1, tau, data) - 2.0 * k1
+            k2 = _solve_reduced(a22, r_inv, c, g) * c
+            x = x + h * (1.5 * k1 + 0.5 * k2)
+        if track_energy:
+            p_in1, p_d1 = compiled.power_terms(x, tau, data)
+            work += 0.5 * h * (p_in + p_in1)
+            dissipated += 0.5 * h * (p_d + p_d1)
+            p_in, p_d = p_in1, p_d1
+    return x, work, dissipated
+
+
+@njit(cache=True, nogil=True)
+def _factor_reduced(a21, a22, c, r_inv):
+    """``r_inv = (c² I − c A22 − A21)⁻¹``, the half-size matrix of ``cI − J``."""
+    nr = a21.shape[0]
+    r = -c * a22 - a21
+    for i in range(nr):
+        r[i, i] += c * c
+    r_inv[:, :] = np.linalg.inv(r)
+
+
+@njit(cache=True, nogil=True)
+def _solve_reduced(a22, r_inv, c, rhs):
+    """``(cI − J)⁻¹ rhs`` with ``J = [[0, I], [A21, A22]]`` and ``r_inv`` of
+    :func:`_factor_reduced`."""
+    nr = a22.shape[0]
+    r1 = rhs[:nr]
+    v = rhs[nr:] + c * r1 - a22 @ r1
+    out = np.empty(2 * nr)
+    lo = r_inv @ v
+    out[:nr] = lo
+    out[nr:] = c * lo - r1
+    return out
