@@ -454,8 +454,8 @@ def run_closed_loop(
     controller = _controller(controller, mpc_settings, pred, loop)
     controller.reset(x0_hat, w)
     model_based = isinstance(controller, ModelBasedController)
-    signals = ("t", "x_true", "x_hat", "q_ref", "qd_ref", "y", "innovation", "tau", "qp_status",
-               "qp_iterations", "step_time_s", "nis", "trace_p")  # fmt: skip
+    signals = ("t", "x_true", "x_hat", "y", "innovation", "tau", "qp_status", "qp_iterations",
+               "step_time_s", "nis", "trace_p")  # fmt: skip
     rec: dict[str, list] = {k: [] for k in signals}
     completed, message = True, ""
     w_computed = w.copy()
@@ -535,13 +535,12 @@ def run_closed_loop(
             if job is not None:  # the torque is out: start the worker
                 pending = executor.submit(*job)
             lookahead.prefetch(k + 1)  # and evaluate the next chunk of the reference if due
-            sample = trajectory.sample(t)
             # with a one-sample computation delay the torque computed now is applied next sample
             w_next = w if loop.delay_steps == 0 else w_computed
             w_computed = w
             w_applied = w_next
-            values = (t, x_true, x_hat, sample.q, sample.qd, y, upd.innovation, w_next,
-                      info.status, info.iterations, step_time, upd.nis, upd.trace_P)  # fmt: skip
+            values = (t, x_true, x_hat, y, upd.innovation, w_next, info.status, info.iterations,
+                      step_time, upd.nis, upd.trace_P)  # fmt: skip
             for key, value in zip(signals, values, strict=True):
                 rec[key].append(value)
             x_true, _, _ = sim.advance(x_true, conditions.applied_torque(w_next, t), Ts)
@@ -557,8 +556,11 @@ def run_closed_loop(
             if progress is not None and k % 50 == 0:
                 progress(t, t_end)
     wall = time.perf_counter() - wall0
+    planned = trajectory.sample(np.array(rec["t"], dtype=float))  # the plan at every sample
     return ClosedLoopResult(
         **{k: np.array(v) for k, v in rec.items()},
+        q_ref=planned.q.reshape(-1, plant.n_q),
+        qd_ref=planned.qd.reshape(-1, plant.n_q),
         y_names=sensors.names,
         z_names=tuple(f"q{j + 1}" for j in range(plant.n_q)) + tuple(loop.penalised_outputs),
         qp_failures=int(getattr(controller, "failures", 0)),
