@@ -15,8 +15,9 @@ and ``W`` is refactored whenever ``h`` or ``J`` changes: each zero-order-hold in
 into equal steps no longer than the proposal, and a proposal that would change the step by a
 factor between 1 and 1.1 keeps it. ``W`` is always formed with the ``h`` of the step: reusing
 the factorisation of a step up to 25 % longer or shorter (a W-method with ``J + δI``) made the
-error estimate of the retried step 10–40 times larger after a rejection, the closed loop's
-crank angles drifted 2.6 times further and 6 of 30 steps per millisecond were rejected.
+error estimate of the retried step 10–40 times larger after a rejection; along the torques of
+the paper's closed loop the crank angles drifted 2.6 times further (9.4e-4° in 1.27 s) and 6 of
+30 steps per millisecond were rejected.
 
 The step size follows a PI controller (Gustafsson), ``h_new = 0.9 h err^(−0.7/3)
 err_prev^(0.4/3)``, not the elementary ``0.9 h err^(−1/3)``: the error of the crank speeds, which
@@ -43,9 +44,12 @@ an error.
 
 Default tolerances (``rtol = 1e-4``, ``atol = 1e-7``): from rest under constant torques, over
 0.12 s, against the same method at ``rtol = 1e-8`` (itself within 2e-6° of fixed ROS2 steps of
-1.25 µs), the crank angles were within 1e-4° (damped) and 6e-4° (undamped) and the
-end-effector within 0.2 µm, at about 8 (damped) and 80 (undamped) steps per millisecond on the
-two-element five-bar; ``rtol = 1e-3`` or ``atol = 3e-7`` was 0.0012° off undamped.
+1.25 µs), the crank angles were within 1.3e-5° (damped; 2, 4 and 8 elements per link) and
+2.6e-4° (2 elements) and 5.5e-4° (4 elements) undamped, the end-effector within 0.05 µm. The
+undamped meshes set the defaults: at ``rtol = 3e-4``, ``atol = 3e-7`` they were 7.7e-4° and
+1.25e-3° off, at ``1e-3``, ``1e-6`` 1.8e-3° and 2.2e-3°. Along the torques of the paper's
+closed loop (replayed open loop for 1.27 s, the angles free to drift) the defaults gave 5.8e-5°
+and 0.28 µm, ``3e-4``, ``3e-7`` 1.2e-4° and 0.56 µm, ``1e-3``, ``1e-6`` 2.3e-4° and 0.95 µm.
 """
 
 from __future__ import annotations
