@@ -125,7 +125,8 @@ class PredictionModel:
                 gains[j] = Ad_sub @ gains[j + 1]
             sub = {"Ad_sub": Ad_sub, "Bd_sub": Bd_sub, "input_gains": gains}
         q = m.split(x)[1]
-        rows = {name: m.output_row(name, q) for name in {*self.penalised, *self.gauges}}
+        names = tuple({*self.penalised, *self.gauges})
+        rows = dict(zip(names, m.output_rows(names, q), strict=True))
         return Linearization(
             Ad=Ad,
             Bd=Bd,
