@@ -1,6 +1,6 @@
 """Simulation: the stiff plant integrator and open-loop runs."""
 
-from flexlink.simulation.integrator import GAMMA, integrate_steps
+from flexlink.simulation.integrator import GAMMA
 from flexlink.simulation.plant import (
     DEFAULT_METHOD,
     DEFAULT_STEP_S,
@@ -22,7 +22,6 @@ __all__ = [
     "PiecewiseConstant",
     "PlantSimulator",
     "WarmUp",
-    "integrate_steps",
     "kernels_cached",
     "simulate",
     "warm_up",

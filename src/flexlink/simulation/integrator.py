@@ -25,46 +25,20 @@ from numba import njit
 
 from flexlink.dynamics import compiled
 
-__all__ = ["GAMMA", "METHODS", "advance_interval", "integrate_steps"]
+__all__ = ["GAMMA", "METHODS", "advance_interval"]
 
 GAMMA = 1.0 + 1.0 / np.sqrt(2.0)
 METHODS = {"ros2": GAMMA, "trapezoidal": 0.5}
 """Integration methods and the ``γ`` of their iteration matrix ``W = I − γ h J``."""
 
 
-@njit(cache=True, nogil=True, inline="always")
-def integrate_steps(x, tau, w_inv, h, n_steps, data, track_energy, trapezoidal):
-    """Advance ``x`` by ``n_steps`` steps of size ``h`` with the torque ``tau`` held.
-
-    ROS2 with ``w_inv = (I − γ h J)⁻¹``, or with ``trapezoidal`` the linearly implicit trapezoidal
-    rule (``w_inv`` for γ = 1/2). Returns ``(x, work, dissipated)``: the new state and, when
-    ``track_energy``, the work of the inputs and the energy dissipated by damping over the steps
-    (trapezoidal rule per step).
-    """
-    work = 0.0
-    dissipated = 0.0
-    if track_energy:
-        p_in, p_d = compiled.power_terms(x, tau, data)
-    for _ in range(n_steps):
-        k1 = w_inv @ compiled.rhs(x, tau, data)
-        if trapezoidal:
-            x = x + h * k1
-        else:
-            k2 = w_inv @ (compiled.rhs(x + h * k1, tau, data) - 2.0 * k1)
-            x = x + h * (1.5 * k1 + 0.5 * k2)
-        if track_energy:
-            p_in1, p_d1 = compiled.power_terms(x, tau, data)
-            work += 0.5 * h * (p_in + p_in1)
-            dissipated += 0.5 * h * (p_d + p_d1)
-            p_in, p_d = p_in1, p_d1
-    return x, work, dissipated
-
-
 @njit(cache=True, nogil=True)
 def advance_interval(x, tau, h, n_steps, data, track_energy, trapezoidal):
     """Exact Jacobian at ``x``, ``W⁻¹``, then ``n_steps`` steps (ROS2, or the trapezoidal rule).
 
-    Returns ``(x, work, dissipated)`` as :func:`integrate_steps`; one compiled call per interval.
+    Returns ``(x, work, dissipated)``: the new state and, when ``track_energy``, the work of the
+    inputs and the energy dissipated by damping over the steps (trapezoidal rule per step); one
+    compiled call per interval.
     The Jacobian has the form ``[[0, I], [A21, A22]]``, so ``W = γh (cI − J)`` with
     ``c = 1/(γh)`` is solved with the half-size matrix ``c² I − c A22 − A21``, as in
     :mod:`flexlink.simulation.rosw` (whose kernels keep their own copy of the two helpers: numba
