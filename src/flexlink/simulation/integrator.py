@@ -41,8 +41,7 @@ def advance_interval(x, tau, h, n_steps, data, track_energy, trapezoidal):
     compiled call per interval.
     The Jacobian has the form ``[[0, I], [A21, A22]]``, so ``W = γh (cI − J)`` with
     ``c = 1/(γh)`` is solved with the half-size matrix ``c² I − c A22 − A21``, as in
-    :mod:`flexlink.simulation.rosw` (whose kernels keep their own copy of the two helpers: numba
-    renews a cached kernel only when its own source file changes).
+    :mod:`flexlink.simulation.rosw`, which shares the two helpers.
     """
     A, _ = compiled.jacobian(x, tau, data)
     gamma = 0.5 if trapezoidal else GAMMA

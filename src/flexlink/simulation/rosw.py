@@ -58,6 +58,7 @@ import numpy as np
 from numba import njit
 
 from flexlink.dynamics import compiled
+from flexlink.simulation.integrator import _factor_reduced, _solve_reduced
 
 __all__ = [
     "DEFAULT_ATOL",
@@ -176,28 +177,6 @@ def _refresh_jacobian(x, tau, data, a21, a22):
 
 
 @njit(cache=True, nogil=True)
-def _factor(a21, a22, c, r_inv):
-    nr = a21.shape[0]
-    r = -c * a22 - a21
-    for i in range(nr):
-        r[i, i] += c * c
-    r_inv[:, :] = np.linalg.inv(r)
-
-
-@njit(cache=True, nogil=True)
-def _solve(a22, r_inv, c, rhs):
-    """``(cI − J)⁻¹ rhs`` with ``J = [[0, I], [A21, A22]]``."""
-    nr = a22.shape[0]
-    r1 = rhs[:nr]
-    v = rhs[nr:] + c * r1 - a22 @ r1
-    out = np.empty(2 * nr)
-    lo = r_inv @ v
-    out[:nr] = lo
-    out[nr:] = c * lo - r1
-    return out
-
-
-@njit(cache=True, nogil=True)
 def advance_adaptive(
     x, tau, duration, data, ws, rtol, atol, jac_dq_rad, h_max, track_energy, stats
 ):
@@ -244,7 +223,7 @@ def advance_adaptive(
         h = remaining / max(n_left, 1.0)
         c = 1.0 / (h * GAMMA_W)
         if ctrl[1] <= 0.0 or abs(c - ctrl[1]) > _SAME_C * c:
-            _factor(a21, a22, c, r_inv)
+            _factor_reduced(a21, a22, c, r_inv)
             ctrl[1] = c
             stats[4] += 1
         c_w = ctrl[1]
@@ -257,7 +236,7 @@ def advance_adaptive(
             for j in range(i):
                 if _C[i, j] != 0.0:
                     g += (_C[i, j] / h) * U[j]
-            U[i] = _solve(a22, r_inv, c_w, g)
+            U[i] = _solve_reduced(a22, r_inv, c_w, g)
         stats[2] += n_st
         x_new = x.copy()
         err_vec = np.zeros(n_x)
@@ -266,7 +245,7 @@ def advance_adaptive(
             err_vec += _E[i] * U[i]
         # (I − hγJ)⁻¹ e: the embedded solution is not L-stable (R̂(∞) ≈ −0.48); filtered, the
         # estimate of a damped, unresolved stiff component vanishes as it should
-        err_vec = _solve(a22, r_inv, c_w, err_vec) * c_w
+        err_vec = _solve_reduced(a22, r_inv, c_w, err_vec) * c_w
         err = 0.0
         for kk in range(nr + tau.size):  # displacements, angles and crank speeds
             k = kk if kk < nr else kk + n_u
