@@ -91,8 +91,8 @@ class PredictiveController:
         self.mpc.reset(w0, self._state(x0))
 
     def step(self, x_hat: np.ndarray, reference: np.ndarray) -> tuple[np.ndarray, MPCStepInfo]:
-        """The torque for this sample (one row per sub-interval when the filter runs faster
-        than the sample) and the MPC's step record."""
+        """The torque for this sample (one row per sub-interval when the drive smooths the
+        filter's output) and the MPC's step record."""
         w, info = self.mpc.step(self._state(x_hat), reference)
         if self.input_filter is not None:  # the motors get the filtered command, within bounds
             w = np.clip(self.input_filter.step(w), *self._bounds)

@@ -6,11 +6,12 @@ and the output rows of the controlled outputs and of the measurements. It may be
 different model than the plant (mesh, parameters). :class:`Linearization` is one such model,
 computed without changing the object in force (e.g. in a worker thread) and applied later.
 
-When the torque changes within a sample (an input filter run by the drive ``input_substeps``
-times per sample, :class:`~flexlink.control.input_filter.InputFilter`), the linearisation also
-holds the model over one of those equal sub-intervals, and :meth:`PredictionModel.transition`
-takes the torques of the sub-intervals: the nonlinear model is integrated with their mean, and
-the linear response to their departures from it is added (exact for the linearised model).
+When the torque changes within a sample (the drive smoothing an input filter's output in
+``input_substeps`` steps per sample, :class:`~flexlink.control.input_filter.InputFilter`), the
+linearisation also holds the model over one of those equal sub-intervals, and
+:meth:`PredictionModel.transition` takes the torques of the sub-intervals: the nonlinear model
+is integrated with their mean, and the linear response to their departures from it is added
+(exact for the linearised model).
 """
 
 from __future__ import annotations
