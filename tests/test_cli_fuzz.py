@@ -48,6 +48,7 @@ from flexlink.cli.limits import (
     MAX_VIA_POINTS,
     MIN_TS_S,
 )
+from flexlink.simulation import warm_up
 
 runner = CliRunner()
 
@@ -306,6 +307,14 @@ def _in_range_invocation(draw: st.DrawFn, out: Path) -> list[str]:
     return [*args, "--json"]
 
 
+@pytest.fixture(scope="module")
+def compiled_kernels() -> None:
+    """Every kernel compiled beforehand: on a fresh install the first ``simulate`` says that it
+    compiles, on stderr, which is not what the test below looks at."""
+    warm_up()
+
+
+@pytest.mark.usefixtures("compiled_kernels")
 @settings(
     max_examples=60,
     deadline=None,
