@@ -86,6 +86,8 @@ def test_paper_experiment_file_loads_and_validates() -> None:
                 ("controller", "input_weight"): 10.0,
                 ("controller", "input_smoothing_Hz"): 2000.0,
                 ("controller", "elastic_reference"): "planned",
+                ("controller", "inertia_adaptation_s"): 0.3,
+                ("controller", "bending_compensation"): 0.1,
                 ("limits", "nis_band"): "mean",
                 ("limits", "nis_probability"): 0.95,
             },

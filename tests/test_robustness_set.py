@@ -88,9 +88,9 @@ def test_every_task_stays_10_mm_inside_the_workspace(robustness_set) -> None:
 
 # Cases of R that the shipped robust tuning holds within the bounds of the robustness goal, one
 # seed each, whole runs: the paper's tuning diverges on the undamped rig and with 3 µm gauge
-# noise, and the low-pass without the Riccati terminal cost oscillated at 6° on the stiff, light
-# corner.
-HELD_BY_ROBUST = ("E1.2-mass0.8", "damping-x0", "gauge-noise-3um")
+# noise, the low-pass without the Riccati terminal cost oscillated at 6° on the stiff, light
+# corner, and without the inertia adaptation the soft, heavy corner's end-effector left 1.5 mm.
+HELD_BY_ROBUST = ("E1.2-mass0.8", "E0.8-mass1.2", "damping-x0", "gauge-noise-3um")
 
 
 @pytest.mark.parametrize("case", HELD_BY_ROBUST)

@@ -165,6 +165,8 @@ class MPCController(ControllerBase):
     bending_compensation: float = Field(0.0, ge=0.0, le=1.0)
     elastic_reference: Literal["zero", "planned"] = "zero"  # or the bending predicted on the plan
     outputs: Literal["joints", "end_effector"] = "joints"  # what the crank-angle rows measure
+    # the memory (s) of the rig's inertia error estimated from the motor torques (false: off)
+    inertia_adaptation_s: _Positive | Literal[False] = False
 
     conditional_keys: ClassVar[Mapping[str, Condition]] = {
         **ControllerBase.conditional_keys,
@@ -226,6 +228,7 @@ class MPCController(ControllerBase):
             "bending_compensation": float(self.bending_compensation),
             "elastic_reference": self.elastic_reference,
             "end_effector_outputs": self.outputs == "end_effector",
+            "inertia_adaptation_s": self.inertia_adaptation_s or None,
         }
 
 

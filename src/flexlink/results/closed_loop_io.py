@@ -17,7 +17,9 @@ Layout of the dataset written by :func:`closed_loop_dataset` (coordinate ``time`
 * ``end_effector_true`` and ``end_effector_elastic`` (``time``, ``axis``, m): the true end-effector
   position (ERLS position plus elastic displacement) and its elastic part;
 * ``qp_status`` (text), ``qp_iterations``, ``controller_step_time`` (s), ``nis`` (1),
-  ``trace_p`` (mixed units: trace of the EKF covariance over the state).
+  ``trace_p`` (mixed units: trace of the EKF covariance over the state);
+* with the inertia adaptation, ``inertia_error`` (``time``, ``joint``, 1): the estimated
+  fraction of the plan's computed torque the rig needs beyond it, in force at each sample.
 
 Every variable has a ``units`` attribute (UDUNITS strings), except those whose entries have
 different units (the states, the measurements, the innovations): they name the coordinate that
@@ -189,6 +191,11 @@ def closed_loop_dataset(
         "trace_p": var(("time",), np.asarray(result.trace_p, dtype=float), None,
                        "trace of the EKF state covariance (sum over entries of mixed units)"),
     }  # fmt: skip
+    inertia = np.asarray(result.inertia_error, dtype=float)
+    if inertia.size:
+        data["inertia_error"] = var(("time", "joint"), inertia.reshape(n, n_q), "1",
+                                    "estimated inertia error: the fraction of the plan's "
+                                    "computed torque added at the motors")  # fmt: skip
     coords = {
         "time": ("time", t, {"units": "s", "long_name": "time of sample k"}),
         "state": ("state", [r[0] for r in rows_true], {"long_name": "plant state entry"}),

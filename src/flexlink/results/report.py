@@ -47,6 +47,7 @@ from flexlink.results.closed_loop_io import (
     read_metrics,
 )
 from flexlink.results.compare import format_value
+from flexlink.simulation.inertia_adaptation import DEAD_ZONE
 
 __all__ = [
     "DEFAULT_MAX_POINTS",
@@ -420,6 +421,18 @@ def _plots(ds: xr.Dataset, settings: Mapping[str, Any], max_points: int) -> list
     add("plot-ekf", "EKF innovations and consistency", fig,
         f"{len(names)} measurement(s); NIS is expected around {len(names)} for a consistent "
         "filter (trace P mixes units).")  # fmt: skip
+
+    # inertia adaptation ------------------------------------------------------------------------
+    if "inertia_error" in ds:
+        fig = _figure(1, ["estimated inertia error per motor"], 260)
+        theta = np.asarray(ds["inertia_error"].values, dtype=float)
+        for j, joint in enumerate(str(v) for v in ds["joint"].values):
+            p.line(fig, 100.0 * theta[:, j], f"motor {joint}", 1, "%")
+        p.finish(fig, ["torque beyond the plan's [%]"])
+        add("plot-inertia", "Inertia adaptation", fig,
+            "The fraction of the plan's computed torque the rig needs beyond it, as fitted from "
+            f"the motor torques; the motors get it less {100 * DEAD_ZONE:g} % (the fit's spread "
+            "on the model's own rig).")  # fmt: skip
 
     # QP status and controller step time --------------------------------------------------------
     fig = _figure(3, ["QP status", "QP iterations", "controller step time"], 220)

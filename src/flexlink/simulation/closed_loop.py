@@ -55,6 +55,7 @@ from threadpoolctl import threadpool_limits
 from flexlink.control import MPCSettings
 from flexlink.control.bending_compensation import BendingCompensation
 from flexlink.control.input_filter import InputFilter
+from flexlink.control.planned_motion import PlannedMotion
 from flexlink.control.predictive import PredictiveController
 from flexlink.control.protocol import Controller, ModelBasedController
 from flexlink.control.settings import check_model_latency
@@ -65,6 +66,7 @@ from flexlink.planning import Trajectory
 from flexlink.simulation import rosw
 from flexlink.simulation.conditions import PlantConditions
 from flexlink.simulation.divergence import DEFAULT_MAX_ELASTIC_RAD, DivergenceCheck
+from flexlink.simulation.inertia_adaptation import InertiaAdaptation
 from flexlink.simulation.plant import DEFAULT_METHOD, DEFAULT_STEP_S, PlantSimulator
 from flexlink.simulation.prediction import Linearization, PredictionModel
 from flexlink.simulation.reference import ReferenceLookahead
@@ -127,6 +129,10 @@ class LoopSettings:
     the penalised elastic outputs' reference: ``"zero"`` (the paper's) or ``"planned"``, the
     bending predicted along the plan, so that their weight acts on the vibration about it.
 
+    ``inertia_adaptation_s`` (s; ``None``: off) estimates the rig's inertia error from the
+    motor torques with that memory and adds the torque it needs beyond the model's at the
+    motors (:class:`~flexlink.simulation.inertia_adaptation.InertiaAdaptation`).
+
     ``elastic_output_unit_m`` is the unit in which the MPC sees the penalised elastic outputs
     (default: metres, the unit of the experiment files' ``weight_elastic``, per m²). A unit ``d``
     multiplies the elastic weights by ``1/d²``.
@@ -154,6 +160,7 @@ class LoopSettings:
     bending_compensation: float = 0.0
     elastic_reference: str = "zero"
     end_effector_outputs: bool = False
+    inertia_adaptation_s: float | None = None
 
     def input_filter(self, Ts: float, n_inputs: int) -> InputFilter | None:
         """A new filter of :attr:`input_filter_Hz` at the sample time ``Ts``, or ``None``."""
@@ -199,6 +206,8 @@ class LoopSettings:
             raise ParameterError(
                 f"loop.bending_compensation must be in [0, 1], got {self.bending_compensation!r}"
             )
+        if self.inertia_adaptation_s is not None:
+            positive(self.inertia_adaptation_s, "loop.inertia_adaptation_s")
         if self.elastic_reference not in ELASTIC_REFERENCES:
             raise ParameterError(
                 f"loop.elastic_reference must be one of {', '.join(ELASTIC_REFERENCES)}, "
@@ -216,6 +225,9 @@ class ClosedLoopResult:
     from measurement to torque: EKF update, putting a new model in force, QP; the EKF's
     prediction and the background relinearisation run after the torque is out), the normalised
     innovation squared and the trace of the EKF covariance.
+
+    ``inertia_error`` holds, with the inertia adaptation, the estimated fraction per motor in
+    force at each sample (:mod:`flexlink.simulation.inertia_adaptation`; empty without it).
 
     ``step_parts_s`` splits each controller time into the :data:`STEP_PARTS` (they add up to
     ``step_time_s``), plus ``"qp_solver"``: the time the QP solver itself reports, inside
@@ -244,6 +256,7 @@ class ClosedLoopResult:
     wall_time_s: float
     metadata: dict = field(default_factory=dict)
     step_parts_s: dict[str, np.ndarray] = field(default_factory=dict)
+    inertia_error: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
 
 
 @dataclass(frozen=True)
@@ -494,8 +507,15 @@ def run_closed_loop(
     rec: dict[str, list] = {k: [] for k in signals}
     completed, message = True, ""
     n_sub = loop.input_substeps
+    adaptation = (
+        InertiaAdaptation(PlannedMotion(prediction, trajectory, Ts).flexible_torque(), Ts,
+                          loop.inertia_adaptation_s)
+        if loop.inertia_adaptation_s else None
+    )  # fmt: skip
+    torque_bounds = (mpc_settings.w_min, mpc_settings.w_max)
+    inertia_rec: list[np.ndarray] = []
     w_computed = w.reshape(1, -1).copy()
-    w_applied = w.copy()  # the mean torque over the last interval: x(t_k) is its result
+    w_model = w.copy()  # the model's mean torque over the last interval: x(t_k) its result
 
     def relinearize(x_lin: np.ndarray, w_lin: np.ndarray) -> tuple[Linearization, object]:
         try:
@@ -531,7 +551,7 @@ def run_closed_loop(
             t1 = time.perf_counter()
             try:
                 if loop.model_latency_steps == 0 and relinearize_due(k):  # on the path
-                    pending, pending_due = relinearize(x_hat, w_applied), k
+                    pending, pending_due = relinearize(x_hat, w_model), k
                 if pending is not None and k == pending_due:  # the model linearised earlier
                     lin, prepared = pending.result() if background else pending
                     pred.apply(lin)
@@ -560,7 +580,7 @@ def run_closed_loop(
             t4 = time.perf_counter()
             job = None
             if loop.model_latency_steps > 0 and relinearize_due(k + 1):
-                job = (relinearize, x_hat.copy(), w_applied.copy())
+                job = (relinearize, x_hat.copy(), w_model.copy())
                 pending_due = k + loop.model_latency_steps
                 if not background:  # on the loop's thread, before the torque goes out
                     try:
@@ -577,15 +597,22 @@ def run_closed_loop(
             # with a one-sample computation delay the torque computed now is applied next sample
             w_next = w if loop.delay_steps == 0 else w_computed
             w_computed = w
-            w_applied = w_next.mean(axis=0)  # the mean torque: its impulse over the sample
+            w_model = w_next.mean(axis=0)  # the mean torque: its impulse over the sample
+            w_motors = w_next  # with the inertia adaptation, the torque the rig needs beyond
+            if adaptation is not None:  # the model's (the estimator is told w_next)
+                w_motors = np.clip(w_next + adaptation.correction(k, len(w_next)), *torque_bounds)
+                inertia_rec.append(adaptation.theta.copy())
+            w_applied = w_motors.mean(axis=0)
             values = (t, x_true, x_hat, y, upd.innovation, w_applied, info.status,
                       info.iterations, step_time, upd.nis, upd.trace_P)  # fmt: skip
             for key, value in zip(signals, values, strict=True):
                 rec[key].append(value)
             h_sub = Ts / w_next.shape[0]
-            for j, w_held in enumerate(w_next):
+            for j, w_held in enumerate(w_motors):
                 w_plant = conditions.applied_torque(w_held, t + j * h_sub)
                 x_true, _, _ = sim.advance(x_true, w_plant, h_sub)
+            if adaptation is not None:
+                adaptation.update(k, w_applied)
             reason = diverged(x_true)
             if reason is not None:
                 completed, message = False, f"diverged at t = {t + Ts:.4g} s: {reason}"
@@ -613,4 +640,5 @@ def run_closed_loop(
         step_parts_s=dict(
             zip((*STEP_PARTS, "qp_solver"), parts[: len(rec["t"])].T.copy(), strict=True)
         ),
+        inertia_error=np.array(inertia_rec).reshape(len(inertia_rec), plant.n_q),
     )
