@@ -51,6 +51,8 @@ class BendingCompensation:
         end-effector's bending).
     planned_elastic
         Aim the penalised elastic outputs at the predicted bending (off: at zero).
+    plan
+        The plan tabulated with ``model`` every ``Ts``, if already built.
     """
 
     def __init__(
@@ -62,10 +64,11 @@ class BendingCompensation:
         elastic_unit_m: float = 1.0,
         crank_fraction: float = 1.0,
         planned_elastic: bool = True,
+        plan: PlannedMotion | None = None,
     ) -> None:
         if not 0.0 <= crank_fraction <= 1.0:
             raise ConfigurationError(f"crank_fraction must be in [0, 1], got {crank_fraction}")
-        plan = PlannedMotion(model, trajectory, Ts)
+        plan = plan or PlannedMotion(model, trajectory, Ts)
         n_u, n_q = model.n_u, model.n_q
         u, q = plan.state[:, :n_u], plan.state[:, n_u : n_u + n_q]
         ee = model.mechanism.end_effector

@@ -397,21 +397,31 @@ def _controller(
 
 
 def _lookahead(
-    trajectory: Trajectory, pred: PredictionModel, horizon: int, Ts: float, loop: LoopSettings
+    trajectory: Trajectory,
+    pred: PredictionModel,
+    horizon: int,
+    Ts: float,
+    loop: LoopSettings,
+    plan: PlannedMotion | None,
 ) -> ReferenceLookahead:
     """The controller's reference over its ``horizon`` at ``Ts``, one column per controlled
     output of ``pred``: the planned joint angles and zero, or with ``loop.bending_compensation``
     or ``loop.elastic_reference = "planned"`` a reference informed by the bending predicted
-    along the plan."""
+    along the plan (tabulated in ``plan``)."""
     compensation = (
         BendingCompensation(pred.model, trajectory, Ts, loop.penalised_outputs,
                             loop.elastic_output_unit_m,
                             0.0 if loop.end_effector_outputs else loop.bending_compensation,
-                            loop.elastic_reference == "planned")
-        if loop.bending_compensation or loop.elastic_reference == "planned" else None
+                            loop.elastic_reference == "planned", plan)
+        if _bent_reference(loop) else None
     )  # fmt: skip
     return ReferenceLookahead(trajectory, horizon, Ts, pred.C_z.shape[0],
                               rows=compensation.rows if compensation else None)  # fmt: skip
+
+
+def _bent_reference(loop: LoopSettings) -> bool:
+    """Whether the controller's reference holds the bending predicted along the plan."""
+    return bool(loop.bending_compensation) or loop.elastic_reference == "planned"
 
 
 def run_closed_loop(
@@ -507,10 +517,13 @@ def run_closed_loop(
     rec: dict[str, list] = {k: [] for k in signals}
     completed, message = True, ""
     n_sub = loop.input_substeps
+    plan = (  # the plan tabulated with the controller's model, for what needs it
+        PlannedMotion(prediction, trajectory, Ts)
+        if _bent_reference(loop) or loop.inertia_adaptation_s else None
+    )  # fmt: skip
     adaptation = (
-        InertiaAdaptation(PlannedMotion(prediction, trajectory, Ts).flexible_torque(), Ts,
-                          loop.inertia_adaptation_s)
-        if loop.inertia_adaptation_s else None
+        InertiaAdaptation(plan.flexible_torque(), Ts, loop.inertia_adaptation_s)
+        if plan is not None and loop.inertia_adaptation_s else None
     )  # fmt: skip
     torque_bounds = (mpc_settings.w_min, mpc_settings.w_max)
     inertia_rec: list[np.ndarray] = []
@@ -532,7 +545,7 @@ def run_closed_loop(
     background = loop.background and loop.model_latency_steps > 0
     executor = ThreadPoolExecutor(max_workers=1) if background else None
     parts = np.zeros((n_steps, len(STEP_PARTS) + 1))
-    lookahead = _lookahead(trajectory, pred, controller.horizon, Ts, loop)
+    lookahead = _lookahead(trajectory, pred, controller.horizon, Ts, loop, plan)
     lookahead.prefetch(0)  # the first chunk too is evaluated before a step needs it
     wall0 = time.perf_counter()
     with threadpool_limits(limits=1, user_api="blas"), executor or nullcontext():
