@@ -11,13 +11,15 @@ stage, no product with ``J``)::
 
 The exact Jacobian is evaluated only when it is needed — at the start, when the crank angles
 have moved by more than ``jac_dq_rad`` since it was taken, and when a step is rejected twice —
-and ``W`` is refactored whenever ``h`` or ``J`` changes: each zero-order-hold interval is cut
-into equal steps no longer than the proposal, and a proposal that would change the step by a
-factor between 1 and 1.1 keeps it. ``W`` is always formed with the ``h`` of the step: reusing
-the factorisation of a step up to 25 % longer or shorter (a W-method with ``J + δI``) made the
-error estimate of the retried step 10–40 times larger after a rejection; along the torques of
-the paper's closed loop the crank angles drifted 2.6 times further (9.4e-4° in 1.27 s) and 6 of
-30 steps per millisecond were rejected.
+and ``W`` is factorised once per Jacobian and step size: each zero-order-hold interval is cut
+into equal steps no longer than the proposal, a proposal that would change the step by a
+factor between 1 and 1.1 keeps it, and the factorisations of the last :data:`FACTOR_CACHE` step
+sizes are kept until the Jacobian changes (the same steps recur from one interval to the
+next). ``W`` is always formed with the ``h`` of the step: reusing the factorisation of a step
+up to 25 % longer or shorter (a W-method with ``J + δI``) made the error estimate of the
+retried step 10–40 times larger after a rejection; along the torques of the paper's closed
+loop the crank angles drifted 2.6 times further (9.4e-4° in 1.27 s) and 6 of 30 steps per
+millisecond were rejected.
 
 The step size follows a PI controller (Gustafsson), ``h_new = 0.9 h err^(−0.7/3)
 err_prev^(0.4/3)``, not the elementary ``0.9 h err^(−1/3)``: the error of the crank speeds, which
@@ -64,6 +66,7 @@ __all__ = [
     "DEFAULT_ATOL",
     "DEFAULT_JAC_DQ_RAD",
     "DEFAULT_RTOL",
+    "FACTOR_CACHE",
     "GAMMA_W",
     "STAT_FIELDS",
     "TABLEAU",
@@ -101,6 +104,16 @@ _GROW_MAX = 2.0
 """Largest growth of the step after an accepted step."""
 _SAME_C = 1e-9
 """Relative change of ``c = 1/(hγ)`` below which ``W`` is not refactored (round-off of ``h``)."""
+
+FACTOR_CACHE = 8
+"""Factorised iteration matrices kept per Jacobian, one per step size (least recently used out).
+
+The steps of an interval often repeat from one interval to the next: along the bench torques
+(2 Hz sine, 1 ms samples) 8 of them cut the factorisations from 5.8 to 0.7 per ms at 2 elements
+per link and from 2.9 to 0.27 at 8, where one costs as much as 7 right-hand sides. Along the
+torques of the paper's closed loop the steps vary from interval to interval and the cache
+saves nothing.
+"""
 
 GAMMA_W = 0.435866521508459
 """Diagonal ``γ`` of ROS34PW2."""
@@ -153,27 +166,54 @@ _A, _C, _M, _E = transformed_coefficients(TABLEAU)
 def new_workspace(n_x: int) -> tuple[np.ndarray, ...]:
     """Arrays an integrator carries from one interval to the next (Jacobian, ``W``, control).
 
-    ``(a21, a22, r_inv, ctrl, x_jac)``: the lower blocks of the last Jacobian, the inverse of the
-    reduced iteration matrix, ``ctrl = [h proposal at the end of the last interval, c of r_inv
-    (0: none), Jacobian valid, first accepted h of the last interval]`` and the state the
-    Jacobian was taken at.
+    ``(a21, a22, r_inv, r_c, ctrl, x_jac)``: the lower blocks of the last Jacobian, the
+    inverses of the reduced iteration matrix for up to :data:`FACTOR_CACHE` step sizes with
+    that Jacobian, ``r_c`` (2 × :data:`FACTOR_CACHE`: the ``c`` of each inverse, 0 for none,
+    and when it was last used), ``ctrl = [h proposal at the end of the last interval, Jacobian
+    valid, first accepted h of the last interval, steps tried]`` and the state the Jacobian
+    was taken at.
     """
     nr = n_x // 2
     return (
         np.zeros((nr, nr)),
         np.zeros((nr, nr)),
-        np.zeros((nr, nr)),
+        np.zeros((FACTOR_CACHE, nr, nr)),
+        np.zeros((2, FACTOR_CACHE)),
         np.zeros(4),
         np.zeros(n_x),
     )
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _refresh_jacobian(x, tau, data, a21, a22):
+def _refresh_jacobian(x, tau, data, a21, a22, r_c):
     A, _ = compiled.jacobian(x, tau, data)
     nr = a21.shape[0]
     a21[:, :] = A[nr:, :nr]
     a22[:, :] = A[nr:, nr:]
+    r_c[:, :] = 0.0  # the factorisations were of the old Jacobian
+
+
+@njit(cache=True, nogil=True)
+def _factor_slot(a21, a22, c, r_inv, r_c, stamp):
+    """Index of the inverse of the iteration matrix for ``c`` in ``r_inv``; factored if needed.
+
+    Returns ``(slot, factored)``; a new factorisation replaces the least recently used one.
+    """
+    slot = -1
+    for k in range(r_c.shape[1]):
+        if r_c[0, k] > 0.0 and abs(c - r_c[0, k]) <= _SAME_C * c:
+            slot = k
+            break
+    factored = slot < 0
+    if factored:
+        slot = 0
+        for k in range(1, r_c.shape[1]):
+            if r_c[1, k] < r_c[1, slot]:
+                slot = k
+        _factor_reduced(a21, a22, c, r_inv[slot])
+        r_c[0, slot] = c
+    r_c[1, slot] = stamp
+    return slot, factored
 
 
 @njit(cache=True, nogil=True)
@@ -188,7 +228,7 @@ def advance_adaptive(
     like the fixed-step integrators; ``work`` and ``dissipated`` are trapezoidal sums over the
     accepted steps when ``track_energy``.
     """
-    a21, a22, r_inv, ctrl, x_jac = ws
+    a21, a22, r_inv, r_c, ctrl, x_jac = ws
     n_x = x.size
     nr = n_x // 2
     n_u = nr - tau.size
@@ -202,14 +242,13 @@ def advance_adaptive(
     moved = 0.0
     for a in range(n_u, nr):
         moved = max(moved, abs(x[a] - x_jac[a]))
-    if ctrl[2] == 0.0 or moved > jac_dq_rad:
-        _refresh_jacobian(x, tau, data, a21, a22)
+    if ctrl[1] == 0.0 or moved > jac_dq_rad:
+        _refresh_jacobian(x, tau, data, a21, a22, r_c)
         x_jac[:] = x
-        ctrl[1] = 0.0
-        ctrl[2] = 1.0
+        ctrl[1] = 1.0
         stats[3] += 1
     # an interval starts with a torque step: begin with the step that worked after the last one
-    h_prop = min(ctrl[0], ctrl[3]) if ctrl[0] > 0.0 else min(duration, h_max, 1e-4)
+    h_prop = min(ctrl[0], ctrl[2]) if ctrl[0] > 0.0 else min(duration, h_max, 1e-4)
     first = True
     t = 0.0
     fresh = False  # the Jacobian was taken at the current x
@@ -221,12 +260,11 @@ def advance_adaptive(
         remaining = duration - t
         n_left = np.ceil(remaining / min(h_prop, h_max) * (1.0 - 1e-9))
         h = remaining / max(n_left, 1.0)
-        c = 1.0 / (h * GAMMA_W)
-        if ctrl[1] <= 0.0 or abs(c - ctrl[1]) > _SAME_C * c:
-            _factor_reduced(a21, a22, c, r_inv)
-            ctrl[1] = c
-            stats[4] += 1
-        c_w = ctrl[1]
+        ctrl[3] += 1.0
+        slot, factored = _factor_slot(a21, a22, 1.0 / (h * GAMMA_W), r_inv, r_c, ctrl[3])
+        stats[4] += factored
+        r_w = r_inv[slot]
+        c_w = r_c[0, slot]
         for i in range(n_st):
             xi = x.copy()
             for j in range(i):
@@ -236,7 +274,7 @@ def advance_adaptive(
             for j in range(i):
                 if _C[i, j] != 0.0:
                     g += (_C[i, j] / h) * U[j]
-            U[i] = _solve_reduced(a22, r_inv, c_w, g)
+            U[i] = _solve_reduced(a22, r_w, c_w, g)
         stats[2] += n_st
         x_new = x.copy()
         err_vec = np.zeros(n_x)
@@ -245,7 +283,7 @@ def advance_adaptive(
             err_vec += _E[i] * U[i]
         # (I − hγJ)⁻¹ e: the embedded solution is not L-stable (R̂(∞) ≈ −0.48); filtered, the
         # estimate of a damped, unresolved stiff component vanishes as it should
-        err_vec = _solve_reduced(a22, r_inv, c_w, err_vec) * c_w
+        err_vec = _solve_reduced(a22, r_w, c_w, err_vec) * c_w
         err = 0.0
         for kk in range(nr + tau.size):  # displacements, angles and crank speeds
             k = kk if kk < nr else kk + n_u
@@ -260,7 +298,7 @@ def advance_adaptive(
             stats[0] += 1
             t += h
             if first:
-                ctrl[3] = h
+                ctrl[2] = h
                 first = False
             if track_energy:
                 p_in1, p_d1 = compiled.power_terms(x_new, tau, data)
@@ -279,9 +317,8 @@ def advance_adaptive(
             h_prop = h * max(0.9 * err ** (-1.0 / 3.0), 0.2)
             rejected_here += 1
             if not fresh and rejected_here >= 2:  # a stale Jacobian may be the cause
-                _refresh_jacobian(x, tau, data, a21, a22)
+                _refresh_jacobian(x, tau, data, a21, a22, r_c)
                 x_jac[:] = x
-                ctrl[1] = 0.0
                 stats[3] += 1
                 fresh = True
             if h_prop < 1e-12:
