@@ -68,7 +68,8 @@ class BendingCompensation:
     ) -> None:
         if not 0.0 <= crank_fraction <= 1.0:
             raise ConfigurationError(f"crank_fraction must be in [0, 1], got {crank_fraction}")
-        plan = plan or PlannedMotion(model, trajectory, Ts)
+        if plan is None:
+            plan = PlannedMotion(model, trajectory, Ts)
         n_u, n_q = model.n_u, model.n_q
         u, q = plan.state[:, :n_u], plan.state[:, n_u : n_u + n_q]
         ee = model.mechanism.end_effector

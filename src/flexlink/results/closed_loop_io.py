@@ -19,7 +19,7 @@ Layout of the dataset written by :func:`closed_loop_dataset` (coordinate ``time`
 * ``qp_status`` (text), ``qp_iterations``, ``controller_step_time`` (s), ``nis`` (1),
   ``trace_p`` (mixed units: trace of the EKF covariance over the state);
 * with the inertia adaptation, ``inertia_error`` (``time``, ``joint``, 1): the estimated
-  fraction of the plan's computed torque the rig needs beyond it, in force at each sample.
+  fraction of the plan's computed torque the rig needs beyond it, at each sample.
 
 Every variable has a ``units`` attribute (UDUNITS strings), except those whose entries have
 different units (the states, the measurements, the innovations): they name the coordinate that
@@ -195,7 +195,7 @@ def closed_loop_dataset(
     if inertia.size:
         data["inertia_error"] = var(("time", "joint"), inertia.reshape(n, n_q), "1",
                                     "estimated inertia error: the fraction of the plan's "
-                                    "computed torque added at the motors")  # fmt: skip
+                                    "computed torque the rig needs beyond it")  # fmt: skip
     coords = {
         "time": ("time", t, {"units": "s", "long_name": "time of sample k"}),
         "state": ("state", [r[0] for r in rows_true], {"long_name": "plant state entry"}),

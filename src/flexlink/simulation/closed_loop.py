@@ -226,8 +226,9 @@ class ClosedLoopResult:
     prediction and the background relinearisation run after the torque is out), the normalised
     innovation squared and the trace of the EKF covariance.
 
-    ``inertia_error`` holds, with the inertia adaptation, the estimated fraction per motor in
-    force at each sample (:mod:`flexlink.simulation.inertia_adaptation`; empty without it).
+    ``inertia_error`` holds, with the inertia adaptation, the estimated fraction per motor at
+    each sample, of which the motors get all but the dead zone
+    (:mod:`flexlink.simulation.inertia_adaptation`; empty without it).
 
     ``step_parts_s`` splits each controller time into the :data:`STEP_PARTS` (they add up to
     ``step_time_s``), plus ``"qp_solver"``: the time the QP solver itself reports, inside
