@@ -20,7 +20,8 @@ def _fraction(applied: np.ndarray, planned: np.ndarray) -> np.ndarray:
 
 def test_the_fit_is_the_weighted_least_squares_of_a_heavier_rig() -> None:
     """A rig needing 20 % more torque, with vibration in the torque: the estimate is the
-    exponentially weighted least-squares fit with its prior, written out here."""
+    least-squares fit, forgetting in proportion to the excitation, with its prior, written out
+    here."""
     t = np.arange(0.0, 1.5, TS)
     planned = np.column_stack((0.5 * np.sin(2 * np.pi * t), 0.3 * np.cos(2 * np.pi * 0.7 * t)))
     applied = 1.2 * planned + 0.02 * np.sin(2 * np.pi * 40.0 * t)[:, None]
