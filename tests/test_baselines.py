@@ -32,7 +32,9 @@ def test_the_riccati_iteration_converges_to_the_riccati_equation() -> None:
 @pytest.fixture(scope="module")
 def runs() -> dict[str, flexlink.RunResult]:
     names = ("robust", "cartesian", "pd-feedforward", "input-shaping", "lqg")
-    return {name: flexlink.run(name) for name in names}
+    runs = {name: flexlink.run(name) for name in names}
+    runs["joint-space"] = flexlink.run("robust", controller__bending_compensation=0.0)
+    return runs
 
 
 @pytest.mark.parametrize("name", ["cartesian", "pd-feedforward", "input-shaping", "lqg"])
@@ -44,12 +46,21 @@ def test_each_controller_completes_the_paper_task_within_its_bounds(runs, name: 
 
 
 def test_the_end_effector_controller_beats_joint_space_mpc_on_the_end_effector(runs) -> None:
-    joint, cartesian = runs["robust"].metrics, runs["cartesian"].metrics
+    """`cartesian` (the whole bending compensated) against the same MPC tracking the rigid plan,
+    and `robust` (half of it) in between."""
+    joint, cartesian = runs["joint-space"].metrics, runs["cartesian"].metrics
+    half = runs["robust"].metrics
     assert cartesian["cartesian_error_max_mm"] < 0.2 * joint["cartesian_error_max_mm"]
     assert cartesian["cartesian_error_rms_mm"] < 0.2 * joint["cartesian_error_rms_mm"]
     assert cartesian["residual_vibration_mm"] <= joint["residual_vibration_mm"]
-    # it leaves the rigid plan on purpose: the cranks bend the end-effector back onto the path
-    assert max(cartesian["joint_error_max_deg"]) > max(joint["joint_error_max_deg"])
+    ends = [m["cartesian_error_max_mm"] for m in (cartesian, joint)]
+    assert ends[0] < half["cartesian_error_max_mm"] < 0.6 * ends[1]
+    # its reference leaves the rigid plan on purpose, to bend the end-effector onto the path,
+    # by about 0.2°, and robust's by half that
+    assert max(joint["reference_offset_max_deg"]) == 0.0
+    offset = max(cartesian["reference_offset_max_deg"])
+    assert offset > 0.1
+    assert max(half["reference_offset_max_deg"]) == pytest.approx(offset / 2, rel=0.05)
 
 
 def test_baselines_reject_the_keys_of_another_kind(tmp_path) -> None:

@@ -87,7 +87,7 @@ def test_paper_experiment_file_loads_and_validates() -> None:
                 ("controller", "input_smoothing_Hz"): 2000.0,
                 ("controller", "elastic_reference"): "planned",
                 ("controller", "inertia_adaptation_s"): 0.3,
-                ("controller", "bending_compensation"): 0.1,
+                ("controller", "bending_compensation"): 0.5,
                 ("limits", "nis_band"): "mean",
                 ("limits", "nis_probability"): 0.95,
             },
@@ -324,3 +324,30 @@ def test_loading_and_running_an_experiment_plans_it_once(monkeypatch) -> None:
     assert len(plans) == 1
     assert runner.build_experiment(exp.config) is not exp  # handed over once only
     assert len(plans) == 2
+
+
+def test_the_joint_error_is_measured_against_the_compensated_reference() -> None:
+    """With the bending compensation the run records the crank reference the controller was
+    given (the plan shifted by a fraction of the predicted bending) as ``q_ref``, the plan as
+    ``q_plan``, and measures the joint error against the former."""
+    from flexlink import Experiment
+    from flexlink.control.bending_compensation import BendingCompensation
+
+    exp = Experiment.load("robust")
+    run = exp.run(duration=0.3)
+    ds, metrics = run.dataset, run.metrics
+    t = ds["time"].values
+    loop = exp.loop
+    compensation = BendingCompensation(
+        exp.prediction, exp.trajectory, exp.mpc.Ts, loop.penalised_outputs,
+        loop.elastic_output_unit_m, loop.bending_compensation, True,
+    )  # fmt: skip
+    np.testing.assert_allclose(ds["q_ref"].values, compensation.cranks(t)[0], atol=1e-14)
+    np.testing.assert_allclose(ds["q_plan"].values, exp.trajectory.sample(t).q, atol=1e-14)
+    q_true = exp.plant.split(ds["x_true"].values)[1]
+    np.testing.assert_allclose(ds["joint_error"].values, ds["q_ref"].values - q_true, atol=1e-15)
+    offset = np.degrees(np.abs(ds["q_ref"].values - ds["q_plan"].values)).max(axis=0)
+    assert offset.min() > 0.01  # the shift is not negligible
+    np.testing.assert_allclose(metrics["reference_offset_max_deg"], offset, rtol=1e-12)
+    error = np.degrees(np.abs(ds["joint_error"].values)).max(axis=0)
+    np.testing.assert_allclose(metrics["joint_error_max_deg"], error, rtol=1e-12)

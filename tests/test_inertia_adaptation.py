@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from flexlink import Experiment
+from flexlink.control.bending_compensation import BendingCompensation
 from flexlink.control.planned_motion import PlannedMotion
 from flexlink.errors import ParameterError
 from flexlink.simulation.inertia_adaptation import DEAD_ZONE, PRIOR_WEIGHT, InertiaAdaptation
@@ -75,15 +76,23 @@ def robust() -> Experiment:
 def test_on_the_drawings_rig_the_loop_applies_the_flexible_torque(robust) -> None:
     """The closed loop on the model's own rig (the plant simulated, an independent oracle of
     what the motors must give): the rigid computed torque is 1.5 % short of it, correlated
-    with the motion, the torque with the bending's inertia is not."""
+    with the motion, the torque with the bending's inertia is not; with half the bending
+    compensated, that torque without the reference's crank shift is off by 0.7 %, with it not."""
+    loop = robust.loop
     plan = PlannedMotion(robust.prediction, robust.trajectory, TS)
+    shift = BendingCompensation(
+        robust.prediction, robust.trajectory, TS, loop.penalised_outputs,
+        loop.elastic_output_unit_m, loop.bending_compensation, True, plan,
+    ).shift_torque()  # fmt: skip
     tau = robust.run().record.tau
     inside = slice(20, int(robust.trajectory.duration_s / TS) - 20)
-    flexible, rigid = plan.flexible_torque()[inside], plan.torque[inside]
+    flexible = (plan.flexible_torque() + shift)[inside]
+    rigid = (plan.torque + shift)[inside]
     applied = tau[inside]
     assert np.all(np.abs(_fraction(applied, flexible)) < 0.004)
     assert np.all(_fraction(applied, rigid) > 0.01)
     assert np.all(np.std(applied - flexible, 0) < 0.8 * np.std(applied - rigid, 0))
+    assert np.all(np.abs(_fraction(applied, plan.flexible_torque()[inside])) > 0.005)
 
 
 def test_the_adaptation_finds_a_heavier_rig_and_tracks_it_better(robust) -> None:

@@ -126,6 +126,27 @@ def test_a_fraction_of_the_compensation_shifts_the_cranks_part_way() -> None:
         BendingCompensation(model, traj, Ts, penalised, crank_fraction=1.5)
 
 
+def test_the_crank_reference_and_its_rate() -> None:
+    """``cranks`` gives the crank columns of the rows and their rate: without a shift the plan's
+    own angles and velocities (the planner's spline derivative, an independent oracle), with one
+    a rate whose integral is the change of the shifted angles."""
+    exp = build_experiment(load_experiment("paper"))
+    model, traj, Ts = exp.prediction, exp.trajectory, exp.mpc.Ts
+    penalised = ("L2_mid_transverse",)
+    t = np.arange(0.0, traj.duration_s + 0.1, Ts)
+    none = BendingCompensation(model, traj, Ts, penalised, crank_fraction=0.0)
+    angles, rates = none.cranks(t)
+    planned = traj.sample(t)
+    np.testing.assert_allclose(angles, planned.q, atol=1e-15)
+    np.testing.assert_allclose(rates, planned.qd, atol=2e-3 * np.abs(planned.qd).max())
+    full = BendingCompensation(model, traj, Ts, penalised)
+    angles, rates = full.cranks(t)
+    np.testing.assert_array_equal(angles, full.rows(t)[:, :2])
+    assert np.abs(rates - planned.qd).max() > 1e-3  # the shift moves, about 0.1° in 0.1 s
+    moved = np.cumsum(0.5 * (rates[1:] + rates[:-1]) * Ts, axis=0)
+    np.testing.assert_allclose(moved, angles[1:] - angles[0], atol=1e-5)
+
+
 def test_compensation_settings_accept_a_fraction_or_a_switch() -> None:
     """``true``/``false`` mean the whole shift or none; out-of-range values name the key."""
     robust = load_experiment("robust")

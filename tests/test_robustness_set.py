@@ -89,8 +89,9 @@ def test_every_task_stays_10_mm_inside_the_workspace(robustness_set) -> None:
 # Cases of R that the shipped robust tuning holds within the bounds of the robustness goal, one
 # seed each, whole runs: the paper's tuning diverges on the undamped rig and with 3 µm gauge
 # noise, the low-pass without the Riccati terminal cost oscillated at 6° on the stiff, light
-# corner, and without the inertia adaptation the soft, heavy corner's end-effector left 1.5 mm.
-HELD_BY_ROBUST = ("E1.2-mass0.8", "E0.8-mass1.2", "damping-x0", "gauge-noise-3um")
+# corner, without the inertia adaptation the soft, heavy corner's end-effector left 1.5 mm, and
+# with a tenth of the bending compensation instead of half the 0.6 s circle's left it (2.3 mm).
+HELD_BY_ROBUST = ("E1.2-mass0.8", "E0.8-mass1.2", "damping-x0", "gauge-noise-3um", "circle-0.6s")
 
 
 @pytest.mark.parametrize("case", HELD_BY_ROBUST)

@@ -82,11 +82,47 @@ class BendingCompensation:
                 table[k, n_q + i] = model.output_row(name, q[k]) @ u[k]
         table[:, n_q:] *= planned_elastic / elastic_unit_m
         self._t, self._table = plan.times, table
+        self._crank_rates = np.gradient(table[:, :n_q], plan.times, axis=0)
+        self._model, self._q, self._moving = (
+            model,
+            q,
+            (plan.times > 0.0) & (plan.times < trajectory.duration_s),
+        )
 
     @property
     def times(self) -> np.ndarray:
         """Times of the table's rows, s."""
         return self._t
+
+    def cranks(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The crank reference (rad) and its rate (rad/s) at the times ``t`` (s), each
+        (len(t), n_q): the crank columns of :meth:`rows`, the rate by differences of the table."""
+        t = np.asarray(t, dtype=float).reshape(-1)
+        n_q = self._crank_rates.shape[1]
+        angles = self.rows(t)[:, :n_q]
+        rates = np.column_stack([np.interp(t, self._t, col) for col in self._crank_rates.T])
+        return angles, rates
+
+    def shift_torque(self) -> np.ndarray:
+        """The torque that gives the cranks the acceleration of their shift, per row, N m,
+        (N, n_q): ``M_qq(q) δ̈`` with ``δ`` the crank shift and ``M_qq`` the cranks' block of
+        the coupled mass matrix. Added to the plan's computed torque, it is the torque of the
+        shifted reference to first order in the bending. ``δ̈`` is differenced within the
+        motion only: where the shift starts and stops, at a finite rate, it is left out, as the
+        bending's acceleration is in :meth:`PlannedMotion.flexible_torque`."""
+        n_u, n_q = self._model.n_u, self._q.shape[1]
+        torque = np.zeros((self._t.size, n_q))
+        inside = np.flatnonzero(self._moving)
+        if inside.size < 3:
+            return torque
+        shift = self._table[inside, :n_q] - self._q[inside]
+        t = self._t[inside]
+        rates = np.gradient(shift, t, axis=0, edge_order=2)
+        accelerations = np.gradient(rates, t, axis=0, edge_order=2)
+        for k, acceleration in zip(inside, accelerations, strict=True):
+            mass = self._model.matrices(self._q[k])["mass"]
+            torque[k] = mass[n_u:, n_u:] @ acceleration
+        return torque
 
     def rows(self, t: np.ndarray) -> np.ndarray:
         """Reference rows at the times ``t`` (s), shape (len(t), n_z); held outside the plan."""

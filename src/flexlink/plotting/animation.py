@@ -222,7 +222,7 @@ def animate_run(
     x = np.asarray(dataset["x_true"].values, dtype=float)
     u, q, _, _ = model.split(x)
     shapes, rigid = deformed_links(model, q[frames], u[frames], scale, points_per_element)
-    reference = reference_end_effector(model, np.asarray(dataset["q_ref"].values, dtype=float))
+    reference = reference_end_effector(model, dataset)
     traced = np.asarray(dataset["end_effector_true"].values, dtype=float)
     mech = model.mechanism
     ground = np.array([j.ground for j in mech.joints if j.ground is not None], dtype=float)

@@ -83,7 +83,7 @@ def plot_comparison(
             ax_q.plot(t, err[:, j], color=color, linestyle=_STYLES[j % len(_STYLES)],
                       label=f"{label}: {joint}")  # fmt: skip
         model = plant_model(run)
-        planned = reference_end_effector(model, np.asarray(ds["q_ref"].values, dtype=float))
+        planned = reference_end_effector(model, ds)
         true = np.asarray(ds["end_effector_true"].values, dtype=float)
         ax_c.plot(t, 1e3 * np.linalg.norm(planned - true, axis=1), color=color, label=label)
         z = np.asarray(ds["z_elastic_true"].values, dtype=float)

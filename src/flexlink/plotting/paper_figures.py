@@ -3,7 +3,8 @@
 All quantities are those of the **true plant** (see :mod:`flexlink.results.metrics`):
 
 * ``fig3a_cartesian_path.png``: planned end-effector path and the true one (ERLS + elastic), mm;
-* ``fig3b_joint_angles.png``: planned and true crank angles (deg) and the joint errors (deg);
+* ``fig3b_joint_angles.png``: the crank reference (the planned angles, shifted by the bending
+  compensation if any) and the true crank angles (deg), and the joint errors (deg);
 * ``fig4a_elastic_displacements.png``: the two penalised elastic displacements (mm);
 * ``fig4b_torques.png``: the motor torques (N m);
 * ``fig5a_sensitivity.png``: the four coefficients of ``S_C(q) = ∂C/∂q`` along the run (m/rad);
@@ -125,11 +126,12 @@ def _fig3a(d: _RunData) -> Figure:
 def _fig3b(d: _RunData) -> Figure:
     fig, (ax_q, ax_e) = plt.subplots(2, 1, sharex=True, figsize=(7.5, 6), layout="constrained")
     for j in range(d.n_q):
-        (line,) = ax_q.plot(d.t, np.degrees(d.q_ref[:, j]), "--", lw=1.0, label=f"q{j + 1} planned")
+        label = f"q{j + 1} reference"
+        (line,) = ax_q.plot(d.t, np.degrees(d.q_ref[:, j]), "--", lw=1.0, label=label)
         ax_q.plot(d.t, np.degrees(d.q_true[:, j]), color=line.get_color(), label=f"q{j + 1} true")
         ax_e.plot(d.t, np.degrees(d.q_ref[:, j] - d.q_true[:, j]), label=f"e{j + 1}")
     ax_q.set_ylabel("crank angle [deg]")
-    ax_e.set_ylabel("joint error (planned − true) [deg]")
+    ax_e.set_ylabel("joint error (reference − true) [deg]")
     ax_e.set_xlabel("time [s]")
     for ax in (ax_q, ax_e):
         _mark_end(ax, d.t_end, d.t)

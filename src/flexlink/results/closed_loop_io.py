@@ -9,8 +9,10 @@ Layout of the dataset written by :func:`closed_loop_dataset` (coordinate ``time`
   coordinates, so ``ds.x_hat - ds.x_true`` is the estimation error; otherwise (a plant meshed
   finer) on ``state_hat``, labelled with the prediction model's state names
   (``state_hat_units``, ``state_hat_long_name``);
-* ``q_ref`` (rad), ``qd_ref`` (rad/s), ``tau`` (N m, held from the sample on), ``joint_error``
-  (rad, planned minus true crank angle), all (``time``, ``joint``);
+* ``q_ref`` (rad) and ``qd_ref`` (rad/s): the crank reference the controller was given (the
+  planned crank angles, shifted by the bending compensation if any); ``q_plan`` (rad): the
+  planned crank angles; ``tau`` (N m, held from the sample on); ``joint_error`` (rad, reference
+  minus true crank angle); all (``time``, ``joint``);
 * ``y`` and ``innovation`` (``time``, ``measurement``): the measurements and the EKF innovations,
   ``measurement_units`` per entry;
 * ``z_elastic_true`` (``time``, ``penalised``, m): the penalised elastic outputs on the true plant;
@@ -141,6 +143,7 @@ def closed_loop_dataset(
     joints = [f"q{j + 1}" for j in range(n_q)]
     q_true = plant.split(x_true)[1]
     q_ref = np.asarray(result.q_ref, dtype=float).reshape(n, n_q)
+    q_plan = q_ref if result.q_plan is None else np.asarray(result.q_plan, float).reshape(n, n_q)
 
     def var(dims: tuple[str, ...], values: Any, units: str | None, long_name: str, **extra: str):
         attrs = {"long_name": long_name, **extra}
@@ -157,11 +160,12 @@ def closed_loop_dataset(
         "x_hat": var(("time", hat), x_hat, mixed,
                      "EKF estimate of the state (prediction-model coordinates)",
                      units_coordinate=f"{hat}_units"),
-        "q_ref": var(("time", "joint"), q_ref, "rad", "planned crank angle"),
+        "q_ref": var(("time", "joint"), q_ref, "rad", "crank reference"),
         "qd_ref": var(("time", "joint"), np.asarray(result.qd_ref, dtype=float).reshape(n, n_q),
-                      "rad/s", "planned crank angular velocity"),
+                      "rad/s", "crank reference rate"),
+        "q_plan": var(("time", "joint"), q_plan, "rad", "planned crank angle"),
         "joint_error": var(("time", "joint"), q_ref - q_true, "rad",
-                           "joint error: planned minus true crank angle"),
+                           "joint error: crank reference minus true crank angle"),
         "tau": var(("time", "joint"), np.asarray(result.tau, dtype=float).reshape(n, n_q), "N m",
                    "motor torque, held from this sample on"),
         "y": var(("time", "measurement"),

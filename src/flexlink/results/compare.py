@@ -168,10 +168,12 @@ def plant_model(run: ResultRun) -> ERLSModel:
     return model
 
 
-def reference_end_effector(model: ERLSModel, q_ref: np.ndarray) -> np.ndarray:
-    """Planned end-effector positions (m), ``(N, 2)``: the ERLS at the planned crank angles."""
-    q_ref = np.asarray(q_ref, dtype=float).reshape(-1, model.n_q)
-    return np.array([erls_end_effector(model, qk) for qk in q_ref], dtype=float).reshape(-1, 2)
+def reference_end_effector(model: ERLSModel, dataset: xr.Dataset) -> np.ndarray:
+    """Planned end-effector positions (m), ``(N, 2)``: the ERLS at the planned crank angles
+    (``q_plan``; ``q_ref`` in files that predate it, where the two were the same)."""
+    name = "q_plan" if "q_plan" in dataset else "q_ref"
+    q = np.asarray(dataset[name].values, dtype=float).reshape(-1, model.n_q)
+    return np.array([erls_end_effector(model, qk) for qk in q], dtype=float).reshape(-1, 2)
 
 
 def flatten_metrics(metrics: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:

@@ -2,7 +2,10 @@
 
 Definitions (sample ``k`` at ``t_k``; ``x_true`` is the plant state ``[u, q, u̇, q̇]``):
 
-* joint error ``e_q(k) = q_ref(k) − q_true(k)`` (planned minus true crank angle), in degrees;
+* joint error ``e_q(k) = q_ref(k) − q_true(k)``, in degrees: the crank reference the controller
+  was given minus the true crank angle. The reference is the planned crank angle, or with the
+  bending compensation the planned angle shifted so that the bent links' end-effector nears the
+  path; ``reference_offset_max_deg`` is then the largest shift, ``max_k |q_ref(k) − q_plan(k)|``;
 * Cartesian error ``e_C(k) = C_ref(t_k) − C_true(k)``: the planned end-effector point (the ERLS
   end-effector at the planned crank angles, :meth:`Trajectory.end_effector`) minus the true
   end-effector position, i.e. the ERLS position at the true crank angles plus the elastic nodal
@@ -161,6 +164,7 @@ def compute_metrics(
     -------
     dict
         JSON-ready: ``joint_error_max_deg`` [n_q], ``joint_error_rms_deg`` [n_q],
+        ``reference_offset_max_deg`` [n_q],
         ``cartesian_error_max_mm``, ``cartesian_error_rms_mm``, ``elastic_max_m`` {name: m},
         ``elastic_residual_max_m`` {name: m}, ``residual_vibration_mm``, ``torque_max_Nm`` [n_q],
         ``torque_rate_max_Nm_s`` [n_q], ``trajectory_duration_s``, ``Ts_s``, ``Hp`` and ``Hc``
@@ -173,6 +177,7 @@ def compute_metrics(
     n_q = plant.n_q
     q_true = plant.split(np.asarray(result.x_true, dtype=float).reshape(n, plant.n_x))[1]
     q_ref = np.asarray(result.q_ref, dtype=float).reshape(n, n_q)
+    q_plan = q_ref if result.q_plan is None else np.asarray(result.q_plan, float).reshape(n, n_q)
     tau = np.asarray(result.tau, dtype=float).reshape(n, n_q)
 
     def col_max(a: np.ndarray) -> list[float | None]:
@@ -193,6 +198,7 @@ def compute_metrics(
     return {
         "joint_error_max_deg": col_max(e_q_deg),
         "joint_error_rms_deg": col_rms(e_q_deg),
+        "reference_offset_max_deg": col_max(np.degrees(q_ref - q_plan)),
         "cartesian_error_max_mm": _finite_or_none(np.max(e_c_mm) if n else np.nan),
         "cartesian_error_rms_mm": _finite_or_none(np.sqrt(np.mean(e_c_mm**2)) if n else np.nan),
         "elastic_max_m": {

@@ -276,6 +276,7 @@ def _plots(ds: xr.Dataset, settings: Mapping[str, Any], max_points: int) -> list
     penalised = [str(s) for s in ds["penalised"].values]
     q_true = _state_block(ds, "x_true", joints)
     q_ref = np.asarray(ds["q_ref"].values, dtype=float)
+    q_plan = np.asarray(ds["q_plan" if "q_plan" in ds else "q_ref"].values, dtype=float)
     ee_true = np.asarray(ds["end_effector_true"].values, dtype=float)
     plant, prediction, why = _models(settings)
     plots: list[dict[str, str]] = []
@@ -286,7 +287,7 @@ def _plots(ds: xr.Dataset, settings: Mapping[str, Any], max_points: int) -> list
     # Cartesian path ------------------------------------------------------------------------
     ee_ref = None
     if prediction is not None:
-        ee_ref = _per_sample(prediction.linkage.end_effector, q_ref, (2,))
+        ee_ref = _per_sample(prediction.linkage.end_effector, q_plan, (2,))
     fig = go.Figure()
     idx = _stride(n, max_points)
     if ee_ref is not None:
@@ -311,12 +312,12 @@ def _plots(ds: xr.Dataset, settings: Mapping[str, Any], max_points: int) -> list
         "" if ee_ref is not None else f"Planned path not shown: {why}.")  # fmt: skip
 
     # Joint angles and errors ------------------------------------------------------------------
-    fig = _figure(2, ["crank angles", "joint error (planned − true)"])
+    fig = _figure(2, ["crank angles", "joint error (reference − true)"])
     err = np.asarray(ds["joint_error"].values, dtype=float)
     colours = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd"]
     for j, name in enumerate(joints):
         c = colours[j % len(colours)]
-        p.line(fig, _DEG * q_ref[:, j], f"{name} planned", 1, "deg",
+        p.line(fig, _DEG * q_ref[:, j], f"{name} reference", 1, "deg",
                line={"dash": "dash", "color": c, "width": 1})  # fmt: skip
         p.line(fig, _DEG * q_true[:, j], f"{name} true", 1, "deg", line={"color": c})
         p.line(fig, _DEG * err[:, j], f"e{j + 1}", 2, "deg", line={"color": c})

@@ -125,9 +125,11 @@ class LoopSettings:
     ``bending_compensation`` (a fraction in [0, 1]) shifts the controller's crank reference by
     that fraction of the links' bending predicted along the plan
     (:class:`~flexlink.control.bending_compensation.BendingCompensation`): at 1 the
-    end-effector, not the rigid crank angles, is aimed at the path. ``elastic_reference`` is
-    the penalised elastic outputs' reference: ``"zero"`` (the paper's) or ``"planned"``, the
-    bending predicted along the plan, so that their weight acts on the vibration about it.
+    end-effector, not the rigid crank angles, is aimed at the path. The run records that
+    shifted reference as the crank reference, so the joint error is the cranks' distance from
+    it. ``elastic_reference`` is the penalised elastic outputs' reference: ``"zero"`` (the
+    paper's) or ``"planned"``, the bending predicted along the plan, so that their weight acts
+    on the vibration about it.
 
     ``inertia_adaptation_s`` (s; ``None``: off) estimates the rig's inertia error from the
     motor torques with that memory and adds the torque it needs beyond the model's at the
@@ -220,7 +222,9 @@ class ClosedLoopResult:
     """Everything a closed-loop run recorded, one row per sample ``t_k``.
 
     ``x_true`` is the plant state, ``x_hat`` the EKF estimate (prediction-model coordinates),
-    ``q_ref`` / ``qd_ref`` the planned joint motion, ``y`` the measurements, ``tau`` the applied
+    ``q_ref`` / ``qd_ref`` the crank reference the controller was given (the planned joint
+    motion, shifted by ``LoopSettings.bending_compensation`` if any), ``q_plan`` the planned
+    crank angles (``None``: ``q_ref``), ``y`` the measurements, ``tau`` the applied
     torques, and per step the QP status, its iterations, the controller time (the critical path
     from measurement to torque: EKF update, putting a new model in force, QP; the EKF's
     prediction and the background relinearisation run after the torque is out), the normalised
@@ -258,6 +262,7 @@ class ClosedLoopResult:
     metadata: dict = field(default_factory=dict)
     step_parts_s: dict[str, np.ndarray] = field(default_factory=dict)
     inertia_error: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    q_plan: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -397,25 +402,33 @@ def _controller(
     )
 
 
+def _compensation(
+    trajectory: Trajectory,
+    pred: PredictionModel,
+    Ts: float,
+    loop: LoopSettings,
+    plan: PlannedMotion | None,
+) -> BendingCompensation | None:
+    """With ``loop.bending_compensation`` or ``loop.elastic_reference = "planned"``, the
+    reference informed by the bending predicted along the plan (tabulated in ``plan``)."""
+    if not _bent_reference(loop):
+        return None
+    return BendingCompensation(
+        pred.model, trajectory, Ts, loop.penalised_outputs, loop.elastic_output_unit_m,
+        0.0 if loop.end_effector_outputs else loop.bending_compensation,
+        loop.elastic_reference == "planned", plan,
+    )  # fmt: skip
+
+
 def _lookahead(
     trajectory: Trajectory,
     pred: PredictionModel,
     horizon: int,
     Ts: float,
-    loop: LoopSettings,
-    plan: PlannedMotion | None,
+    compensation: BendingCompensation | None,
 ) -> ReferenceLookahead:
     """The controller's reference over its ``horizon`` at ``Ts``, one column per controlled
-    output of ``pred``: the planned joint angles and zero, or with ``loop.bending_compensation``
-    or ``loop.elastic_reference = "planned"`` a reference informed by the bending predicted
-    along the plan (tabulated in ``plan``)."""
-    compensation = (
-        BendingCompensation(pred.model, trajectory, Ts, loop.penalised_outputs,
-                            loop.elastic_output_unit_m,
-                            0.0 if loop.end_effector_outputs else loop.bending_compensation,
-                            loop.elastic_reference == "planned", plan)
-        if _bent_reference(loop) else None
-    )  # fmt: skip
+    output of ``pred``: the planned joint angles and zero, or the rows of ``compensation``."""
     return ReferenceLookahead(trajectory, horizon, Ts, pred.C_z.shape[0],
                               rows=compensation.rows if compensation else None)  # fmt: skip
 
@@ -522,8 +535,11 @@ def run_closed_loop(
         PlannedMotion(prediction, trajectory, Ts)
         if _bent_reference(loop) or loop.inertia_adaptation_s else None
     )  # fmt: skip
-    adaptation = (
-        InertiaAdaptation(plan.flexible_torque(), Ts, loop.inertia_adaptation_s)
+    compensation = _compensation(trajectory, pred, Ts, loop, plan)
+    adaptation = (  # fitted against the torque of the reference the cranks are given
+        InertiaAdaptation(plan.flexible_torque() + compensation.shift_torque()
+                          if compensation else plan.flexible_torque(),
+                          Ts, loop.inertia_adaptation_s)
         if plan is not None and loop.inertia_adaptation_s else None
     )  # fmt: skip
     torque_bounds = (mpc_settings.w_min, mpc_settings.w_max)
@@ -546,7 +562,7 @@ def run_closed_loop(
     background = loop.background and loop.model_latency_steps > 0
     executor = ThreadPoolExecutor(max_workers=1) if background else None
     parts = np.zeros((n_steps, len(STEP_PARTS) + 1))
-    lookahead = _lookahead(trajectory, pred, controller.horizon, Ts, loop, plan)
+    lookahead = _lookahead(trajectory, pred, controller.horizon, Ts, compensation)
     lookahead.prefetch(0)  # the first chunk too is evaluated before a step needs it
     wall0 = time.perf_counter()
     with threadpool_limits(limits=1, user_api="blas"), executor or nullcontext():
@@ -639,11 +655,14 @@ def run_closed_loop(
             if progress is not None and k % 50 == 0:
                 progress(t, t_end)
     wall = time.perf_counter() - wall0
-    planned = trajectory.sample(np.array(rec["t"], dtype=float))  # the plan at every sample
+    t_rec = np.array(rec["t"], dtype=float)
+    planned = trajectory.sample(t_rec)  # the plan at every sample
+    q_ref, qd_ref = compensation.cranks(t_rec) if compensation else (planned.q, planned.qd)
     return ClosedLoopResult(
         **{k: np.array(v) for k, v in rec.items()},
-        q_ref=planned.q.reshape(-1, plant.n_q),
-        qd_ref=planned.qd.reshape(-1, plant.n_q),
+        q_ref=np.reshape(q_ref, (-1, plant.n_q)),
+        qd_ref=np.reshape(qd_ref, (-1, plant.n_q)),
+        q_plan=planned.q.reshape(-1, plant.n_q),
         y_names=sensors.names,
         z_names=tuple(f"q{j + 1}" for j in range(plant.n_q)) + tuple(loop.penalised_outputs),
         qp_failures=int(getattr(controller, "failures", 0)),
