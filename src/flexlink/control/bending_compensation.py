@@ -83,11 +83,7 @@ class BendingCompensation:
         table[:, n_q:] *= planned_elastic / elastic_unit_m
         self._t, self._table = plan.times, table
         self._crank_rates = np.gradient(table[:, :n_q], plan.times, axis=0)
-        self._model, self._q, self._moving = (
-            model,
-            q,
-            (plan.times > 0.0) & (plan.times < trajectory.duration_s),
-        )
+        self._model, self._q, self._moving = model, q, plan.moving
 
     @property
     def times(self) -> np.ndarray:
@@ -97,11 +93,8 @@ class BendingCompensation:
     def cranks(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The crank reference (rad) and its rate (rad/s) at the times ``t`` (s), each
         (len(t), n_q): the crank columns of :meth:`rows`, the rate by differences of the table."""
-        t = np.asarray(t, dtype=float).reshape(-1)
         n_q = self._crank_rates.shape[1]
-        angles = self.rows(t)[:, :n_q]
-        rates = np.column_stack([np.interp(t, self._t, col) for col in self._crank_rates.T])
-        return angles, rates
+        return self.rows(t)[:, :n_q], _interpolated(t, self._t, self._crank_rates)
 
     def shift_torque(self) -> np.ndarray:
         """The torque that gives the cranks the acceleration of their shift, per row, N m,
@@ -126,5 +119,10 @@ class BendingCompensation:
 
     def rows(self, t: np.ndarray) -> np.ndarray:
         """Reference rows at the times ``t`` (s), shape (len(t), n_z); held outside the plan."""
-        t = np.asarray(t, dtype=float).reshape(-1)
-        return np.column_stack([np.interp(t, self._t, col) for col in self._table.T])
+        return _interpolated(t, self._t, self._table)
+
+
+def _interpolated(t: np.ndarray, times: np.ndarray, table: np.ndarray) -> np.ndarray:
+    """The columns of ``table`` (rows at ``times``) interpolated at ``t``, held outside."""
+    t = np.asarray(t, dtype=float).reshape(-1)
+    return np.column_stack([np.interp(t, times, col) for col in table.T])

@@ -106,3 +106,8 @@ class PlannedMotion:
     def times(self) -> np.ndarray:
         """Times of the rows, s."""
         return self._t
+
+    @property
+    def moving(self) -> np.ndarray:
+        """Whether each row lies strictly inside the motion (bool, (N,))."""
+        return self._moving
