@@ -17,7 +17,12 @@ import pytest
 from flexlink.dynamics import ERLSModel
 from flexlink.mechanisms import inverse_kinematics
 from flexlink.plotting.paper_figures import FIGURE_FILES, paper_figures
-from flexlink.results.closed_loop_io import read_closed_loop, read_metrics, write_closed_loop
+from flexlink.results.closed_loop_io import (
+    planned_crank_angles,
+    read_closed_loop,
+    read_metrics,
+    write_closed_loop,
+)
 from flexlink.results.metrics import compute_metrics, end_effector_true
 from flexlink.simulation.closed_loop import ClosedLoopResult
 
@@ -172,6 +177,9 @@ def test_netcdf_round_trip(case: dict, metrics: dict, tmp_path: Path) -> None:
     np.testing.assert_array_equal(ds["x_hat"].values, result.x_hat)
     np.testing.assert_array_equal(ds["tau"].values, result.tau)
     np.testing.assert_array_equal(ds["q_ref"].values, result.q_ref)
+    # no plan recorded apart: the reference is the plan, and files without q_plan read so
+    np.testing.assert_array_equal(ds["q_plan"].values, result.q_ref)
+    np.testing.assert_array_equal(planned_crank_angles(ds.drop_vars("q_plan")), result.q_ref)
     np.testing.assert_array_equal(ds["time"].values, result.t)
     assert list(ds["qp_status"].values) == list(result.qp_status)
     for name in ds.data_vars:  # a unit, or one per entry: never a unit that is not one

@@ -2,7 +2,7 @@
 
 Three stacked panels against time, one colour per run:
 
-* the joint errors (planned minus true crank angle, deg), one line style per joint;
+* the joint errors (reference minus true crank angle, deg), one line style per joint;
 * the norm of the end-effector error (planned ERLS end-effector minus the true one, mm);
 * the penalised elastic displacements on the true plant (mm), one line style per output.
 
@@ -94,7 +94,7 @@ def plot_comparison(
     ax_c.set_ylabel("end-effector error ‖e_C‖ [mm]")
     ax_u.set_ylabel("elastic displacement [mm]")
     ax_u.set_xlabel("time [s]")
-    ax_q.set_title("planned minus true, on the true plant")
+    ax_q.set_title("reference minus true, on the true plant")
     for ax in (ax_q, ax_c, ax_u):
         ax.grid(True, alpha=0.3)
         if ax.get_legend_handles_labels()[0]:

@@ -69,6 +69,7 @@ __all__ = [
     "METRICS_FILE",
     "RUN_FILE",
     "closed_loop_dataset",
+    "planned_crank_angles",
     "read_closed_loop",
     "read_metrics",
     "write_closed_loop",
@@ -79,6 +80,12 @@ RUN_FILE = "run.nc"
 """Name of the time-series file in a run directory."""
 METRICS_FILE = "metrics.json"
 """Name of the metrics file in a run directory."""
+
+
+def planned_crank_angles(dataset: xr.Dataset) -> np.ndarray:
+    """The planned crank angles of a run's dataset (rad), ``(time, joint)``: ``q_plan``, or
+    ``q_ref`` in files that predate it, where the two were the same."""
+    return np.asarray(dataset["q_plan" if "q_plan" in dataset else "q_ref"].values, dtype=float)
 
 
 def _json_default(value: Any) -> Any:
@@ -143,7 +150,7 @@ def closed_loop_dataset(
     joints = [f"q{j + 1}" for j in range(n_q)]
     q_true = plant.split(x_true)[1]
     q_ref = np.asarray(result.q_ref, dtype=float).reshape(n, n_q)
-    q_plan = q_ref if result.q_plan is None else np.asarray(result.q_plan, float).reshape(n, n_q)
+    q_plan = np.asarray(result.planned_q, dtype=float).reshape(n, n_q)
 
     def var(dims: tuple[str, ...], values: Any, units: str | None, long_name: str, **extra: str):
         attrs = {"long_name": long_name, **extra}

@@ -23,7 +23,13 @@ import xarray as xr
 
 from flexlink.dynamics import ERLSModel
 from flexlink.errors import ConfigurationError
-from flexlink.results.closed_loop_io import METRICS_FILE, RUN_FILE, read_closed_loop, read_metrics
+from flexlink.results.closed_loop_io import (
+    METRICS_FILE,
+    RUN_FILE,
+    planned_crank_angles,
+    read_closed_loop,
+    read_metrics,
+)
 from flexlink.results.manifest import check_finished
 from flexlink.results.timeseries import erls_end_effector
 
@@ -169,10 +175,8 @@ def plant_model(run: ResultRun) -> ERLSModel:
 
 
 def reference_end_effector(model: ERLSModel, dataset: xr.Dataset) -> np.ndarray:
-    """Planned end-effector positions (m), ``(N, 2)``: the ERLS at the planned crank angles
-    (``q_plan``; ``q_ref`` in files that predate it, where the two were the same)."""
-    name = "q_plan" if "q_plan" in dataset else "q_ref"
-    q = np.asarray(dataset[name].values, dtype=float).reshape(-1, model.n_q)
+    """Planned end-effector positions (m), ``(N, 2)``: the ERLS at the planned crank angles."""
+    q = planned_crank_angles(dataset).reshape(-1, model.n_q)
     return np.array([erls_end_effector(model, qk) for qk in q], dtype=float).reshape(-1, 2)
 
 

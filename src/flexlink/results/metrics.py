@@ -177,7 +177,7 @@ def compute_metrics(
     n_q = plant.n_q
     q_true = plant.split(np.asarray(result.x_true, dtype=float).reshape(n, plant.n_x))[1]
     q_ref = np.asarray(result.q_ref, dtype=float).reshape(n, n_q)
-    q_plan = q_ref if result.q_plan is None else np.asarray(result.q_plan, float).reshape(n, n_q)
+    q_plan = np.asarray(result.planned_q, dtype=float).reshape(n, n_q)
     tau = np.asarray(result.tau, dtype=float).reshape(n, n_q)
 
     def col_max(a: np.ndarray) -> list[float | None]:

@@ -43,6 +43,7 @@ from flexlink.errors import ConfigurationError, FlexlinkError
 from flexlink.results.closed_loop_io import (
     METRICS_FILE,
     RUN_FILE,
+    planned_crank_angles,
     read_closed_loop,
     read_metrics,
 )
@@ -276,7 +277,7 @@ def _plots(ds: xr.Dataset, settings: Mapping[str, Any], max_points: int) -> list
     penalised = [str(s) for s in ds["penalised"].values]
     q_true = _state_block(ds, "x_true", joints)
     q_ref = np.asarray(ds["q_ref"].values, dtype=float)
-    q_plan = np.asarray(ds["q_plan" if "q_plan" in ds else "q_ref"].values, dtype=float)
+    q_plan = planned_crank_angles(ds)
     ee_true = np.asarray(ds["end_effector_true"].values, dtype=float)
     plant, prediction, why = _models(settings)
     plots: list[dict[str, str]] = []

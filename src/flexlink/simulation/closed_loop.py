@@ -264,6 +264,11 @@ class ClosedLoopResult:
     inertia_error: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     q_plan: np.ndarray | None = None
 
+    @property
+    def planned_q(self) -> np.ndarray:
+        """The planned crank angles: ``q_plan``, or ``q_ref`` where none was recorded."""
+        return self.q_ref if self.q_plan is None else self.q_plan
+
 
 @dataclass(frozen=True)
 class _EstimateRecord:
