@@ -141,7 +141,9 @@ def plot_robustness_tradeoff(
         # labels of points that nearly coincide are stacked instead of overprinted
         near = sum(1 for a, b in placed if abs(a - x) < 0.15 * span and abs(b - y) < 4.0)
         placed.append((x, y))
-        ax.annotate(name, (x, y), textcoords="offset points", xytext=(6, 4 - 13 * near))
+        leader = {"arrowstyle": "-", "lw": 0.5, "color": "#888"} if near else None
+        ax.annotate(name, (x, y), textcoords="offset points", xytext=(6, 4 - 13 * near),
+                    arrowprops=leader, fontsize=8)  # fmt: skip
     if limit is not None:
         ax.axvline(limit, color="#666", ls="--", lw=1)
     ax.set_xlabel(xlabel)
