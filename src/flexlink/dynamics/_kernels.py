@@ -26,9 +26,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from flexlink.mechanisms._kernels import angle_derivatives
+from flexlink.mechanisms._kernels import angle_derivatives_cs
 
-__all__ = ["energies", "jacobian", "power_terms", "rhs"]
+__all__ = ["energies", "jacobian", "power_terms", "rhs", "rhs_into", "rhs_workspace"]
 
 
 @njit(cache=True, nogil=True)
@@ -38,13 +38,20 @@ def _kinematics(q, kin, order):
     ``S`` and its derivatives have one row per full coordinate; ``H`` above ``order`` is zero and
     the derivatives of ``S`` above ``order`` have no rows.
     """
+    phi, _, _, J, H, S, Hr, Tr = _kinematics_cs(q, kin, order)
+    return phi, J, H, S, Hr, Tr
+
+
+@njit(cache=True, nogil=True)
+def _kinematics_cs(q, kin, order):
+    """:func:`_kinematics` with ``cos φ`` and ``sin φ``: ``(φ, cos φ, sin φ, J, H, S, ∂S, ∂²S)``."""
     # every field is read before the first call, so that ``kin`` is released at once
     n_links, ind, dep = kin.n_links, kin.actuated_links, kin.dependent_links
     loop_c, loop_w = kin.loop_offset, kin.loop_weights
     loop_dep, loop_sign = kin.loop_dyad_links, kin.loop_branch
     kind, point, link = kin.dof_kind, kin.dof_point, kin.dof_link
     pw = kin.point_weights
-    phi, J, H, T, _ = angle_derivatives(
+    phi, cs, sn, J, H, T, _ = angle_derivatives_cs(
         q, n_links, ind, dep, loop_c, loop_w, loop_dep, loop_sign, order
     )
     n = kind.size
@@ -54,7 +61,6 @@ def _kinematics(q, kin, order):
     S = np.zeros((n, m))
     Hr = np.zeros((n if order >= 2 else 0, m, m))
     Tr = np.zeros((n if order >= 3 else 0, m, m, m))
-    cs, sn = np.cos(phi), np.sin(phi)
     for d in range(n):
         if kind[d] == 2:  # rotation: the link angle's derivatives
             k = link[d]
@@ -82,21 +88,23 @@ def _kinematics(q, kin, order):
                         s = H[k, a, b] * J[k, c] + H[k, a, c] * J[k, b] + H[k, b, c] * J[k, a]
                         t3 = T[k, a, b, c] - J[k, a] * J[k, b] * J[k, c]
                         Tr[d, a, b, c] += tk * t3 - ek * s
-    return phi, J, H, S, Hr, Tr
+    return phi, cs, sn, J, H, S, Hr, Tr
 
 
 @njit(cache=True, nogil=True)
-def _rotate(out, at, a, c, s):
-    """``out = Tᵀ a T`` with ``T = blkdiag(Rᵀ, 1, Rᵀ, 1)``, ``R = rot(φ)``; ``at`` is workspace.
+def _rotate(out, at, a, e, c, s):
+    """``out = Tᵀ a[e] T`` with ``T = blkdiag(Rᵀ, 1, Rᵀ, 1)``, ``R = rot(φ)``; ``at`` is workspace.
 
     ``c, s = cos φ, sin φ``: ``T`` rotates the ``(x, y)`` pair of each node into the link frame.
+    ``a`` holds one matrix per element (indexed, not sliced: a view per call costs reference
+    counting).
     """
     for i in range(6):  # at = a T
         for p in (0, 3):
-            x, y = a[i, p], a[i, p + 1]
+            x, y = a[e, i, p], a[e, i, p + 1]
             at[i, p] = x * c - y * s
             at[i, p + 1] = x * s + y * c
-            at[i, p + 2] = a[i, p + 2]
+            at[i, p + 2] = a[e, i, p + 2]
     for j in range(6):  # out = Tᵀ at
         for p in (0, 3):
             x, y = at[p, j], at[p + 1, j]
@@ -106,11 +114,11 @@ def _rotate(out, at, a, c, s):
 
 
 @njit(cache=True, nogil=True)
-def _add_rotated(target, dofs, a, c, s, scale):
-    """``target[dofs, dofs] += scale · Tᵀ a T`` with ``T`` as in :func:`_rotate`."""
+def _add_rotated(target, dofs, a, e, c, s, scale):
+    """``target[dofs, dofs] += scale · Tᵀ a[e] T`` with ``T`` as in :func:`_rotate`."""
     at = np.empty((6, 6))
     local = np.empty((6, 6))
-    _rotate(local, at, a, c, s)
+    _rotate(local, at, a, e, c, s)
     for i in range(6):
         di = dofs[i]
         for j in range(6):
@@ -172,10 +180,10 @@ def _assemble(phi, omega, fem, n_full):
         k = el_link[e]
         c, s = np.cos(phi[k]), np.sin(phi[k])
         dofs = el_dofs[e]
-        _add_rotated(M, dofs, m_loc[e], c, s, 1.0)
-        _add_rotated(K, dofs, k_loc[e], c, s, 1.0)
+        _add_rotated(M, dofs, m_loc, e, c, s, 1.0)
+        _add_rotated(K, dofs, k_loc, e, c, s, 1.0)
         if omega[k] != 0.0:
-            _add_rotated(MG, dofs, x_loc[e], c, s, omega[k])
+            _add_rotated(MG, dofs, x_loc, e, c, s, omega[k])
     for d in range(n_full):
         M[d, d] += hub_diag[d]
     return M, K, MG
@@ -187,11 +195,20 @@ def _split(x, n_u, n_q, free, n_full):
     q = x[n_u : n_u + n_q].copy()
     ud = x[n_u + n_q : 2 * n_u + n_q]
     qd = x[2 * n_u + n_q :].copy()
+    uf, udf = _full_displacements(x, n_u, n_q, free, n_full)
+    return u, q, ud, qd, uf, udf
+
+
+@njit(cache=True, nogil=True)
+def _full_displacements(x, n_u, n_q, free, n_full):
+    """``(u_f, u̇_f)``: the elastic displacements and velocities of ``x`` in full coordinates."""
     uf = np.zeros(n_full)
     udf = np.zeros(n_full)
-    uf[free] = u
-    udf[free] = ud
-    return u, q, ud, qd, uf, udf
+    off = n_u + n_q
+    for i in range(n_u):
+        uf[free[i]] = x[i]
+        udf[free[i]] = x[off + i]
+    return uf, udf
 
 
 @njit(cache=True, nogil=True)
@@ -206,19 +223,18 @@ def _convective(Hr, qd):
 
 
 @njit(cache=True, nogil=True)
-def _mass_rows(cs, sn, fem, n_full):
-    """Global ``M`` at link angles ``φ`` (``cs, sn = cos φ, sin φ``), row by row.
+def mass_envelope(element_dofs, free_dofs, n_full):
+    """Where the global and the coupled mass matrices can be non-zero (constant for a mesh).
 
-    Returns ``(vals, ptr, lo, hi)``: ``M[i, j] = vals[ptr[i] + j − lo[i]]`` for ``lo[i] ≤ j ≤
-    hi[i]`` and zero elsewhere. Entries are summed in the order of :func:`_assemble`, so they are
-    the same numbers.
+    Returns ``(lo, hi, ptr, slot, first)``: row ``i`` of the global ``M`` is zero outside
+    ``lo[i] ≤ j ≤ hi[i]`` and starts at ``ptr[i]`` in the packed rows of :func:`_mass_rows`;
+    ``slot[i]`` is the elastic coordinate of full coordinate ``i`` (−1 where it is not free);
+    elastic row ``i`` of the coupled mass matrix is zero left of column ``first[i]``.
     """
-    el_link, el_dofs, m_loc = fem.element_link, fem.element_dofs, fem.element_mass
-    hub_diag = fem.lumped_inertia
     lo = np.arange(n_full)
     hi = np.arange(n_full)
-    for e in range(el_link.size):
-        dofs = el_dofs[e]
+    for e in range(element_dofs.shape[0]):
+        dofs = element_dofs[e]
         d_min, d_max = dofs[0], dofs[0]
         for i in range(1, 6):
             d_min, d_max = min(d_min, dofs[i]), max(d_max, dofs[i])
@@ -229,50 +245,90 @@ def _mass_rows(cs, sn, fem, n_full):
     ptr[0] = 0
     for i in range(n_full):
         ptr[i + 1] = ptr[i] + hi[i] - lo[i] + 1
-    vals = np.zeros(ptr[n_full])
-    at = np.empty((6, 6))
-    me = np.empty((6, 6))
-    for e in range(el_link.size):
-        k = el_link[e]
-        _rotate(me, at, m_loc[e], cs[k], sn[k])
-        dofs = el_dofs[e]
-        for i in range(6):
-            row = ptr[dofs[i]] - lo[dofs[i]]
-            for j in range(6):
-                vals[row + dofs[j]] += me[i, j]
-    for d in range(n_full):
-        vals[ptr[d] + d - lo[d]] += hub_diag[d]
-    return vals, ptr, lo, hi
-
-
-@njit(cache=True, nogil=True)
-def _coupled_mass(cs, sn, S, fem, n_full):
-    """Lower triangle of the coupled mass matrix ``[[PᵀMP, PᵀMS], [SᵀMP, SᵀMS]]`` of eq. 2.
-
-    Built from the rows of :func:`_mass_rows`, without a dense global ``M``. Returns
-    ``(Mm, first)``: row ``i`` of ``Mm`` is zero left of column ``first[i]`` (see
-    :func:`_cholesky_factor`); entries right of the diagonal and left of ``first`` are not set.
-    """
-    free = fem.free_dofs
-    vals, ptr, lo, hi = _mass_rows(cs, sn, fem, n_full)
-    m = S.shape[1]
-    n_u = free.size
-    slot = np.full(n_full, -1)
+    n_u = free_dofs.size
+    slot = np.full(n_full, -1, dtype=np.int64)
     for i in range(n_u):
-        slot[free[i]] = i
-    n_c = n_u + m
-    Mm = np.empty((n_c, n_c))  # only the envelope of the lower triangle is written
-    first = np.empty(n_c, dtype=np.int64)
+        slot[free_dofs[i]] = i
+    first = np.empty(n_u, dtype=np.int64)
     for si in range(n_u):
-        fi = free[si]
+        fi = free_dofs[si]
         f = si
         for j in range(lo[fi], hi[fi] + 1):
             if slot[j] >= 0:
                 f = min(f, slot[j])
         first[si] = f
-        for j in range(f, si + 1):
+    return lo, hi, ptr, slot, first
+
+
+@njit(cache=True, nogil=True)
+def _mass_work(fem, m):
+    """Arrays to build the coupled mass matrix in: ``(vals, Mm, first, MS, rot)``.
+
+    ``vals`` holds the packed rows of :func:`_mass_rows`, ``Mm`` and ``first`` the coupled
+    matrix and its envelope (``first`` set here for the elastic rows and by
+    :func:`_coupled_mass_into` for the ``m`` rigid ones), ``MS`` the product ``M S`` and
+    ``rot`` (2, 6, 6) the rotated element matrix.
+    """
+    n_full = fem.mass_row_lo.size
+    n_u = fem.free_dofs.size
+    n_c = n_u + m
+    first = np.empty(n_c, dtype=np.int64)
+    first[:n_u] = fem.coupled_first
+    vals = np.empty(fem.mass_row_start[n_full])
+    return vals, np.empty((n_c, n_c)), first, np.empty((n_full, m)), np.empty((2, 6, 6))
+
+
+@njit(cache=True, nogil=True)
+def _mass_rows(vals, rot, lo, ptr, cs, sn, el_link, el_dofs, m_loc, hub_diag):
+    """Global ``M`` at link angles ``φ`` (``cs, sn = cos φ, sin φ``), row by row, into ``vals``.
+
+    ``M[i, j] = vals[ptr[i] + j − lo[i]]`` inside the envelope of :func:`mass_envelope`, zero
+    outside; ``rot`` (2, 6, 6) is workspace; the other arguments are fields of ``FemData``.
+    Entries are summed in the order of :func:`_assemble`, so they are the same numbers.
+    """
+    vals[:] = 0.0
+    at, me = rot[0], rot[1]
+    for e in range(el_link.size):
+        k = el_link[e]
+        _rotate(me, at, m_loc, e, cs[k], sn[k])
+        for i in range(6):
+            di = el_dofs[e, i]
+            row = ptr[di] - lo[di]
+            for j in range(6):
+                vals[row + el_dofs[e, j]] += me[i, j]
+    for d in range(lo.size):
+        vals[ptr[d] + d - lo[d]] += hub_diag[d]
+
+
+@njit(cache=True, nogil=True)
+def _coupled_mass(cs, sn, S, fem):
+    """Lower triangle of the coupled mass matrix ``[[PᵀMP, PᵀMS], [SᵀMP, SᵀMS]]`` of eq. 2.
+
+    Returns ``(Mm, first)`` as :func:`_coupled_mass_into`, in new arrays.
+    """
+    return _coupled_mass_into(cs, sn, S, fem, _mass_work(fem, S.shape[1]))
+
+
+@njit(cache=True, nogil=True)
+def _coupled_mass_into(cs, sn, S, fem, work):
+    """Lower triangle of the coupled mass matrix, in the arrays of ``work`` (:func:`_mass_work`).
+
+    Built from the rows of :func:`_mass_rows` inside the envelope of :func:`mass_envelope`,
+    without a dense global ``M``. Returns
+    ``(Mm, first)``: row ``i`` of ``Mm`` is zero left of column ``first[i]`` (see
+    :func:`_cholesky_factor`); entries right of the diagonal and left of ``first`` are not set.
+    """
+    lo, hi, ptr, slot = fem.mass_row_lo, fem.mass_row_hi, fem.mass_row_start, fem.free_slot
+    el_link, el_dofs, m_loc = fem.element_link, fem.element_dofs, fem.element_mass
+    hub_diag = fem.lumped_inertia
+    n_u = fem.free_dofs.size
+    vals, Mm, first, MS, rot = work
+    _mass_rows(vals, rot, lo, ptr, cs, sn, el_link, el_dofs, m_loc, hub_diag)
+    n_full, m = S.shape
+    for si in range(n_u):
+        for j in range(first[si], si + 1):
             Mm[si, j] = 0.0
-    MS = np.zeros((n_full, m))
+    MS[:, :] = 0.0
     for i in range(n_full):
         row = ptr[i] - lo[i]
         si = slot[i]
@@ -342,6 +398,26 @@ def _forces(M, K, MG, S, Sdq, uf, udf, tau, alpha, beta, fem):
 
 
 @njit(cache=True, nogil=True)
+def _to_local(vec, src, el_dofs, e, c, s):
+    """``vec = T src[dofs]`` for element ``e``: ``(c x + s y, −s x + c y, θ)`` per node."""
+    for b0 in (0, 3):
+        gx, gy = src[el_dofs[e, b0]], src[el_dofs[e, b0 + 1]]
+        vec[b0] = c * gx + s * gy
+        vec[b0 + 1] = -s * gx + c * gy
+        vec[b0 + 2] = src[el_dofs[e, b0 + 2]]
+
+
+@njit(cache=True, nogil=True)
+def _add_global(dst, loc, el_dofs, e, c, s):
+    """``dst[dofs] += Tᵀ loc`` for element ``e``."""
+    for b0 in (0, 3):
+        lx, ly = loc[b0], loc[b0 + 1]
+        dst[el_dofs[e, b0]] += c * lx - s * ly
+        dst[el_dofs[e, b0 + 1]] += s * lx + c * ly
+        dst[el_dofs[e, b0 + 2]] += loc[b0 + 2]
+
+
+@njit(cache=True, nogil=True)
 def _element_forces(cs, sn, omega, uf, udf, acc_g, alpha, beta, fem, n_full):
     """``(2M_G + αM) u̇_f + M a`` and ``βK u̇_f + K u_f``, element by element in local frames.
 
@@ -361,13 +437,9 @@ def _element_forces(cs, sn, omega, uf, udf, acc_g, alpha, beta, fem, n_full):
     for e in range(el_link.size):
         k = el_link[e]
         c, s = cs[k], sn[k]
-        dofs = el_dofs[e]
-        for b0 in (0, 3):  # local = T global: (c x + s y, −s x + c y, θ)
-            for vec, src in ((va, udf), (vb, uf), (vg, acc_g)):
-                gx, gy = src[dofs[b0]], src[dofs[b0 + 1]]
-                vec[b0] = c * gx + s * gy
-                vec[b0 + 1] = -s * gx + c * gy
-                vec[b0 + 2] = src[dofs[b0 + 2]]
+        _to_local(va, udf, el_dofs, e, c, s)
+        _to_local(vb, uf, el_dofs, e, c, s)
+        _to_local(vg, acc_g, el_dofs, e, c, s)
         two_w = 2.0 * omega[k]
         for i in range(6):
             aq = 0.0
@@ -378,12 +450,8 @@ def _element_forces(cs, sn, omega, uf, udf, acc_g, alpha, beta, fem, n_full):
                 au += k_loc[e, i, j] * (beta * va[j] + vb[j])
             lq[i] = aq
             lu[i] = au
-        for b0 in (0, 3):  # global = Tᵀ local
-            for loc, dst in ((lq, q_row), (lu, u_row)):
-                lx, ly = loc[b0], loc[b0 + 1]
-                dst[dofs[b0]] += c * lx - s * ly
-                dst[dofs[b0 + 1]] += s * lx + c * ly
-                dst[dofs[b0 + 2]] += loc[b0 + 2]
+        _add_global(q_row, lq, el_dofs, e, c, s)
+        _add_global(u_row, lu, el_dofs, e, c, s)
     for d in range(n_full):
         q_row[d] += hub_diag[d] * (alpha * udf[d] + acc_g[d])
     return q_row, u_row
@@ -427,15 +495,57 @@ def rhs(x, tau, data):
     numpy.ndarray
         ``ẋ``, shape of ``x``; NaN where the coupled mass matrix is not positive definite.
     """
+    out = np.empty(x.size)
+    rhs_into(out, x, tau, data, rhs_workspace(data))
+    return out
+
+
+@njit(cache=True, nogil=True)
+def rhs_workspace(data):
+    """Workspace for :func:`rhs_into`: the arrays the coupled mass matrix is built in.
+
+    Parameters
+    ----------
+    data
+        The model's :class:`~flexlink.dynamics.compiled.ModelData`.
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        Arrays that :func:`rhs_into` overwrites; one workspace per thread.
+    """
+    return _mass_work(data.fem, data.n_q)
+
+
+@njit(cache=True, nogil=True)
+def rhs_into(out, x, tau, data, work):
+    """:func:`rhs` written into ``out``, with the arrays of ``work`` (:func:`rhs_workspace`).
+
+    Parameters
+    ----------
+    out
+        ``ẋ`` on return, shape of ``x``, float64; NaN where the coupled mass matrix is not
+        positive definite.
+    x
+        State ``[u, q, u̇, q̇]``, shape ``(2 (n_u + n_q),)``, float64.
+    tau
+        Actuator torques (N m), shape ``(n_q,)``, float64.
+    data
+        The model's :class:`~flexlink.dynamics.compiled.ModelData`.
+    work
+        A workspace of :func:`rhs_workspace` for the same model.
+    """
     kin, fem = data.kinematics, data.fem
     n_u, n_q = data.n_u, data.n_q
     alpha, beta = data.rayleigh_alpha, data.rayleigh_beta
     free = fem.free_dofs
     n_full = kin.dof_kind.size
     g_full = fem.gravity
-    u, q, ud, qd, uf, udf = _split(x, n_u, n_q, free, n_full)
+    uf, udf = _full_displacements(x, n_u, n_q, free, n_full)
+    q = x[n_u : n_u + n_q].copy()
+    qd = x[2 * n_u + n_q :].copy()
     # a constant order: numba compiles a specialisation for it, a few % faster in the loop
-    phi, J, H, S, Hr, Tr = _kinematics(q, kin, 2)
+    phi, cs, sn, J, H, S, Hr, Tr = _kinematics_cs(q, kin, 2)
     omega = np.zeros(J.shape[0])
     for k in range(J.shape[0]):
         for a in range(n_q):
@@ -443,19 +553,16 @@ def rhs(x, tau, data):
     acc_g = _convective(Hr, qd)
     for d in range(n_full):
         acc_g[d] -= g_full[d]
-    cs, sn = np.cos(phi), np.sin(phi)
     q_row, u_row = _element_forces(cs, sn, omega, uf, udf, acc_g, alpha, beta, fem, n_full)
     h = _generalised_forces(q_row, u_row, S, tau, fem)
-    Mm, first = _coupled_mass(cs, sn, S, fem, n_full)
+    Mm, first = _coupled_mass_into(cs, sn, S, fem, work)
     nr = n_u + n_q
-    out = np.empty(x.size)
     out[:nr] = x[nr:]
     if _cholesky_factor(Mm, first):
         _cholesky_substitute(Mm, first, h.reshape(nr, 1))
         out[nr:] = h
     else:
         out[nr:] = np.nan
-    return out
 
 
 @njit(cache=True, nogil=True)
@@ -494,7 +601,7 @@ def jacobian(x, tau, data):
     M, K, MG = _assemble(phi, omega, fem, n_full)
     Sdq = _convective(Hr, qd)
     cs, sn = np.cos(phi), np.sin(phi)
-    Mm, first = _coupled_mass(cs, sn, S, fem, n_full)
+    Mm, first = _coupled_mass(cs, sn, S, fem)
     h = _forces(M, K, MG, S, Sdq, uf, udf, tau, alpha, beta, fem)
     definite = _cholesky_factor(Mm, first)  # factored once for both solves
     acc = h.copy() if definite else np.full(h.size, np.nan)
@@ -532,12 +639,12 @@ def jacobian(x, tau, data):
                 domega += H[k, a, c] * qd[a]
             dofs = el_dofs[e]
             if jc != 0.0:
-                _add_rotated(MG1, dofs, x_loc[e], cs[k], sn[k], jc)
-                _add_rotated(dM, dofs, dm_loc[e], cs[k], sn[k], jc)
-                _add_rotated(dK, dofs, dk_loc[e], cs[k], sn[k], jc)
-                _add_rotated(dMG, dofs, dx_loc[e], cs[k], sn[k], omega[k] * jc)
+                _add_rotated(MG1, dofs, x_loc, e, cs[k], sn[k], jc)
+                _add_rotated(dM, dofs, dm_loc, e, cs[k], sn[k], jc)
+                _add_rotated(dK, dofs, dk_loc, e, cs[k], sn[k], jc)
+                _add_rotated(dMG, dofs, dx_loc, e, cs[k], sn[k], omega[k] * jc)
             if domega != 0.0:
-                _add_rotated(dMG, dofs, x_loc[e], cs[k], sn[k], domega)
+                _add_rotated(dMG, dofs, x_loc, e, cs[k], sn[k], domega)
         # q̇ column
         dsdq_qd = np.zeros(n_full)
         for d in range(n_full):

@@ -8,6 +8,8 @@ compiled with ``cache=True, nogil=True``:
 .. autosummary::
 
    rhs
+   rhs_into
+   rhs_workspace
    jacobian
    energies
    power_terms
@@ -37,9 +39,26 @@ import numpy as np
 
 # The kernels live next to their helpers: numba invalidates the on-disk cache of a function
 # only when its own source file changes.
-from flexlink.dynamics._kernels import energies, jacobian, power_terms, rhs
+from flexlink.dynamics._kernels import (
+    energies,
+    jacobian,
+    power_terms,
+    rhs,
+    rhs_into,
+    rhs_workspace,
+)
 
-__all__ = ["FemData", "KinematicsData", "ModelData", "energies", "jacobian", "power_terms", "rhs"]
+__all__ = [
+    "FemData",
+    "KinematicsData",
+    "ModelData",
+    "energies",
+    "jacobian",
+    "power_terms",
+    "rhs",
+    "rhs_into",
+    "rhs_workspace",
+]
 
 # numba's on-disk cache knows these classes by name and field types, not field names: after
 # swapping fields of the same type, delete the cached kernels (``__pycache__/*.nbi``, ``*.nbc``).
@@ -82,6 +101,12 @@ class FemData(NamedTuple):
     lumped_inertia: np.ndarray  # (n_full,) kg or kg m²: rotors and point masses, diagonal of M
     torque_map: np.ndarray  # (n_full, n_q): B_f, nodal load per unit torque (1 at root rotation)
     gravity: np.ndarray  # (n_full,) m/s²: gravitational acceleration of each full coordinate
+    # where the mass matrices can be non-zero (the kernels' mass_envelope of the element dofs):
+    mass_row_lo: np.ndarray  # (n_full,) int64: first column of row i of M inside its envelope
+    mass_row_hi: np.ndarray  # (n_full,) int64: last column of row i of M inside its envelope
+    mass_row_start: np.ndarray  # (n_full + 1,) int64: start of row i in M's packed rows
+    free_slot: np.ndarray  # (n_full,) int64: index in u of each full coordinate, -1 if not free
+    coupled_first: np.ndarray  # (n_u,) int64: first column of the coupled mass matrix's row i
 
 
 class ModelData(NamedTuple):

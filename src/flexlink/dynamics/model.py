@@ -117,6 +117,7 @@ class ERLSModel:
             point_offset=d.point_c,
             point_weights=d.point_w,
         )
+        lo, hi, start, slot, first = _kernels.mass_envelope(d.element_dofs, d.free, d.n_full)
         fem = FemData(
             free_dofs=d.free,
             element_link=d.element_link,
@@ -130,6 +131,11 @@ class ERLSModel:
             lumped_inertia=hub,
             torque_map=b_full,
             gravity=g_full,
+            mass_row_lo=lo,
+            mass_row_hi=hi,
+            mass_row_start=start,
+            free_slot=slot,
+            coupled_first=first,
         )
         return ModelData(
             kinematics=kinematics,

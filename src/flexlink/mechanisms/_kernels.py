@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["angle_derivatives", "dyad", "point_derivatives"]
+__all__ = ["angle_derivatives", "angle_derivatives_cs", "dyad", "point_derivatives"]
 
 
 @njit(cache=True, nogil=True)
@@ -99,6 +99,18 @@ def angle_derivatives(q, n_links, ind, dep, loop_c, loop_w, loop_dep, loop_sign,
     Returns ``(phi, J, H, T, closure)``; derivatives above ``order`` are left zero. ``closure``
     holds each loop's dyad closure value (see :func:`dyad`).
     """
+    phi, _, _, J, H, T, closure = angle_derivatives_cs(
+        q, n_links, ind, dep, loop_c, loop_w, loop_dep, loop_sign, order
+    )
+    return phi, J, H, T, closure
+
+
+@njit(cache=True, nogil=True)
+def angle_derivatives_cs(q, n_links, ind, dep, loop_c, loop_w, loop_dep, loop_sign, order):
+    """:func:`angle_derivatives` with ``cos φ`` and ``sin φ``: ``(phi, cs, sn, J, H, T, closure)``.
+
+    For callers that need the cosines and sines of the link angles too (computed once here).
+    """
     m = ind.size
     closure = np.zeros(loop_c.shape[0])
     phi = _solve_angles(q, n_links, ind, loop_c, loop_w, loop_dep, loop_sign, closure)
@@ -107,11 +119,11 @@ def angle_derivatives(q, n_links, ind, dep, loop_c, loop_w, loop_dep, loop_sign,
     T = np.zeros((n_links, m, m, m))
     for a in range(m):
         J[ind[a], a] = 1.0
-    nd = dep.size
-    if nd == 0:
-        return phi, J, H, T, closure
     cs = np.cos(phi)
     sn = np.sin(phi)
+    nd = dep.size
+    if nd == 0:
+        return phi, cs, sn, J, H, T, closure
     nl = loop_c.shape[0]
     G = np.zeros((2 * nl, nd))
     for i in range(nl):
@@ -129,9 +141,10 @@ def angle_derivatives(q, n_links, ind, dep, loop_c, loop_w, loop_dep, loop_sign,
     Ginv = _inverse(G)
     sol = _matmul(Ginv, rhs)
     for j in range(nd):
-        J[dep[j], :] = sol[j, :]
+        for a in range(m):
+            J[dep[j], a] = sol[j, a]
     if order < 2:
-        return phi, J, H, T, closure
+        return phi, cs, sn, J, H, T, closure
     rhs2 = np.zeros((2 * nl, m * m))
     for i in range(nl):
         for k in range(n_links):
@@ -149,7 +162,7 @@ def angle_derivatives(q, n_links, ind, dep, loop_c, loop_w, loop_dep, loop_sign,
             for b in range(m):
                 H[dep[j], a, b] = sol2[j, a * m + b]
     if order < 3:
-        return phi, J, H, T, closure
+        return phi, cs, sn, J, H, T, closure
     rhs3 = np.zeros((2 * nl, m * m * m))
     for i in range(nl):
         for k in range(n_links):
@@ -170,7 +183,7 @@ def angle_derivatives(q, n_links, ind, dep, loop_c, loop_w, loop_dep, loop_sign,
             for b in range(m):
                 for c in range(m):
                     T[dep[j], a, b, c] = sol3[j, (a * m + b) * m + c]
-    return phi, J, H, T, closure
+    return phi, cs, sn, J, H, T, closure
 
 
 @njit(cache=True, nogil=True)

@@ -60,7 +60,7 @@ import numpy as np
 from numba import njit
 
 from flexlink.dynamics import compiled
-from flexlink.simulation.integrator import _factor_reduced, _solve_reduced
+from flexlink.simulation.integrator import _factor_reduced
 
 __all__ = [
     "DEFAULT_ATOL",
@@ -217,6 +217,57 @@ def _factor_slot(a21, a22, c, r_inv, r_c, stamp):
 
 
 @njit(cache=True, nogil=True)
+def _solve_reduced_into(out, a22, r_inv, c, rhs, tmp, v):
+    """``out = (cI − J)⁻¹ rhs`` as ``integrator._solve_reduced``, without new arrays.
+
+    ``tmp`` and ``v`` (half the size of ``rhs``) are workspace; ``out`` must not be ``rhs``.
+    The operations are those of ``_solve_reduced``, in the same order.
+    """
+    nr = a22.shape[0]
+    r1 = rhs[:nr]
+    np.dot(a22, r1, tmp)
+    for k in range(nr):
+        v[k] = (rhs[nr + k] + c * r1[k]) - tmp[k]
+    np.dot(r_inv, v, tmp)
+    for k in range(nr):
+        out[k] = tmp[k]
+        out[nr + k] = c * tmp[k] - r1[k]
+
+
+@njit(cache=True, nogil=True)
+def _stage_state(xi, x, U, i):
+    """``xi = x + Σ_{j<i} a_ij U_j`` of stage ``i``, in place."""
+    xi[:] = x
+    for j in range(i):
+        a_ij = _A[i, j]
+        if a_ij != 0.0:
+            for k in range(xi.size):
+                xi[k] += a_ij * U[j, k]
+
+
+@njit(cache=True, nogil=True)
+def _add_stage_terms(g, U, i, h):
+    """``g += Σ_{j<i} (c_ij / h) U_j`` of stage ``i``, in place."""
+    for j in range(i):
+        if _C[i, j] != 0.0:
+            c_ij = _C[i, j] / h
+            for k in range(g.size):
+                g[k] += c_ij * U[j, k]
+
+
+@njit(cache=True, nogil=True)
+def _combine_stages(x_new, err_vec, x, U):
+    """``x_new = x + Σ m_i U_i`` and ``err_vec = Σ e_i U_i``, in place."""
+    x_new[:] = x
+    err_vec[:] = 0.0
+    for i in range(_M.size):
+        m_i, e_i = _M[i], _E[i]
+        for k in range(x.size):
+            x_new[k] += m_i * U[i, k]
+            err_vec[k] += e_i * U[i, k]
+
+
+@njit(cache=True, nogil=True)
 def advance_adaptive(
     x, tau, duration, data, ws, rtol, atol, jac_dq_rad, h_max, track_energy, stats
 ):
@@ -256,6 +307,11 @@ def advance_adaptive(
     err_prev = 1.0
     n_st = _M.size
     U = np.empty((n_st, n_x))
+    rhs_work = compiled.rhs_workspace(data)
+    x = x.copy()  # x and x_new swap: the caller's array is not written
+    xi, g = np.empty(n_x), np.empty(n_x)
+    x_new, err_vec, err_f = np.empty(n_x), np.empty(n_x), np.empty(n_x)
+    tmp, v = np.empty(nr), np.empty(nr)
     while duration - t > 1e-12 * duration:
         remaining = duration - t
         n_left = np.ceil(remaining / min(h_prop, h_max) * (1.0 - 1e-9))
@@ -266,31 +322,22 @@ def advance_adaptive(
         r_w = r_inv[slot]
         c_w = r_c[0, slot]
         for i in range(n_st):
-            xi = x.copy()
-            for j in range(i):
-                if _A[i, j] != 0.0:
-                    xi += _A[i, j] * U[j]
-            g = compiled.rhs(xi, tau, data)
-            for j in range(i):
-                if _C[i, j] != 0.0:
-                    g += (_C[i, j] / h) * U[j]
-            U[i] = _solve_reduced(a22, r_w, c_w, g)
+            _stage_state(xi, x, U, i)
+            compiled.rhs_into(g, xi, tau, data, rhs_work)
+            _add_stage_terms(g, U, i, h)
+            _solve_reduced_into(U[i], a22, r_w, c_w, g, tmp, v)
         stats[2] += n_st
-        x_new = x.copy()
-        err_vec = np.zeros(n_x)
-        for i in range(n_st):
-            x_new += _M[i] * U[i]
-            err_vec += _E[i] * U[i]
+        _combine_stages(x_new, err_vec, x, U)
         # (I − hγJ)⁻¹ e: the embedded solution is not L-stable (R̂(∞) ≈ −0.48); filtered, the
         # estimate of a damped, unresolved stiff component vanishes as it should
-        err_vec = _solve_reduced(a22, r_w, c_w, err_vec) * c_w
+        _solve_reduced_into(err_f, a22, r_w, c_w, err_vec, tmp, v)
         err = 0.0
         for kk in range(nr + tau.size):  # displacements, angles and crank speeds
             k = kk if kk < nr else kk + n_u
             sc = scale_abs[k]
             if k < n_u or k >= nr:  # not the angles: their size depends on the origin
                 sc += rtol * max(abs(x[k]), abs(x_new[k]))
-            err = max(err, abs(err_vec[k]) / sc)
+            err = max(err, abs(err_f[k] * c_w) / sc)
         if not np.isfinite(err):
             err = 1e10
         err = max(err, 1e-10)
@@ -305,7 +352,7 @@ def advance_adaptive(
                 work += 0.5 * h * (p_in + p_in1)
                 dissipated += 0.5 * h * (p_d + p_d1)
                 p_in, p_d = p_in1, p_d1
-            x = x_new
+            x, x_new = x_new, x
             fresh = False
             rejected_here = 0
             fac = min(max(0.9 * err ** (-_PI_ALPHA) * err_prev**_PI_BETA, 0.2), _GROW_MAX)
