@@ -19,6 +19,8 @@ blocks. Both sum the same non-zero terms in the same order as the dense products
 
 Each function reads the fields it needs before its first call of another kernel: a tuple still
 in use after a call is reference-counted array by array, which made ``f(x, τ)`` 4–7 % slower.
+For the same reason :func:`rhs_into` hands its helpers arrays rather than the ``FemData`` tuple,
+and loops index the element arrays rather than slice them (every view is reference-counted).
 """
 
 from __future__ import annotations
@@ -311,17 +313,24 @@ def _coupled_mass(cs, sn, S, fem):
 
 @njit(cache=True, nogil=True)
 def _coupled_mass_into(cs, sn, S, fem, work):
+    """Lower triangle of the coupled mass matrix, in the arrays of ``work`` (:func:`_mass_work`)."""
+    env = (fem.mass_row_lo, fem.mass_row_hi, fem.mass_row_start, fem.free_slot)
+    el = (fem.element_link, fem.element_dofs, fem.element_mass, fem.lumped_inertia)
+    return _coupled_mass_env(cs, sn, S, env, el, fem.free_dofs.size, work)
+
+
+@njit(cache=True, nogil=True)
+def _coupled_mass_env(cs, sn, S, env, el, n_u, work):
     """Lower triangle of the coupled mass matrix, in the arrays of ``work`` (:func:`_mass_work`).
 
-    Built from the rows of :func:`_mass_rows` inside the envelope of :func:`mass_envelope`,
-    without a dense global ``M``. Returns
-    ``(Mm, first)``: row ``i`` of ``Mm`` is zero left of column ``first[i]`` (see
+    ``env`` is ``(lo, hi, ptr, slot)`` of :func:`mass_envelope` and ``el`` the element links,
+    dofs, mass matrices and the lumped inertias (fields of ``FemData``); ``n_u`` is the number
+    of elastic coordinates. Built from the rows of :func:`_mass_rows`, without a dense global
+    ``M``. Returns ``(Mm, first)``: row ``i`` of ``Mm`` is zero left of column ``first[i]`` (see
     :func:`_cholesky_factor`); entries right of the diagonal and left of ``first`` are not set.
     """
-    lo, hi, ptr, slot = fem.mass_row_lo, fem.mass_row_hi, fem.mass_row_start, fem.free_slot
-    el_link, el_dofs, m_loc = fem.element_link, fem.element_dofs, fem.element_mass
-    hub_diag = fem.lumped_inertia
-    n_u = fem.free_dofs.size
+    lo, hi, ptr, slot = env
+    el_link, el_dofs, m_loc, hub_diag = el
     vals, Mm, first, MS, rot = work
     _mass_rows(vals, rot, lo, ptr, cs, sn, el_link, el_dofs, m_loc, hub_diag)
     n_full, m = S.shape
@@ -418,15 +427,15 @@ def _add_global(dst, loc, el_dofs, e, c, s):
 
 
 @njit(cache=True, nogil=True)
-def _element_forces(cs, sn, omega, uf, udf, acc_g, alpha, beta, fem, n_full):
+def _element_forces(cs, sn, omega, uf, udf, acc_g, alpha, beta, el_link, el_dofs, mkx, hub_diag):
     """``(2M_G + αM) u̇_f + M a`` and ``βK u̇_f + K u_f``, element by element in local frames.
 
     Equal to the products with the assembled matrices of :func:`_assemble` (which the Jacobian
-    uses), at the cost of rotating vectors instead of matrices.
+    uses), at the cost of rotating vectors instead of matrices. ``mkx`` holds the element mass,
+    stiffness and gyroscopic matrices; the other arrays are fields of ``FemData``.
     """
-    el_link, el_dofs = fem.element_link, fem.element_dofs
-    m_loc, k_loc, x_loc = fem.element_mass, fem.element_stiffness, fem.element_gyroscopic
-    hub_diag = fem.lumped_inertia
+    m_loc, k_loc, x_loc = mkx
+    n_full = hub_diag.size
     q_row = np.zeros(n_full)
     u_row = np.zeros(n_full)
     va = np.empty(6)
@@ -460,7 +469,12 @@ def _element_forces(cs, sn, omega, uf, udf, acc_g, alpha, beta, fem, n_full):
 @njit(cache=True, nogil=True)
 def _generalised_forces(q_row, u_row, S, tau, fem):
     """Right-hand side ``[−Pᵀ(q_row + u_row), Sᵀ(B_f τ − q_row)]`` of eq. 2 from nodal forces."""
-    free, b_full = fem.free_dofs, fem.torque_map
+    return _generalised(q_row, u_row, S, tau, fem.free_dofs, fem.torque_map)
+
+
+@njit(cache=True, nogil=True)
+def _generalised(q_row, u_row, S, tau, free, b_full):
+    """:func:`_generalised_forces` from the free coordinates and ``B_f``."""
     n_full, m = S.shape
     n_u = free.size
     h = np.empty(n_u + m)
@@ -538,9 +552,12 @@ def rhs_into(out, x, tau, data, work):
     kin, fem = data.kinematics, data.fem
     n_u, n_q = data.n_u, data.n_q
     alpha, beta = data.rayleigh_alpha, data.rayleigh_beta
-    free = fem.free_dofs
+    free, b_full = fem.free_dofs, fem.torque_map
     n_full = kin.dof_kind.size
     g_full = fem.gravity
+    el_link, el_dofs, hub = fem.element_link, fem.element_dofs, fem.lumped_inertia
+    mkx = (fem.element_mass, fem.element_stiffness, fem.element_gyroscopic)
+    env = (fem.mass_row_lo, fem.mass_row_hi, fem.mass_row_start, fem.free_slot)
     uf, udf = _full_displacements(x, n_u, n_q, free, n_full)
     q = x[n_u : n_u + n_q].copy()
     qd = x[2 * n_u + n_q :].copy()
@@ -553,9 +570,12 @@ def rhs_into(out, x, tau, data, work):
     acc_g = _convective(Hr, qd)
     for d in range(n_full):
         acc_g[d] -= g_full[d]
-    q_row, u_row = _element_forces(cs, sn, omega, uf, udf, acc_g, alpha, beta, fem, n_full)
-    h = _generalised_forces(q_row, u_row, S, tau, fem)
-    Mm, first = _coupled_mass_into(cs, sn, S, fem, work)
+    q_row, u_row = _element_forces(
+        cs, sn, omega, uf, udf, acc_g, alpha, beta, el_link, el_dofs, mkx, hub
+    )
+    h = _generalised(q_row, u_row, S, tau, free, b_full)
+    el = (el_link, el_dofs, mkx[0], hub)
+    Mm, first = _coupled_mass_env(cs, sn, S, env, el, n_u, work)
     nr = n_u + n_q
     out[:nr] = x[nr:]
     if _cholesky_factor(Mm, first):
