@@ -128,8 +128,8 @@ def test_a_fraction_of_the_compensation_shifts_the_cranks_part_way() -> None:
 
 def test_the_crank_reference_and_its_rate() -> None:
     """``cranks`` gives the crank columns of the rows and their rate: without a shift the plan's
-    own angles and velocities (the planner's spline derivative, an independent oracle), with one
-    a rate whose integral is the change of the shifted angles."""
+    own angles and velocities, with one a rate whose integral is the change of the shifted
+    angles."""
     exp = build_experiment(load_experiment("paper"))
     model, traj, Ts = exp.prediction, exp.trajectory, exp.mpc.Ts
     penalised = ("L2_mid_transverse",)
@@ -138,7 +138,7 @@ def test_the_crank_reference_and_its_rate() -> None:
     angles, rates = none.cranks(t)
     planned = traj.sample(t)
     np.testing.assert_allclose(angles, planned.q, atol=1e-15)
-    np.testing.assert_allclose(rates, planned.qd, atol=2e-3 * np.abs(planned.qd).max())
+    np.testing.assert_allclose(rates, planned.qd, atol=1e-15)
     full = BendingCompensation(model, traj, Ts, penalised)
     angles, rates = full.cranks(t)
     np.testing.assert_array_equal(angles, full.rows(t)[:, :2])

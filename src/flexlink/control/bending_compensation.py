@@ -82,7 +82,8 @@ class BendingCompensation:
                 table[k, n_q + i] = model.output_row(name, q[k]) @ u[k]
         table[:, n_q:] *= planned_elastic / elastic_unit_m
         self._t, self._table = plan.times, table
-        self._crank_rates = np.gradient(table[:, :n_q], plan.times, axis=0)
+        self._shift_rates = np.gradient(table[:, :n_q] - q, plan.times, axis=0)
+        self._trajectory = trajectory
         self._model, self._q, self._moving = model, q, plan.moving
 
     @property
@@ -92,9 +93,12 @@ class BendingCompensation:
 
     def cranks(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The crank reference (rad) and its rate (rad/s) at the times ``t`` (s), each
-        (len(t), n_q): the crank columns of :meth:`rows`, the rate by differences of the table."""
-        n_q = self._crank_rates.shape[1]
-        return self.rows(t)[:, :n_q], _interpolated(t, self._t, self._crank_rates)
+        (len(t), n_q): the crank columns of :meth:`rows`; the rate is the plan's plus that of
+        the shift, by differences of the table."""
+        t = np.asarray(t, dtype=float).reshape(-1)
+        n_q = self._shift_rates.shape[1]
+        planned = np.reshape(self._trajectory.sample(t).qd, (t.size, n_q))
+        return self.rows(t)[:, :n_q], planned + _interpolated(t, self._t, self._shift_rates)
 
     def shift_torque(self) -> np.ndarray:
         """The torque that gives the cranks the acceleration of their shift, per row, N m,
