@@ -51,17 +51,21 @@ def advance_interval(x, tau, h, n_steps, data, track_energy, trapezoidal):
     c = 1.0 / (gamma * h)
     r_inv = np.empty((nr, nr))
     _factor_reduced(a21, a22, c, r_inv)
+    tmp, v = np.empty(nr), np.empty(nr)
+    k1, k2 = np.empty(2 * nr), np.empty(2 * nr)
     work = 0.0
     dissipated = 0.0
     if track_energy:
         p_in, p_d = compiled.power_terms(x, tau, data)
     for _ in range(n_steps):
-        k1 = _solve_reduced(a22, r_inv, c, compiled.rhs(x, tau, data)) * c
+        _solve_reduced_into(k1, a22, r_inv, c, compiled.rhs(x, tau, data), tmp, v)
+        k1 *= c
         if trapezoidal:
             x = x + h * k1
         else:
             g = compiled.rhs(x + h * k1, tau, data) - 2.0 * k1
-            k2 = _solve_reduced(a22, r_inv, c, g) * c
+            _solve_reduced_into(k2, a22, r_inv, c, g, tmp, v)
+            k2 *= c
             x = x + h * (1.5 * k1 + 0.5 * k2)
         if track_energy:
             p_in1, p_d1 = compiled.power_terms(x, tau, data)
@@ -82,14 +86,20 @@ def _factor_reduced(a21, a22, c, r_inv):
 
 
 @njit(cache=True, nogil=True)
-def _solve_reduced(a22, r_inv, c, rhs):
-    """``(cI − J)⁻¹ rhs`` with ``J = [[0, I], [A21, A22]]`` and ``r_inv`` of
-    :func:`_factor_reduced`."""
+def _solve_reduced_into(out, a22, r_inv, c, rhs, tmp, v):
+    """``out = (cI − J)⁻¹ rhs`` with ``J = [[0, I], [A21, A22]]`` and ``r_inv`` of
+    :func:`_factor_reduced`, without new arrays.
+
+    ``tmp`` and ``v`` (half the size of ``rhs``) are workspace; ``out`` must not be ``rhs``.
+    With ``rhs = [r1, r2]`` the lower half ``z`` of the solution is
+    ``(c² I − c A22 − A21)⁻¹ (r2 + c r1 − A22 r1)`` and the upper half ``c z − r1``.
+    """
     nr = a22.shape[0]
     r1 = rhs[:nr]
-    v = rhs[nr:] + c * r1 - a22 @ r1
-    out = np.empty(2 * nr)
-    lo = r_inv @ v
-    out[:nr] = lo
-    out[nr:] = c * lo - r1
-    return out
+    np.dot(a22, r1, tmp)
+    for k in range(nr):
+        v[k] = (rhs[nr + k] + c * r1[k]) - tmp[k]
+    np.dot(r_inv, v, tmp)
+    for k in range(nr):
+        out[k] = tmp[k]
+        out[nr + k] = c * tmp[k] - r1[k]

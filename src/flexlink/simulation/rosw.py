@@ -60,7 +60,7 @@ import numpy as np
 from numba import njit
 
 from flexlink.dynamics import compiled
-from flexlink.simulation.integrator import _factor_reduced
+from flexlink.simulation.integrator import _factor_reduced, _solve_reduced_into
 
 __all__ = [
     "DEFAULT_ATOL",
@@ -214,24 +214,6 @@ def _factor_slot(a21, a22, c, r_inv, r_c, stamp):
         r_c[0, slot] = c
     r_c[1, slot] = stamp
     return slot, factored
-
-
-@njit(cache=True, nogil=True)
-def _solve_reduced_into(out, a22, r_inv, c, rhs, tmp, v):
-    """``out = (cI − J)⁻¹ rhs`` as ``integrator._solve_reduced``, without new arrays.
-
-    ``tmp`` and ``v`` (half the size of ``rhs``) are workspace; ``out`` must not be ``rhs``.
-    The operations are those of ``_solve_reduced``, in the same order.
-    """
-    nr = a22.shape[0]
-    r1 = rhs[:nr]
-    np.dot(a22, r1, tmp)
-    for k in range(nr):
-        v[k] = (rhs[nr + k] + c * r1[k]) - tmp[k]
-    np.dot(r_inv, v, tmp)
-    for k in range(nr):
-        out[k] = tmp[k]
-        out[nr + k] = c * tmp[k] - r1[k]
 
 
 @njit(cache=True, nogil=True)
