@@ -175,6 +175,20 @@ def test_bench_model_runs() -> None:
         assert payload[key] > 0.0
 
 
+def test_bench_control_splits_the_sample_and_gives_the_real_time_ratio() -> None:
+    result = invoke("bench", "control", "--repeat", "1", "--duration", "0.02", "--json")
+    assert result.exit_code == 0, result.output
+    payload = json.loads(result.stdout)
+    parts = payload["sample_mean_us"]
+    assert set(parts) == {"sensors", "controller", "plant", "prediction", "rest"}
+    assert all(v > 0.0 for v in parts.values())
+    assert payload["simulated_s"] == pytest.approx(0.02)
+    wall_per_sample = payload["run_wall_time_s"] / 20 * 1e6
+    assert sum(parts.values()) <= wall_per_sample  # the parts of a sample lie within the run
+    assert payload["run_sim_s_per_wall_s"] == pytest.approx(0.02 / payload["run_wall_time_s"])
+    assert payload["target_run_sim_s_per_wall_s"] == 5.0
+
+
 def test_failed_write_leaves_nothing_behind(tmp_path: Path) -> None:
     from flexlink.results import write_dataset
 

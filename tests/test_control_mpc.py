@@ -613,7 +613,12 @@ def test_compiled_condensed_model_equals_the_prediction_matrices() -> None:
 
 def test_closed_loop_records_the_parts_of_the_controller_step(five_bar_model) -> None:
     from flexlink.planning import plan_paper_circle
-    from flexlink.simulation.closed_loop import STEP_PARTS, LoopSettings, run_closed_loop
+    from flexlink.simulation.closed_loop import (
+        SAMPLE_PARTS,
+        STEP_PARTS,
+        LoopSettings,
+        run_closed_loop,
+    )
     from flexlink.simulation.sensors import SensorSettings
 
     settings = MPCSettings(Ts=1e-3, Hp=10, output_weights=(4e4, 4e4, 2e3, 2e3), w_min=-5,
@@ -628,3 +633,9 @@ def test_closed_loop_records_the_parts_of_the_controller_step(five_bar_model) ->
     np.testing.assert_allclose(total, result.step_time_s, rtol=1e-9, atol=1e-12)
     assert all(np.all(parts[name] >= 0.0) for name in STEP_PARTS)
     assert np.all(parts["qp_solver"] <= parts["qp_solve"])  # the solver's own time is inside
+    # a whole sample: disjoint parts of it, the controller step among them, within the run
+    sample = result.sample_parts_s
+    assert tuple(sample) == SAMPLE_PARTS
+    assert all(v.shape == result.t.shape and np.all(v >= 0.0) for v in sample.values())
+    np.testing.assert_array_equal(sample["controller"], result.step_time_s)
+    assert sum(float(v.sum()) for v in sample.values()) <= result.wall_time_s

@@ -273,17 +273,20 @@ def bench_control(
     ] = True,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:
-    """Controller step (measurement to torque) of the paper run, per part, and the bare QP solve.
+    """Controller step (measurement to torque) of the paper run, per part, and the bare QP solve;
+    where a whole sample's time goes, and the run's simulated seconds per wall second.
 
     The parts add up to the step: EKF update, putting a new model in force, reference lookup,
     QP vector formation (and the rest of the MPC step), QP solve call, and the relinearisation
     when it runs on the loop's thread (``--no-background``). ``qp_solver`` is the time daqp
-    itself reports for the solve (inside ``qp_solve``).
+    itself reports for the solve (inside ``qp_solve``). A sample's mean wall time is split into
+    the measurement, the controller step, the plant, the EKF's prediction and the rest. Target
+    of the whole run: 5x real time.
     """
     from dataclasses import replace
 
     from flexlink.experiments.runner import build_experiment
-    from flexlink.simulation.closed_loop import STEP_PARTS, run_closed_loop
+    from flexlink.simulation.closed_loop import SAMPLE_PARTS, STEP_PARTS, run_closed_loop
 
     if repeat < 1 or not duration > 0:
         fail("--repeat must be >= 1 and --duration > 0")
@@ -299,9 +302,13 @@ def bench_control(
     run(0.02)  # warm up (compilation)
     names = ("step", *STEP_PARTS, "qp_solver")
     stats: dict[str, list[tuple[float, float]]] = {k: [] for k in names}
-    walls = []
+    walls, simulated = [], []
+    sample_us: dict[str, list[float]] = {k: [] for k in SAMPLE_PARTS}
     for _ in range(repeat):
         result = run(duration)
+        for k in SAMPLE_PARTS:
+            sample_us[k].append(float(np.mean(result.sample_parts_s[k])) * 1e6)
+        simulated.append(len(result.t) * exp.mpc.Ts)
         series = {"step": result.step_time_s, **result.step_parts_s}
         for k in names:
             v = np.asarray(series[k], dtype=float) * 1e6
@@ -323,8 +330,11 @@ def bench_control(
         "Ts_ms": exp.mpc.Ts * 1e3,
         "Hp": exp.mpc.Hp,
         "Hc": exp.mpc.Hc,
+        "sample_mean_us": {k: statistics.median(v) for k, v in sample_us.items()},
         "run_wall_time_s": statistics.median(walls),
-        "simulated_s": duration,
+        "simulated_s": statistics.median(simulated),
+        "run_sim_s_per_wall_s": statistics.median(simulated) / statistics.median(walls),
+        "target_run_sim_s_per_wall_s": 5.0,
         "repeat": repeat,
     }
 
@@ -334,8 +344,13 @@ def bench_control(
         rows.append(("  qp_solver (bare daqp)", us["qp_solver"]))
         for k, v in rows:
             typer.echo(f"{k:28s} {v['median']:10.1f} {v['p99']:10.1f}")
-        for k in ("background", "Ts_ms", "Hp", "Hc", "run_wall_time_s", "simulated_s", "repeat"):
-            typer.echo(f"{k:28s} {m[k]}")
+        typer.echo(f"{'sample part':28s} {'mean µs':>10s}")
+        for k, v in m["sample_mean_us"].items():
+            typer.echo(f"{'  ' + k:28s} {v:10.1f}")
+        typer.echo(f"{'  whole sample':28s} {sum(m['sample_mean_us'].values()):10.1f}")
+        for k in ("background", "Ts_ms", "Hp", "Hc", "run_wall_time_s", "simulated_s",
+                  "run_sim_s_per_wall_s", "target_run_sim_s_per_wall_s", "repeat"):  # fmt: skip
+            typer.echo(f"{k:28s} {m[k]:.4g}" if isinstance(m[k], float) else f"{k:28s} {m[k]}")
 
     emit(payload, as_json, human)
     sys.stdout.flush()

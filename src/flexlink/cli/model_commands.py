@@ -357,7 +357,7 @@ def simulate_command(
             "--atol",
             metavar="A",
             help="Absolute tolerance of the local error (ros34pw2): m or rad for the "
-            "displacements and angles, per ms for the crank speeds.",
+            "displacements and angles, per 0.3 ms for the crank speeds.",
         ),
     ] = str(rosw.DEFAULT_ATOL),
     step: Annotated[

@@ -77,6 +77,7 @@ __all__ = [
     "ELASTIC_REFERENCES",
     "MAX_SAMPLES",
     "MAX_STEPS_PER_SAMPLE",
+    "SAMPLE_PARTS",
     "STEP_PARTS",
     "ClosedLoopResult",
     "LoopSettings",
@@ -99,6 +100,11 @@ STEP_PARTS: tuple[str, ...] = (
 the EKF update, putting a new model in force, the reference lookup, the MPC step without its QP
 solve (QP vector formation, checks, clipping), the QP solve call, and the relinearisation when
 it runs on the loop's thread (``LoopSettings.background`` off; else only preparing the job)."""
+SAMPLE_PARTS: tuple[str, ...] = ("sensors", "controller", "plant", "prediction", "rest")
+"""Parts of a whole sample's wall time, recorded in :attr:`ClosedLoopResult.sample_parts_s`: the
+measurement, the controller step (its :data:`STEP_PARTS`), the plant's integration over the
+sample, the estimator's prediction, and the rest (recording, the reference's next chunk, the
+divergence check, waiting for the worker, the inertia adaptation)."""
 
 
 @dataclass(frozen=True)
@@ -236,7 +242,8 @@ class ClosedLoopResult:
 
     ``step_parts_s`` splits each controller time into the :data:`STEP_PARTS` (they add up to
     ``step_time_s``), plus ``"qp_solver"``: the time the QP solver itself reports, inside
-    ``"qp_solve"`` (NaN when it reports none).
+    ``"qp_solve"`` (NaN when it reports none). ``sample_parts_s`` splits each sample's wall time
+    into the :data:`SAMPLE_PARTS` (samples the run stopped in are left out).
     """
 
     t: np.ndarray
@@ -261,6 +268,7 @@ class ClosedLoopResult:
     wall_time_s: float
     metadata: dict = field(default_factory=dict)
     step_parts_s: dict[str, np.ndarray] = field(default_factory=dict)
+    sample_parts_s: dict[str, np.ndarray] = field(default_factory=dict)
     inertia_error: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     q_plan: np.ndarray | None = None
 
@@ -567,11 +575,14 @@ def run_closed_loop(
     background = loop.background and loop.model_latency_steps > 0
     executor = ThreadPoolExecutor(max_workers=1) if background else None
     parts = np.zeros((n_steps, len(STEP_PARTS) + 1))
+    sample_parts = np.zeros((n_steps, len(SAMPLE_PARTS)))
+    n_whole = 0  # samples run to their end
     lookahead = _lookahead(trajectory, pred, controller.horizon, Ts, compensation)
     lookahead.prefetch(0)  # the first chunk too is evaluated before a step needs it
     wall0 = time.perf_counter()
     with threadpool_limits(limits=1, user_api="blas"), executor or nullcontext():
         for k in range(n_steps):
+            t_sample = time.perf_counter()
             if background and pending is not None:  # the worker's slack ends with the sample
                 wait_for((pending,))
             _wait_for_sample_instant()
@@ -579,6 +590,7 @@ def run_closed_loop(
             if stop is not None and stop():
                 completed, message = False, f"interrupted at t = {t:.4g} s"
                 break
+            t_measure = time.perf_counter()
             y = sensors.measure(x_true, t)
             t0 = time.perf_counter()
             upd = _EstimateRecord.of(estimator.update(y), n_y)
@@ -643,20 +655,27 @@ def run_closed_loop(
             for key, value in zip(signals, values, strict=True):
                 rec[key].append(value)
             h_sub = Ts / w_next.shape[0]
+            plant_start = time.perf_counter()
             for j, w_held in enumerate(w_motors):
                 w_plant = conditions.applied_torque(w_held, t + j * h_sub)
                 x_true, _, _ = sim.advance(x_true, w_plant, h_sub)
+            plant_s = time.perf_counter() - plant_start
             if adaptation is not None:
                 adaptation.update(k, w_applied)
             reason = diverged(x_true)
             if reason is not None:
                 completed, message = False, f"diverged at t = {t + Ts:.4g} s: {reason}"
                 break
+            t_predict = time.perf_counter()
             try:  # for the next sample: off the measurement-to-torque path
                 estimator.predict(w_next if w_next.shape[0] > 1 else w_next[0])
             except SimulationError as exc:
                 completed, message = False, f"stopped at t = {t + Ts:.4g} s: {exc}"
                 break
+            t_done = time.perf_counter()
+            timed = (t0 - t_measure, step_time, plant_s, t_done - t_predict)
+            sample_parts[k] = (*timed, t_done - t_sample - sum(timed))
+            n_whole = k + 1
             if progress is not None and k % 50 == 0:
                 progress(t, t_end)
     wall = time.perf_counter() - wall0
@@ -678,5 +697,6 @@ def run_closed_loop(
         step_parts_s=dict(
             zip((*STEP_PARTS, "qp_solver"), parts[: len(rec["t"])].T.copy(), strict=True)
         ),
+        sample_parts_s=dict(zip(SAMPLE_PARTS, sample_parts[:n_whole].T.copy(), strict=True)),
         inertia_error=np.array(inertia_rec).reshape(len(inertia_rec), plant.n_q),
     )

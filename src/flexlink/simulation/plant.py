@@ -79,7 +79,7 @@ class PlantSimulator:
         and :mod:`flexlink.simulation.integrator`.
     rtol, atol
         Relative and absolute tolerances of the local error of ROS34PW2 (``atol`` in m or rad
-        for the displacements and angles, ``atol`` per ms for the crank speeds).
+        for the displacements and angles, ``atol`` per 0.3 ms for the crank speeds).
 
     Attributes
     ----------

@@ -27,7 +27,8 @@ sets the step in the closed loop, varies from step to step with the phase of the
 the elementary rule grew the step after each small estimate into a rejection. Along the torques
 of the paper's closed loop (1.27 s) the PI controller took 32 steps per millisecond with 0.06
 rejections (the elementary rule with exact ``W``: 22 and 3.9) and the crank angles stayed 6 times
-closer to the converged solution (6e-5° against 3.6e-4°).
+closer to the converged solution (6e-5° against 3.6e-4°; both with the crank speeds' time scale
+at 1 ms).
 
 The Jacobian of the ERLS state equations has the form ``[[0, I], [A21, A22]]``; the solve with
 ``W`` reduces to one with the half-size matrix ``c² I − c A22 − A21`` (``c = 1/(hγ)``).
@@ -36,9 +37,9 @@ Error norm: the largest over the displacements ``u`` of
 ``|e_i| / (atol + rtol·max(|x_i|, |x_new_i|))``, over the crank angles of ``|e_i| / atol`` (an
 angle's size depends on where it is measured from, so ``rtol`` does not apply), and over the
 crank speeds as over ``u`` with ``atol / TIME_SCALE_S`` in place of ``atol``
-(:data:`TIME_SCALE_S` = 1 ms: a speed error acting for a millisecond moves the crank by
-``atol``). The elastic velocities are left out: their error shows in the displacements one step
-later, weighted by ``1/ω`` as it should be for what a user measures (angles, deflections, the
+(:data:`TIME_SCALE_S` = 0.3 ms: a speed error acting for 0.3 ms moves the crank by ``atol``).
+The elastic velocities are left out: their error shows in the displacements one step later,
+weighted by ``1/ω`` as it should be for what a user measures (angles, deflections, the
 end-effector), whereas counting it would make kHz axial modes of nanometre amplitude set the
 step. The estimate is filtered by ``(I − hγJ)⁻¹``, because the embedded solution is not
 L-stable (``R̂(∞) ≈ −0.48``): unfiltered, a damped, unresolved stiff component would count as
@@ -46,12 +47,26 @@ an error.
 
 Default tolerances (``rtol = 1e-4``, ``atol = 1e-7``): from rest under constant torques, over
 0.12 s, against the same method at ``rtol = 1e-8`` (itself within 2e-6° of fixed ROS2 steps of
-1.25 µs), the crank angles were within 1.3e-5° (damped; 2, 4 and 8 elements per link) and
-2.6e-4° (2 elements) and 5.5e-4° (4 elements) undamped, the end-effector within 0.05 µm. The
-undamped meshes set the defaults: at ``rtol = 3e-4``, ``atol = 3e-7`` they were 7.7e-4° and
-1.25e-3° off, at ``1e-3``, ``1e-6`` 1.8e-3° and 2.2e-3°. Along the torques of the paper's
-closed loop (replayed open loop for 1.27 s, the angles free to drift) the defaults gave 5.8e-5°
-and 0.28 µm, ``3e-4``, ``3e-7`` 1.2e-4° and 0.56 µm, ``1e-3``, ``1e-6`` 2.3e-4° and 0.95 µm.
+1.25 µs), the crank angles were within 1.9e-5° damped (2, 4 and 8 elements per link) and
+7.4e-4°, 1.21e-3° and 5.2e-4° undamped (2, 4, 8), the end-effector within 0.09 µm. Along the
+torques of the paper's closed loop (replayed open loop for 1.27 s, the angles free to drift)
+they gave 8.2e-5° and 0.38 µm.
+
+The crank speeds' time scale (:data:`TIME_SCALE_S`, 0.3 ms) is the cheapest that keeps the
+undamped meshes within 0.002° with a margin. The crank speeds set the step in 92 % of the
+closed loop's steps with 1 ms: they carry the links' kHz vibration as the motors see it. With
+the default tolerances (steps per simulated ms in brackets; the undamped angles' errors lose
+little to a loose speed tolerance until a vibration's phase error builds up over the run)::
+
+    time scale    closed loop (2 el.)     undamped from rest: 2 / 4 / 8 elements per link
+    1 ms          6.0e-5°  (32.2)         2.6e-4° (108)  5.5e-4° (362)  3.9e-4° (875)
+    0.3 ms        8.2e-5°  (23.9)         7.4e-4° (68)   1.21e-3° (167) 5.2e-4° (286)
+    0.1 ms        1.6e-4°  (19.9)         1.20e-3° (45)  1.81e-3° (72)  9.5e-4° (101)
+    (none)        2.1e-4°  (18.9)         1.49e-3° (38)  2.02e-3° (42)  —
+
+Measuring the crank speeds by the cranks' generalised momentum instead (``M_qq⁻¹`` times the
+momentum rows of the mass matrix, which the elastic forces do not drive) behaved as leaving them
+out.
 """
 
 from __future__ import annotations
@@ -82,8 +97,8 @@ DEFAULT_RTOL = 1e-4
 DEFAULT_ATOL = 1e-7
 """Default absolute tolerance (m or rad) of the local error of the displacements and angles."""
 
-TIME_SCALE_S = 1e-3
-"""Velocities' absolute tolerance is ``atol / TIME_SCALE_S`` (m/s or rad/s)."""
+TIME_SCALE_S = 3e-4
+"""Crank speeds' absolute tolerance is ``atol / TIME_SCALE_S`` (rad/s); see the module docstring."""
 
 DEFAULT_JAC_DQ_RAD = 1e-3
 """Crank-angle change (rad) after which the Jacobian of the W-method is re-evaluated.
