@@ -270,3 +270,31 @@ def test_compiled_update_equals_the_textbook_formulas() -> None:
     assert measurement_update(x, P, y_bad, y_hat, H, R, *out)[0] == UPDATE_NOT_FINITE
     status = measurement_update(x, P, y, y_hat, H, -R - H @ P @ H.T, *out)[0]
     assert status == UPDATE_NOT_DEFINITE
+
+
+def test_compiled_covariance_steps_equal_the_textbook_formulas() -> None:
+    """The Joseph form for any gain (not only the optimal one) and with a sparse ``H``, and the
+    prediction ``F P Fᵀ + Q``."""
+    from flexlink.estimation._kernels import covariance_prediction, joseph_update
+
+    rng = np.random.default_rng(6)
+    n, m = 11, 3
+    L = rng.standard_normal((n, n))
+    P = L @ L.T + np.eye(n)
+    H = np.zeros((m, n))
+    H[0, 2], H[1, 5], H[2, [7, 8, 9]] = 1.0, 1.0, rng.standard_normal(3)  # selections, a gauge
+    K = rng.standard_normal((n, m))
+    R = np.diag(rng.uniform(0.1, 1.0, m))
+    IKH = np.eye(n) - K @ H
+    expected = IKH @ P @ IKH.T + K @ R @ K.T
+    got = P.copy()
+    joseph_update(got, K, H, R)
+    np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(got, got.T)
+
+    F = rng.standard_normal((n, n))
+    Q = np.diag(rng.uniform(0.1, 1.0, n))
+    got = P.copy()
+    covariance_prediction(got, F, Q, np.empty((n, n)))
+    np.testing.assert_allclose(got, F @ P @ F.T + Q, rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(got, got.T)

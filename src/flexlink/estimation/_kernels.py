@@ -1,8 +1,10 @@
-"""Compiled numerical core of the EKF measurement update (small dense loops, no BLAS calls).
+"""Compiled numerical core of the EKF: the measurement update and the covariance's two steps.
 
 The update of an ``n``-state filter with ``m ≪ n`` measurements costs ``O(n² m)`` flops, a few
-µs; as a chain of numpy and scipy calls most of its time was call overhead. Everything here is
-``nogil`` so a background thread is not blocked by it.
+µs; as a chain of numpy and scipy calls most of its time was call overhead. The Joseph form of
+the covariance update is ``O(n² m)`` too, taken in that order; only the prediction
+``F P Fᵀ`` needs ``n × n`` products (BLAS). Everything here is ``nogil`` so a background thread
+is not blocked by it.
 """
 
 from __future__ import annotations
@@ -10,7 +12,14 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["UPDATE_NOT_DEFINITE", "UPDATE_NOT_FINITE", "UPDATE_OK", "measurement_update"]
+__all__ = [
+    "UPDATE_NOT_DEFINITE",
+    "UPDATE_NOT_FINITE",
+    "UPDATE_OK",
+    "covariance_prediction",
+    "joseph_update",
+    "measurement_update",
+]
 
 UPDATE_OK = 0
 """Status of :func:`measurement_update`: the update was applied."""
@@ -136,3 +145,68 @@ def measurement_update(
             trace_drop += K[i, j] * PHt[i, j]
         x_post[i] = acc
     return UPDATE_OK, nis, trace_drop
+
+
+@njit(cache=True, nogil=True)
+def joseph_update(P: np.ndarray, K: np.ndarray, H: np.ndarray, R: np.ndarray) -> None:
+    """Overwrite ``P`` with the Joseph form ``(I − KH) P (I − KH)ᵀ + K R Kᵀ``, symmetrised.
+
+    The products are taken in the order ``A = P − K (H P)``, ``A − (A Hᵀ) Kᵀ``, each ``O(n² m)``
+    for ``m`` measurements (the zeros of ``H`` skipped), instead of two ``n × n`` products.
+    """
+    n, m = H.shape[1], H.shape[0]
+    cols = np.empty((m, n), dtype=np.int64)
+    counts = np.zeros(m, dtype=np.int64)
+    for j in range(m):
+        for k in range(n):
+            if H[j, k] != 0.0:
+                cols[j, counts[j]] = k
+                counts[j] += 1
+    HP = np.zeros((m, n))  # H P
+    for j in range(m):
+        for c in range(counts[j]):
+            k = cols[j, c]
+            h = H[j, k]
+            for i in range(n):
+                HP[j, i] += h * P[k, i]
+    A = P.copy()  # P − K (H P)
+    for i in range(n):
+        for j in range(m):
+            kij = K[i, j]
+            if kij != 0.0:
+                for c in range(n):
+                    A[i, c] -= kij * HP[j, c]
+    AHt = np.zeros((n, m))  # A Hᵀ
+    for i in range(n):
+        for j in range(m):
+            acc = 0.0
+            for c in range(counts[j]):
+                k = cols[j, c]
+                acc += A[i, k] * H[j, k]
+            AHt[i, j] = acc
+    KR = K @ R
+    for i in range(n):  # A − (A Hᵀ) Kᵀ + (K R) Kᵀ
+        for c in range(n):
+            acc = A[i, c]
+            for j in range(m):
+                acc += (KR[i, j] - AHt[i, j]) * K[c, j]
+            P[i, c] = acc
+    for i in range(n):
+        for c in range(i):
+            s = 0.5 * (P[i, c] + P[c, i])
+            P[i, c] = s
+            P[c, i] = s
+
+
+@njit(cache=True, nogil=True)
+def covariance_prediction(P: np.ndarray, F: np.ndarray, Q: np.ndarray, work: np.ndarray) -> None:
+    """Overwrite ``P`` with ``F P Fᵀ + Q``, symmetrised; ``work`` is an ``n × n`` workspace."""
+    n = P.shape[0]
+    np.dot(F, P, work)
+    np.dot(work, F.T, P)
+    for i in range(n):
+        P[i, i] += Q[i, i]
+        for c in range(i):
+            s = 0.5 * (P[i, c] + P[c, i]) + 0.5 * (Q[i, c] + Q[c, i])
+            P[i, c] = s
+            P[c, i] = s

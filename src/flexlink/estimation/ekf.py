@@ -19,7 +19,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from flexlink.errors import ConfigurationError, ParameterError, SimulationError
-from flexlink.estimation._kernels import UPDATE_OK, measurement_update
+from flexlink.estimation._kernels import (
+    UPDATE_OK,
+    covariance_prediction,
+    joseph_update,
+    measurement_update,
+)
 
 __all__ = ["EKFSettings", "EKFUpdate", "ExtendedKalmanFilter", "covariance_matrix"]
 
@@ -196,13 +201,15 @@ class ExtendedKalmanFilter:
         self._defer = bool(defer_covariance)
         self._Q = np.array(settings.process_noise)
         self._R = np.array(settings.measurement_noise)
-        self._I = np.eye(settings.n_x)
+        self._work = np.empty((settings.n_x, settings.n_x))
         self.reset(x0)
-        # compile (or load) the update kernel now rather than in the first update
+        # compile (or load) the kernels now rather than in the first update
         n, m = settings.n_x, settings.n_y
         measurement_update(self._x, self._P, np.zeros(m), np.zeros(m), np.zeros((m, n)),
                            self._R, np.empty(n), np.empty((n, m)), np.empty(m),
                            np.empty((m, m)))  # fmt: skip
+        joseph_update(np.eye(n), np.zeros((n, m)), np.zeros((m, n)), self._R)
+        covariance_prediction(np.eye(n), np.eye(n), self._Q, self._work)
 
     # ------------------------------------------------------------------ state
     @property
@@ -268,9 +275,7 @@ class ExtendedKalmanFilter:
             )
         if not (np.all(np.isfinite(x_next)) and np.all(np.isfinite(F))):
             raise SimulationError("EKF prediction is not finite: the process model diverged")
-        P = F @ self._P @ F.T
-        P += self._Q
-        self._P = 0.5 * (P + P.T)
+        covariance_prediction(self._P, np.ascontiguousarray(F), self._Q, self._work)
         self._x = x_next
         return x_next.copy()
 
@@ -328,10 +333,7 @@ class ExtendedKalmanFilter:
             return
         K, H = self._pending_gain
         self._pending_gain = None
-        IKH = self._I - K @ H
-        P = IKH @ self._P @ IKH.T
-        P += K @ self._R @ K.T
-        self._P = 0.5 * (P + P.T)
+        joseph_update(self._P, K, np.ascontiguousarray(H), self._R)
 
     def step(self, w: np.ndarray, y: np.ndarray) -> EKFUpdate:
         """``predict(w)`` then ``update(y)``: ``w`` is the input held over the last sample."""
