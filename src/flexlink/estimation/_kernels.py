@@ -30,6 +30,41 @@ UPDATE_NOT_DEFINITE = 2
 
 
 @njit(cache=True, nogil=True)
+def _nonzero_columns(H: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(cols, counts)``: row ``j`` of ``H`` is non-zero in the columns ``cols[j, :counts[j]]``.
+
+    ``H`` is sparse here (selected coordinates, gauge rows over a few nodes): the products with
+    it skip its zeros.
+    """
+    m, n = H.shape
+    cols = np.empty((m, n), dtype=np.int64)
+    counts = np.zeros(m, dtype=np.int64)
+    for j in range(m):
+        for k in range(n):
+            if H[j, k] != 0.0:
+                cols[j, counts[j]] = k
+                counts[j] += 1
+    return cols, counts
+
+
+@njit(cache=True, nogil=True)
+def _times_transposed(
+    A: np.ndarray, H: np.ndarray, cols: np.ndarray, counts: np.ndarray
+) -> np.ndarray:
+    """``A Hᵀ`` over the non-zero columns of :func:`_nonzero_columns`, shape ``(n, m)``."""
+    n, m = A.shape[0], H.shape[0]
+    out = np.empty((n, m))
+    for i in range(n):
+        for j in range(m):
+            acc = 0.0
+            for c in range(counts[j]):
+                k = cols[j, c]
+                acc += A[i, k] * H[j, k]
+            out[i, j] = acc
+    return out
+
+
+@njit(cache=True, nogil=True)
 def measurement_update(
     x: np.ndarray,
     P: np.ndarray,
@@ -67,22 +102,8 @@ def measurement_update(
         ``tr(K S Kᵀ)``, the decrease of ``tr P`` the covariance update will make.
     """
     n, m = H.shape[1], H.shape[0]
-    # H is sparse here (selected coordinates, gauge rows over a few nodes): skip its zeros
-    cols = np.empty((m, n), dtype=np.int64)
-    counts = np.zeros(m, dtype=np.int64)
-    for j in range(m):
-        for k in range(n):
-            if H[j, k] != 0.0:
-                cols[j, counts[j]] = k
-                counts[j] += 1
-    PHt = np.empty((n, m))
-    for i in range(n):
-        for j in range(m):
-            acc = 0.0
-            for c in range(counts[j]):
-                k = cols[j, c]
-                acc += P[i, k] * H[j, k]
-            PHt[i, j] = acc
+    cols, counts = _nonzero_columns(H)
+    PHt = _times_transposed(P, H, cols, counts)
     finite = True
     for j in range(m):
         nu[j] = y[j] - y_hat[j]
@@ -155,13 +176,7 @@ def joseph_update(P: np.ndarray, K: np.ndarray, H: np.ndarray, R: np.ndarray) ->
     for ``m`` measurements (the zeros of ``H`` skipped), instead of two ``n × n`` products.
     """
     n, m = H.shape[1], H.shape[0]
-    cols = np.empty((m, n), dtype=np.int64)
-    counts = np.zeros(m, dtype=np.int64)
-    for j in range(m):
-        for k in range(n):
-            if H[j, k] != 0.0:
-                cols[j, counts[j]] = k
-                counts[j] += 1
+    cols, counts = _nonzero_columns(H)
     HP = np.zeros((m, n))  # H P
     for j in range(m):
         for c in range(counts[j]):
@@ -176,14 +191,7 @@ def joseph_update(P: np.ndarray, K: np.ndarray, H: np.ndarray, R: np.ndarray) ->
             if kij != 0.0:
                 for c in range(n):
                     A[i, c] -= kij * HP[j, c]
-    AHt = np.zeros((n, m))  # A Hᵀ
-    for i in range(n):
-        for j in range(m):
-            acc = 0.0
-            for c in range(counts[j]):
-                k = cols[j, c]
-                acc += A[i, k] * H[j, k]
-            AHt[i, j] = acc
+    AHt = _times_transposed(A, H, cols, counts)
     KR = K @ R
     for i in range(n):  # A − (A Hᵀ) Kᵀ + (K R) Kᵀ
         for c in range(n):
