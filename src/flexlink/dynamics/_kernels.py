@@ -136,19 +136,21 @@ def _cholesky_factor(A, first):
     overwritten, when ``A`` is not positive definite.
     """
     n = A.shape[0]
+    inv = np.empty(n)  # 1 / L[j, j]: a product per entry instead of a division
     for i in range(n):
         fi = first[i]
         for j in range(fi, i):
             v = A[i, j]
             for k in range(max(fi, first[j]), j):
                 v -= A[i, k] * A[j, k]
-            A[i, j] = v / A[j, j]
+            A[i, j] = v * inv[j]
         d = A[i, i]
         for k in range(fi, i):
             d -= A[i, k] * A[i, k]
         if not d > 0.0:
             return False
         A[i, i] = np.sqrt(d)
+        inv[i] = 1.0 / A[i, i]
     return True
 
 
