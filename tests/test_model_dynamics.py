@@ -12,7 +12,7 @@ import scipy.linalg
 import flexlink
 from flexlink.dynamics import ERLSModel, compiled, modal_analysis
 from flexlink.fem import element_mass, element_stiffness
-from flexlink.mechanisms import single_link
+from flexlink.mechanisms import build_mechanism, single_link
 from flexlink.params import load_parameter_set
 from flexlink.simulation import simulate
 
@@ -109,6 +109,34 @@ def test_model_data_names_the_arrays_of_the_model(five_bar_model) -> None:
     tau = np.array([0.1, -0.2])
     assert np.array_equal(compiled.rhs(x, tau, data), model.rhs(x, tau))
     assert compiled.energies(x, data) == model.energies(x)
+
+
+@pytest.mark.parametrize("n_elements", [2, 8])
+def test_state_derivative_solves_equation_2_with_the_dense_matrices(n_elements: int) -> None:
+    # at q̇ = 0 (no gyroscopic or convective terms) the second half of f(x, τ) is the dense
+    # coupled mass matrix's solve of eq. 2's right-hand side, with M and K assembled in full
+    params = load_parameter_set("paper-5r")
+    model = ERLSModel(build_mechanism("five-bar", params, n_elements))
+    rng = np.random.default_rng(n_elements)
+    x = model.state(
+        np.radians([150.0, 30.0]),
+        u=1e-4 * rng.standard_normal(model.n_u),
+        ud=1e-2 * rng.standard_normal(model.n_u),
+    )
+    tau = np.array([0.1, -0.2])
+    mats = model.matrices(x[model.n_u : model.n_u + model.n_q])
+    M, K, S, P = mats["M_full"], mats["K_full"], mats["S"], mats["P"]
+    alpha, beta = model.mechanism.rayleigh_alpha_per_s, model.mechanism.rayleigh_beta_s
+    nr = model.n_u + model.n_q
+    uf, udf = P @ x[: model.n_u], P @ x[nr : nr + model.n_u]
+    torque = np.zeros(model.dofs.n_full)
+    torque[model.dofs.root_rotation] = tau
+    h = np.concatenate(
+        [-P.T @ (alpha * M @ udf + beta * K @ udf + K @ uf), S.T @ (torque - alpha * M @ udf)]
+    )
+    expected = np.linalg.solve(mats["mass"], h)
+    got = compiled.rhs(x, tau, model.data)[nr:]
+    np.testing.assert_allclose(got, expected, rtol=0.0, atol=1e-9 * np.abs(expected).max())
 
 
 def test_open_loop_energies_are_those_of_the_compiled_kernel(five_bar_model) -> None:

@@ -28,7 +28,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from flexlink.mechanisms._kernels import angle_derivatives_cs
+from flexlink.mechanisms._kernels import angle_derivatives_cs, angle_rates_into, rates_workspace
 
 __all__ = ["energies", "jacobian", "power_terms", "rhs", "rhs_into", "rhs_workspace"]
 
@@ -128,15 +128,15 @@ def _add_rotated(target, dofs, a, e, c, s, scale):
 
 
 @njit(cache=True, nogil=True)
-def _cholesky_factor(A, first):
+def _cholesky_factor(A, first, inv):
     """Overwrite the lower triangle of a symmetric positive definite ``A`` with its Cholesky factor.
 
     Row ``i`` of ``A`` is zero left of column ``first[i]`` (its envelope), and so is row ``i`` of
-    the factor: those entries are neither read nor written. Returns False, with ``A`` part
-    overwritten, when ``A`` is not positive definite.
+    the factor: those entries are neither read nor written. ``inv`` receives ``1 / L[i, i]``
+    (products instead of divisions, here and in :func:`_cholesky_substitute`). Returns False,
+    with ``A`` part overwritten, when ``A`` is not positive definite.
     """
     n = A.shape[0]
-    inv = np.empty(n)  # 1 / L[j, j]: a product per entry instead of a division
     for i in range(n):
         fi = first[i]
         for j in range(fi, i):
@@ -155,7 +155,7 @@ def _cholesky_factor(A, first):
 
 
 @njit(cache=True, nogil=True)
-def _cholesky_substitute(L, first, x):
+def _cholesky_substitute(L, first, inv, x):
     """Overwrite ``x`` (shape (n, k)) with ``A⁻¹ x`` from the factor of :func:`_cholesky_factor`."""
     n = L.shape[0]
     for c in range(x.shape[1]):
@@ -163,12 +163,38 @@ def _cholesky_substitute(L, first, x):
             v = x[i, c]
             for k in range(first[i], i):
                 v -= L[i, k] * x[k, c]
-            x[i, c] = v / L[i, i]
+            x[i, c] = v * inv[i]
         for i in range(n - 1, -1, -1):
-            v = x[i, c] / L[i, i]
+            v = x[i, c] * inv[i]
             x[i, c] = v
             for k in range(first[i], i):
                 x[k, c] -= L[i, k] * v
+
+
+@njit(cache=True, nogil=True)
+def _solve_coupled(L, first, inv, slot, free, b, tmp):
+    """Overwrite ``b`` (shape (n_u + n_q, k), rows in the order of ``x``) with ``Mm⁻¹ b``.
+
+    ``L``, ``first`` and ``inv`` are the factor of :func:`_cholesky_factor` of the coupled mass
+    matrix built in the order of ``slot`` (:func:`mass_envelope`); ``tmp`` is workspace of
+    ``b``'s shape.
+    """
+    n_u = free.size
+    for i in range(n_u):
+        r = slot[free[i]]
+        for c in range(b.shape[1]):
+            tmp[r, c] = b[i, c]
+    for i in range(n_u, b.shape[0]):
+        for c in range(b.shape[1]):
+            tmp[i, c] = b[i, c]
+    _cholesky_substitute(L, first, inv, tmp)
+    for i in range(n_u):
+        r = slot[free[i]]
+        for c in range(b.shape[1]):
+            b[i, c] = tmp[r, c]
+    for i in range(n_u, b.shape[0]):
+        for c in range(b.shape[1]):
+            b[i, c] = tmp[i, c]
 
 
 @njit(cache=True, nogil=True)
@@ -206,13 +232,21 @@ def _split(x, n_u, n_q, free, n_full):
 @njit(cache=True, nogil=True)
 def _full_displacements(x, n_u, n_q, free, n_full):
     """``(u_f, u̇_f)``: the elastic displacements and velocities of ``x`` in full coordinates."""
-    uf = np.zeros(n_full)
-    udf = np.zeros(n_full)
+    uf = np.empty(n_full)
+    udf = np.empty(n_full)
+    _full_displacements_into(uf, udf, x, n_u, n_q, free)
+    return uf, udf
+
+
+@njit(cache=True, nogil=True)
+def _full_displacements_into(uf, udf, x, n_u, n_q, free):
+    """:func:`_full_displacements` into ``uf`` and ``udf``."""
+    uf[:] = 0.0
+    udf[:] = 0.0
     off = n_u + n_q
     for i in range(n_u):
         uf[free[i]] = x[i]
         udf[free[i]] = x[off + i]
-    return uf, udf
 
 
 @njit(cache=True, nogil=True)
@@ -227,13 +261,15 @@ def _convective(Hr, qd):
 
 
 @njit(cache=True, nogil=True)
-def mass_envelope(element_dofs, free_dofs, n_full):
+def mass_envelope(element_dofs, free_dofs, n_full, order):
     """Where the global and the coupled mass matrices can be non-zero (constant for a mesh).
 
-    Returns ``(lo, hi, ptr, slot, first)``: row ``i`` of the global ``M`` is zero outside
-    ``lo[i] ≤ j ≤ hi[i]`` and starts at ``ptr[i]`` in the packed rows of :func:`_mass_rows`;
-    ``slot[i]`` is the elastic coordinate of full coordinate ``i`` (−1 where it is not free);
-    elastic row ``i`` of the coupled mass matrix is zero left of column ``first[i]``.
+    ``order`` lists the elastic coordinates in the order the coupled mass matrix is factored in
+    (the rigid coordinates follow them). Returns ``(lo, hi, ptr, slot, first)``: row ``i`` of
+    the global ``M`` is zero outside ``lo[i] ≤ j ≤ hi[i]`` and starts at ``ptr[i]`` in the packed
+    rows of :func:`_mass_rows`; ``slot[i]`` is the row of full coordinate ``i`` in the factored
+    matrix (−1 where it is not free); elastic row ``i`` of that matrix is zero left of column
+    ``first[i]``.
     """
     lo = np.arange(n_full)
     hi = np.arange(n_full)
@@ -251,27 +287,29 @@ def mass_envelope(element_dofs, free_dofs, n_full):
         ptr[i + 1] = ptr[i] + hi[i] - lo[i] + 1
     n_u = free_dofs.size
     slot = np.full(n_full, -1, dtype=np.int64)
-    for i in range(n_u):
-        slot[free_dofs[i]] = i
-    first = np.empty(n_u, dtype=np.int64)
-    for si in range(n_u):
-        fi = free_dofs[si]
-        f = si
-        for j in range(lo[fi], hi[fi] + 1):
-            if slot[j] >= 0:
-                f = min(f, slot[j])
-        first[si] = f
+    for k in range(n_u):
+        slot[free_dofs[order[k]]] = k
+    first = np.arange(n_u)
+    for e in range(element_dofs.shape[0]):  # the elements couple their free coordinates
+        for i in range(6):
+            si = slot[element_dofs[e, i]]
+            for j in range(6):
+                sj = slot[element_dofs[e, j]]
+                if si >= 0 and sj >= 0:
+                    first[si] = min(first[si], sj)
     return lo, hi, ptr, slot, first
 
 
 @njit(cache=True, nogil=True)
 def _mass_work(fem, m):
-    """Arrays to build the coupled mass matrix in: ``(vals, Mm, first, MS, rot)``.
+    """Arrays to build and solve the coupled mass matrix in: ``(vals, Mm, first, MS, rot, b, inv)``.
 
     ``vals`` holds the packed rows of :func:`_mass_rows`, ``Mm`` and ``first`` the coupled
     matrix and its envelope (``first`` set here for the elastic rows and by
     :func:`_coupled_mass_into` for the ``m`` rigid ones), ``MS`` the product ``M S`` and
-    ``rot`` (2, 6, 6) the rotated element matrix.
+    ``rot`` (n_el + 1, 6, 6) the rotated element matrices and a scratch matrix, ``b``
+    (n_u + m, 1) the right-hand side of :func:`_solve_coupled` in the factor's order and
+    ``inv`` (n_u + m) the reciprocals of the factor's diagonal.
     """
     n_full = fem.mass_row_lo.size
     n_u = fem.free_dofs.size
@@ -279,27 +317,37 @@ def _mass_work(fem, m):
     first = np.empty(n_c, dtype=np.int64)
     first[:n_u] = fem.coupled_first
     vals = np.empty(fem.mass_row_start[n_full])
-    return vals, np.empty((n_c, n_c)), first, np.empty((n_full, m)), np.empty((2, 6, 6))
+    rot = np.empty((fem.element_link.size + 1, 6, 6))
+    b, inv = np.empty((n_c, 1)), np.empty(n_c)
+    return vals, np.empty((n_c, n_c)), first, np.empty((n_full, m)), rot, b, inv
 
 
 @njit(cache=True, nogil=True)
-def _mass_rows(vals, rot, lo, ptr, cs, sn, el_link, el_dofs, m_loc, hub_diag):
+def _mass_rows(vals, rot, lo, ptr, cs, sn, el, hub_diag):
     """Global ``M`` at link angles ``φ`` (``cs, sn = cos φ, sin φ``), row by row, into ``vals``.
 
     ``M[i, j] = vals[ptr[i] + j − lo[i]]`` inside the envelope of :func:`mass_envelope`, zero
-    outside; ``rot`` (2, 6, 6) is workspace; the other arguments are fields of ``FemData``.
-    Entries are summed in the order of :func:`_assemble`, so they are the same numbers.
+    outside; ``rot`` (n_el + 1, 6, 6) is workspace; ``el`` holds the element links, dofs, mass
+    matrices and the element each one shares its rotated mass matrix with, and ``hub_diag`` the
+    lumped inertias (fields of ``FemData``). Each distinct matrix is rotated once (a uniform
+    mesh has one per link); entries are summed in the order of :func:`_assemble`, so they are
+    the same numbers.
     """
+    el_link, el_dofs, m_loc, m_src = el
     vals[:] = 0.0
-    at, me = rot[0], rot[1]
-    for e in range(el_link.size):
-        k = el_link[e]
-        _rotate(me, at, m_loc, e, cs[k], sn[k])
+    n_el = el_link.size
+    at = rot[n_el]
+    for e in range(n_el):
+        if m_src[e] == e:
+            k = el_link[e]
+            _rotate(rot[e], at, m_loc, e, cs[k], sn[k])
+    for e in range(n_el):
+        g = m_src[e]
         for i in range(6):
             di = el_dofs[e, i]
             row = ptr[di] - lo[di]
             for j in range(6):
-                vals[row + el_dofs[e, j]] += me[i, j]
+                vals[row + el_dofs[e, j]] += rot[g, i, j]
     for d in range(lo.size):
         vals[ptr[d] + d - lo[d]] += hub_diag[d]
 
@@ -317,24 +365,23 @@ def _coupled_mass(cs, sn, S, fem):
 def _coupled_mass_into(cs, sn, S, fem, work):
     """Lower triangle of the coupled mass matrix, in the arrays of ``work`` (:func:`_mass_work`)."""
     env = (fem.mass_row_lo, fem.mass_row_hi, fem.mass_row_start, fem.free_slot)
-    el = (fem.element_link, fem.element_dofs, fem.element_mass, fem.lumped_inertia)
-    return _coupled_mass_env(cs, sn, S, env, el, fem.free_dofs.size, work)
+    el = (fem.element_link, fem.element_dofs, fem.element_mass, fem.element_mass_source)
+    return _coupled_mass_env(cs, sn, S, env, el, fem.lumped_inertia, fem.free_dofs.size, work)
 
 
 @njit(cache=True, nogil=True)
-def _coupled_mass_env(cs, sn, S, env, el, n_u, work):
+def _coupled_mass_env(cs, sn, S, env, el, hub_diag, n_u, work):
     """Lower triangle of the coupled mass matrix, in the arrays of ``work`` (:func:`_mass_work`).
 
-    ``env`` is ``(lo, hi, ptr, slot)`` of :func:`mass_envelope` and ``el`` the element links,
-    dofs, mass matrices and the lumped inertias (fields of ``FemData``); ``n_u`` is the number
-    of elastic coordinates. Built from the rows of :func:`_mass_rows`, without a dense global
-    ``M``. Returns ``(Mm, first)``: row ``i`` of ``Mm`` is zero left of column ``first[i]`` (see
+    ``env`` is ``(lo, hi, ptr, slot)`` of :func:`mass_envelope`, ``el`` and ``hub_diag`` are
+    as in :func:`_mass_rows`; ``n_u`` is the number of elastic coordinates. Built from the rows
+    of :func:`_mass_rows`, without a dense global ``M``, in the order of ``slot``. Returns
+    ``(Mm, first)``: row ``i`` of ``Mm`` is zero left of column ``first[i]`` (see
     :func:`_cholesky_factor`); entries right of the diagonal and left of ``first`` are not set.
     """
     lo, hi, ptr, slot = env
-    el_link, el_dofs, m_loc, hub_diag = el
-    vals, Mm, first, MS, rot = work
-    _mass_rows(vals, rot, lo, ptr, cs, sn, el_link, el_dofs, m_loc, hub_diag)
+    vals, Mm, first, MS, rot, _, _ = work
+    _mass_rows(vals, rot, lo, ptr, cs, sn, el, hub_diag)
     n_full, m = S.shape
     for si in range(n_u):
         for j in range(first[si], si + 1):
@@ -429,22 +476,21 @@ def _add_global(dst, loc, el_dofs, e, c, s):
 
 
 @njit(cache=True, nogil=True)
-def _element_forces(cs, sn, omega, uf, udf, acc_g, alpha, beta, el_link, el_dofs, mkx, hub_diag):
-    """``(2M_G + αM) u̇_f + M a`` and ``βK u̇_f + K u_f``, element by element in local frames.
+def _element_forces_into(rows, vec, cs, sn, omega, uf, udf, acc_g, damping, el, mkx, hub_diag):
+    """``rows = ((2M_G + αM) u̇_f + M a, βK u̇_f + K u_f)``, element by element in local frames.
 
     Equal to the products with the assembled matrices of :func:`_assemble` (which the Jacobian
-    uses), at the cost of rotating vectors instead of matrices. ``mkx`` holds the element mass,
-    stiffness and gyroscopic matrices; the other arrays are fields of ``FemData``.
+    uses), at the cost of rotating vectors instead of matrices. ``rows`` (2, n_full) and ``vec``
+    (5, 6) are overwritten; ``damping`` is ``(α, β)``, ``el`` the element links and dofs,
+    ``mkx`` the element mass, stiffness and gyroscopic matrices (fields of ``FemData``).
     """
+    alpha, beta = damping
+    el_link, el_dofs = el
     m_loc, k_loc, x_loc = mkx
     n_full = hub_diag.size
-    q_row = np.zeros(n_full)
-    u_row = np.zeros(n_full)
-    va = np.empty(6)
-    vb = np.empty(6)
-    vg = np.empty(6)
-    lq = np.empty(6)
-    lu = np.empty(6)
+    q_row, u_row = rows[0], rows[1]
+    va, vb, vg, lq, lu = vec[0], vec[1], vec[2], vec[3], vec[4]
+    rows[:, :] = 0.0
     for e in range(el_link.size):
         k = el_link[e]
         c, s = cs[k], sn[k]
@@ -465,7 +511,6 @@ def _element_forces(cs, sn, omega, uf, udf, acc_g, alpha, beta, el_link, el_dofs
         _add_global(u_row, lu, el_dofs, e, c, s)
     for d in range(n_full):
         q_row[d] += hub_diag[d] * (alpha * udf[d] + acc_g[d])
-    return q_row, u_row
 
 
 @njit(cache=True, nogil=True)
@@ -477,9 +522,16 @@ def _generalised_forces(q_row, u_row, S, tau, fem):
 @njit(cache=True, nogil=True)
 def _generalised(q_row, u_row, S, tau, free, b_full):
     """:func:`_generalised_forces` from the free coordinates and ``B_f``."""
+    h = np.empty(free.size + S.shape[1])
+    _generalised_into(h, q_row, u_row, S, tau, free, b_full)
+    return h
+
+
+@njit(cache=True, nogil=True)
+def _generalised_into(h, q_row, u_row, S, tau, free, b_full):
+    """:func:`_generalised` into ``h``."""
     n_full, m = S.shape
     n_u = free.size
-    h = np.empty(n_u + m)
     for i in range(n_u):
         h[i] = -(q_row[free[i]] + u_row[free[i]])
     for a in range(m):
@@ -490,7 +542,6 @@ def _generalised(q_row, u_row, S, tau, free, b_full):
                 f_d += b_full[d, c] * tau[c]
             acc += S[d, a] * (f_d - q_row[d])
         h[n_u + a] = acc
-    return h
 
 
 @njit(cache=True, nogil=True)
@@ -527,10 +578,22 @@ def rhs_workspace(data):
 
     Returns
     -------
-    tuple of numpy.ndarray
+    tuple
         Arrays that :func:`rhs_into` overwrites; one workspace per thread.
     """
-    return _mass_work(data.fem, data.n_q)
+    kin, fem = data.kinematics, data.fem
+    n_q = data.n_q
+    n_full = fem.lumped_inertia.size
+    vectors = (
+        np.empty((2, n_full)),  # u_f, u̇_f
+        np.empty((2, n_full)),  # the nodal force rows of _element_forces_into
+        np.empty((n_full, n_q)),  # S
+        np.empty(n_full),  # convective acceleration minus gravity
+        np.empty((5, 6)),  # element vectors
+        np.empty((data.n_u + n_q, 1)),  # generalised forces, then accelerations
+    )
+    rates = rates_workspace(kin.n_links, n_q, kin.loop_offset.shape[0])
+    return _mass_work(fem, n_q), rates, vectors
 
 
 @njit(cache=True, nogil=True)
@@ -553,38 +616,79 @@ def rhs_into(out, x, tau, data, work):
     """
     kin, fem = data.kinematics, data.fem
     n_u, n_q = data.n_u, data.n_q
-    alpha, beta = data.rayleigh_alpha, data.rayleigh_beta
+    damping = (data.rayleigh_alpha, data.rayleigh_beta)
     free, b_full = fem.free_dofs, fem.torque_map
-    n_full = kin.dof_kind.size
-    g_full = fem.gravity
-    el_link, el_dofs, hub = fem.element_link, fem.element_dofs, fem.lumped_inertia
+    g_full, hub = fem.gravity, fem.lumped_inertia
+    loops = (kin.loop_offset, kin.loop_weights, kin.loop_dyad_links, kin.loop_branch)
+    links = (kin.actuated_links, kin.dependent_links)
+    dof_maps = (kin.dof_kind, kin.dof_point, kin.dof_link, kin.point_weights)
     mkx = (fem.element_mass, fem.element_stiffness, fem.element_gyroscopic)
     env = (fem.mass_row_lo, fem.mass_row_hi, fem.mass_row_start, fem.free_slot)
-    uf, udf = _full_displacements(x, n_u, n_q, free, n_full)
-    q = x[n_u : n_u + n_q].copy()
-    qd = x[2 * n_u + n_q :].copy()
-    # a constant order: numba compiles a specialisation for it, a few % faster in the loop
-    phi, cs, sn, J, H, S, Hr, Tr = _kinematics_cs(q, kin, 2)
-    omega = np.zeros(J.shape[0])
-    for k in range(J.shape[0]):
-        for a in range(n_q):
-            omega[k] += J[k, a] * qd[a]
-    acc_g = _convective(Hr, qd)
-    for d in range(n_full):
-        acc_g[d] -= g_full[d]
-    q_row, u_row = _element_forces(
-        cs, sn, omega, uf, udf, acc_g, alpha, beta, el_link, el_dofs, mkx, hub
-    )
-    h = _generalised(q_row, u_row, S, tau, free, b_full)
-    el = (el_link, el_dofs, mkx[0], hub)
-    Mm, first = _coupled_mass_env(cs, sn, S, env, el, n_u, work)
+    el = (fem.element_link, fem.element_dofs, fem.element_mass, fem.element_mass_source)
+    mass_work, rates, vectors = work
+    ufd, rows, S, acc_g, vec, h2 = vectors
+    uf, udf = ufd[0], ufd[1]
     nr = n_u + n_q
+    _full_displacements_into(uf, udf, x, n_u, n_q, free)
+    q, qd = x[n_u:nr], x[nr + n_u :]
+    regular = _erls_rates_into(S, acc_g, q, qd, links, loops, dof_maps, rates)
+    cs, sn, omega = rates[1], rates[2], rates[4]
+    for d in range(g_full.size):
+        acc_g[d] -= g_full[d]
+    _element_forces_into(rows, vec, cs, sn, omega, uf, udf, acc_g, damping, el[:2], mkx, hub)
+    h = h2[:, 0]
+    _generalised_into(h, rows[0], rows[1], S, tau, free, b_full)
+    Mm, first = _coupled_mass_env(cs, sn, S, env, el, hub, n_u, mass_work)
     out[:nr] = x[nr:]
-    if _cholesky_factor(Mm, first):
-        _cholesky_substitute(Mm, first, h.reshape(nr, 1))
+    inv = mass_work[6]
+    if regular and _cholesky_factor(Mm, first, inv):
+        _solve_coupled(Mm, first, inv, env[3], free, h2, mass_work[5])
         out[nr:] = h
     else:
         out[nr:] = np.nan
+
+
+@njit(cache=True, nogil=True)
+def _erls_rates_into(S, acc, q, qd, links, loops, dof_maps, rates):
+    """``S = ∂r/∂q`` and the convective acceleration ``Ṡq̇`` of the ERLS coordinates, in place.
+
+    ``links`` is ``(actuated, dependent)`` links, ``loops`` the loop closures' offsets,
+    weights, dyad links and branches, ``dof_maps`` the kind, point and link of each full
+    coordinate and the points' weights (fields of ``KinematicsData``); ``rates`` is the
+    workspace of :func:`~flexlink.mechanisms._kernels.angle_rates_into`, filled on return.
+    A point ``c + Σ_k w_k e(φ_k)`` moves with ``Σ_k w_k e⊥(φ_k) ω_k`` and has the convective
+    acceleration ``Σ_k w_k (e⊥(φ_k) η_k − e(φ_k) ω_k²)``. Returns False where the loop closure is
+    singular.
+    """
+    ind, dep = links
+    loop_c, loop_w, loop_dep, loop_sign = loops
+    kind, point, link, pw = dof_maps
+    regular = angle_rates_into(q, qd, ind, dep, loop_c, loop_w, loop_dep, loop_sign, rates)
+    cs, sn, J, omega, eta = rates[1], rates[2], rates[3], rates[4], rates[5]
+    n, m = S.shape
+    for d in range(n):
+        if kind[d] == 2:  # rotation: the link angle's
+            k = link[d]
+            for a in range(m):
+                S[d, a] = J[k, a]
+            acc[d] = eta[k]
+            continue
+        i, x_axis = point[d], kind[d] == 0
+        for a in range(m):
+            S[d, a] = 0.0
+        ad = 0.0
+        for k in range(cs.size):
+            w = pw[i, k]
+            if w == 0.0:
+                continue
+            ex, ey = w * cs[k], w * sn[k]
+            tk = -ey if x_axis else ex  # component of w e⊥(φ_k)
+            ek = ex if x_axis else ey  # component of w e(φ_k)
+            for a in range(m):
+                S[d, a] += tk * J[k, a]
+            ad += tk * eta[k] - ek * omega[k] * omega[k]
+        acc[d] = ad
+    return regular
 
 
 @njit(cache=True, nogil=True)
@@ -611,6 +715,7 @@ def jacobian(x, tau, data):
     n_u, n_q = data.n_u, data.n_q
     alpha, beta = data.rayleigh_alpha, data.rayleigh_beta
     free, el_link, el_dofs = fem.free_dofs, fem.element_link, fem.element_dofs
+    slot = fem.free_slot
     x_loc = fem.element_gyroscopic
     dm_loc, dk_loc = fem.element_mass_dphi, fem.element_stiffness_dphi
     dx_loc = fem.element_gyroscopic_dphi
@@ -625,10 +730,12 @@ def jacobian(x, tau, data):
     cs, sn = np.cos(phi), np.sin(phi)
     Mm, first = _coupled_mass(cs, sn, S, fem)
     h = _forces(M, K, MG, S, Sdq, uf, udf, tau, alpha, beta, fem)
-    definite = _cholesky_factor(Mm, first)  # factored once for both solves
+    inv = np.empty(first.size)
+    definite = _cholesky_factor(Mm, first, inv)  # factored once for both solves
     acc = h.copy() if definite else np.full(h.size, np.nan)
     if definite:
-        _cholesky_substitute(Mm, first, acc.reshape(acc.size, 1))
+        acc2 = acc.reshape(acc.size, 1)
+        _solve_coupled(Mm, first, inv, slot, free, acc2, np.empty_like(acc2))
     accf_u = np.zeros(n_full)
     accf_u[free] = acc[:n_u]
     acc_q = acc[n_u:]
@@ -699,7 +806,7 @@ def jacobian(x, tau, data):
     rhs_cols[n_u:, nx:] = S.T @ b_full
     sol = rhs_cols
     if definite:
-        _cholesky_substitute(Mm, first, sol)
+        _solve_coupled(Mm, first, inv, slot, free, sol, np.empty_like(sol))
     else:
         sol[:, :] = np.nan
     A = np.zeros((nx, nx))

@@ -93,6 +93,7 @@ class FemData(NamedTuple):
     element_link: np.ndarray  # (n_el,) int64: link of each element
     element_dofs: np.ndarray  # (n_el, 6) int64: full coordinates of each element
     element_mass: np.ndarray  # (n_el, 6, 6): consistent mass matrices
+    element_mass_source: np.ndarray  # (n_el,) int64: first element of the link with its mass
     element_stiffness: np.ndarray  # (n_el, 6, 6): stiffness matrices
     element_gyroscopic: np.ndarray  # (n_el, 6, 6): G_e with M_G = Σ_e ω_link Tᵀ G_e T
     element_mass_dphi: np.ndarray  # (n_el, 6, 6): Ω6 m − m Ω6, so ∂(TᵀmT)/∂φ = Tᵀ(Ω6 m − m Ω6)T
@@ -105,8 +106,9 @@ class FemData(NamedTuple):
     mass_row_lo: np.ndarray  # (n_full,) int64: first column of row i of M inside its envelope
     mass_row_hi: np.ndarray  # (n_full,) int64: last column of row i of M inside its envelope
     mass_row_start: np.ndarray  # (n_full + 1,) int64: start of row i in M's packed rows
-    free_slot: np.ndarray  # (n_full,) int64: index in u of each full coordinate, -1 if not free
-    coupled_first: np.ndarray  # (n_u,) int64: first column of the coupled mass matrix's row i
+    # the coupled mass matrix is built and factored with its elastic rows in a narrow-band order
+    free_slot: np.ndarray  # (n_full,) int64: row of each full coordinate there, -1 if not free
+    coupled_first: np.ndarray  # (n_u,) int64: first column of that matrix's row i
 
 
 class ModelData(NamedTuple):

@@ -6,6 +6,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import reverse_cuthill_mckee
 
 from flexlink.dynamics import _kernels, compiled
 from flexlink.dynamics.compiled import FemData, KinematicsData, ModelData
@@ -117,12 +119,15 @@ class ERLSModel:
             point_offset=d.point_c,
             point_weights=d.point_w,
         )
-        lo, hi, start, slot, first = _kernels.mass_envelope(d.element_dofs, d.free, d.n_full)
+        lo, hi, start, slot, first = _kernels.mass_envelope(
+            d.element_dofs, d.free, d.n_full, _mass_solve_order(d)
+        )
         fem = FemData(
             free_dofs=d.free,
             element_link=d.element_link,
             element_dofs=d.element_dofs,
             element_mass=m_loc,
+            element_mass_source=_shared_matrices(d.element_link, m_loc),
             element_stiffness=k_loc,
             element_gyroscopic=x_loc,
             element_mass_dphi=dm_loc,
@@ -353,3 +358,32 @@ class ERLSModel:
             if label == f"{joint}.x":
                 return i, i + 1
         raise ParameterError(f"no joint {joint!r}")
+
+
+def _mass_solve_order(d: DofMap) -> np.ndarray:
+    """The elastic coordinates in reverse Cuthill–McKee order of the elements' couplings.
+
+    The coupled mass matrix is factored in this order: in the order of ``u`` a coupler's
+    coordinates at the joint it shares sit far from its other nodes' (rows up to 46 columns
+    wide at 8 elements per link, against 5 here).
+    """
+    slot = np.full(d.n_full, -1)
+    slot[d.free] = np.arange(d.free.size)
+    rows, cols = [], []
+    for dofs in d.element_dofs:
+        s = slot[dofs][slot[dofs] >= 0]
+        rows.extend(np.repeat(s, s.size))
+        cols.extend(np.tile(s, s.size))
+    pattern = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(d.free.size,) * 2).tocsr()
+    return np.asarray(reverse_cuthill_mckee(pattern, symmetric_mode=True), dtype=np.int64)
+
+
+def _shared_matrices(element_link: np.ndarray, matrices: np.ndarray) -> np.ndarray:
+    """Per element, the first element of its link with the same matrix (itself if none)."""
+    source = np.arange(element_link.size, dtype=np.int64)
+    for e in range(element_link.size):
+        for f in range(e):
+            if element_link[f] == element_link[e] and np.array_equal(matrices[f], matrices[e]):
+                source[e] = f
+                break
+    return source

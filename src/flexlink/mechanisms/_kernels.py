@@ -11,7 +11,14 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["angle_derivatives", "angle_derivatives_cs", "dyad", "point_derivatives"]
+__all__ = [
+    "angle_derivatives",
+    "angle_derivatives_cs",
+    "angle_rates_into",
+    "dyad",
+    "point_derivatives",
+    "rates_workspace",
+]
 
 
 @njit(cache=True, nogil=True)
@@ -34,7 +41,16 @@ def dyad(a: float, b: float, px: float, py: float, sign: float) -> tuple[float, 
 
 @njit(cache=True, nogil=True)
 def _solve_angles(q, n_links, ind, loop_c, loop_w, loop_dep, loop_sign, worst):
-    phi = np.zeros(n_links)
+    phi = np.empty(n_links)
+    _solve_angles_into(phi, q, ind, loop_c, loop_w, loop_dep, loop_sign, worst)
+    return phi
+
+
+@njit(cache=True, nogil=True)
+def _solve_angles_into(phi, q, ind, loop_c, loop_w, loop_dep, loop_sign, worst):
+    """The link angles at ``q`` into ``phi``, each loop's dyad closure value into ``worst``."""
+    n_links = phi.size
+    phi[:] = 0.0
     for a in range(ind.size):
         phi[ind[a]] = q[a]
     for i in range(loop_c.shape[0]):
@@ -49,7 +65,116 @@ def _solve_angles(q, n_links, ind, loop_c, loop_w, loop_dep, loop_sign, worst):
         worst[i] = closure
         phi[ka] = ta - (np.pi if wa < 0.0 else 0.0)
         phi[kb] = tb - (np.pi if wb < 0.0 else 0.0)
-    return phi
+
+
+@njit(cache=True, nogil=True)
+def _solve_square_into(G, B):
+    """Overwrite ``B`` with ``G⁻¹ B`` (Gaussian elimination, partial pivoting); ``G`` is destroyed.
+
+    Returns False, with ``B`` part overwritten, when ``G`` is singular.
+    """
+    n = G.shape[0]
+    for c in range(n):
+        p = c
+        for r in range(c + 1, n):
+            if abs(G[r, c]) > abs(G[p, c]):
+                p = r
+        if G[p, c] == 0.0:
+            return False
+        if p != c:
+            for j in range(n):
+                G[c, j], G[p, j] = G[p, j], G[c, j]
+            for j in range(B.shape[1]):
+                B[c, j], B[p, j] = B[p, j], B[c, j]
+        for r in range(c + 1, n):
+            f = G[r, c] / G[c, c]
+            if f != 0.0:
+                for j in range(c, n):
+                    G[r, j] -= f * G[c, j]
+                for j in range(B.shape[1]):
+                    B[r, j] -= f * B[c, j]
+    for c in range(n - 1, -1, -1):
+        for j in range(B.shape[1]):
+            v = B[c, j]
+            for k in range(c + 1, n):
+                v -= G[c, k] * B[k, j]
+            B[c, j] = v / G[c, c]
+    return True
+
+
+@njit(cache=True, nogil=True)
+def _closure_matrix_into(G, cs, sn, dep, loop_w):
+    """``G``: the derivative of the loop closures with respect to the dependent link angles."""
+    for i in range(loop_w.shape[0]):
+        for j in range(dep.size):
+            w = loop_w[i, dep[j]]
+            G[2 * i, j] = -w * sn[dep[j]]
+            G[2 * i + 1, j] = w * cs[dep[j]]
+
+
+@njit(cache=True, nogil=True)
+def rates_workspace(n_links, n_q, n_loops):
+    """Arrays for :func:`angle_rates_into`: ``(φ, cos φ, sin φ, J, ω, η)`` and its scratch."""
+    n_c = 2 * n_loops
+    return (
+        np.empty(n_links), np.empty(n_links), np.empty(n_links), np.empty((n_links, n_q)),
+        np.empty(n_links), np.empty(n_links),
+        np.empty((n_c, n_c)), np.empty((n_c, n_q)), np.empty((n_c, 1)), np.empty(n_loops),
+    )  # fmt: skip
+
+
+@njit(cache=True, nogil=True)
+def angle_rates_into(q, qd, ind, dep, loop_c, loop_w, loop_dep, loop_sign, work):
+    """Link angles, ``J = ∂φ/∂q``, ``ω = J q̇`` and ``η = q̇ᵀ (∂²φ/∂q²) q̇``, into ``work``.
+
+    ``work`` is :func:`rates_workspace`; its first six arrays are ``(φ, cos φ, sin φ, J, ω, η)``
+    on return: what the state derivative of a dynamic model needs of the link angles
+    (``φ̈ = J q̈ + η``), without the full second derivatives of :func:`angle_derivatives`.
+    Returns False where the closure's matrix is singular.
+    """
+    phi, cs, sn, J, omega, eta, G, B, b, closure = work
+    m = ind.size
+    n_links = phi.size
+    _solve_angles_into(phi, q, ind, loop_c, loop_w, loop_dep, loop_sign, closure)
+    for k in range(n_links):
+        cs[k] = np.cos(phi[k])
+        sn[k] = np.sin(phi[k])
+    J[:, :] = 0.0
+    for a in range(m):
+        J[ind[a], a] = 1.0
+    eta[:] = 0.0
+    regular = True
+    if dep.size > 0:
+        # first order: G J_dep = -Σ_ind w e⊥ J
+        _closure_matrix_into(G, cs, sn, dep, loop_w)
+        for i in range(loop_c.shape[0]):
+            for a in range(m):
+                k = ind[a]
+                B[2 * i, a] = loop_w[i, k] * sn[k]
+                B[2 * i + 1, a] = -loop_w[i, k] * cs[k]
+        regular = _solve_square_into(G, B)
+        for j in range(dep.size):
+            for a in range(m):
+                J[dep[j], a] = B[j, a]
+    for k in range(n_links):
+        omega[k] = 0.0
+        for a in range(m):
+            omega[k] += J[k, a] * qd[a]
+    if dep.size > 0:
+        # second order along q̇: G η_dep = Σ_k w_k e(φ_k) ω_k²
+        _closure_matrix_into(G, cs, sn, dep, loop_w)
+        for i in range(loop_c.shape[0]):
+            bx, by = 0.0, 0.0
+            for k in range(n_links):
+                w2 = loop_w[i, k] * omega[k] * omega[k]
+                bx += w2 * cs[k]
+                by += w2 * sn[k]
+            b[2 * i, 0] = bx
+            b[2 * i + 1, 0] = by
+        regular = _solve_square_into(G, b) and regular
+        for j in range(dep.size):
+            eta[dep[j]] = b[j, 0]
+    return regular
 
 
 @njit(cache=True, nogil=True)
@@ -125,12 +250,8 @@ def angle_derivatives_cs(q, n_links, ind, dep, loop_c, loop_w, loop_dep, loop_si
     if nd == 0:
         return phi, cs, sn, J, H, T, closure
     nl = loop_c.shape[0]
-    G = np.zeros((2 * nl, nd))
-    for i in range(nl):
-        for j in range(nd):
-            w = loop_w[i, dep[j]]
-            G[2 * i, j] = -w * sn[dep[j]]
-            G[2 * i + 1, j] = w * cs[dep[j]]
+    G = np.empty((2 * nl, nd))
+    _closure_matrix_into(G, cs, sn, dep, loop_w)
     # first order: G J_dep = -Σ_ind w e⊥ J
     rhs = np.zeros((2 * nl, m))
     for i in range(nl):

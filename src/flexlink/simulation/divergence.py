@@ -31,6 +31,13 @@ class DivergenceCheck:
         Largest admissible elastic nodal rotation (rad).
     translation_key, rotation_key
         How the user sets each bound (named in the message).
+
+    Attributes
+    ----------
+    bounds
+        The largest admissible ``|u_i|`` of each elastic coordinate (m or rad), for compiled
+        loops that check states themselves; a state is within them when it is finite and no
+        ``|u_i|`` exceeds its bound.
     """
 
     def __init__(
@@ -44,6 +51,10 @@ class DivergenceCheck:
         self._n_u = model.n_u
         self._names, self._labels = model.dofs.free_names, model.dofs.free_labels
         rotation = np.asarray(model.dofs.kind[model.dofs.free]) == KIND_ROT
+        self.bounds = np.where(
+            rotation, positive(max_rotation_rad, rotation_key),
+            positive(max_translation_m, translation_key),
+        )  # fmt: skip
         self._kinds = (
             ("translation", np.flatnonzero(~rotation), positive(max_translation_m, translation_key),
              "m", translation_key),

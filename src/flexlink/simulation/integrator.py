@@ -52,21 +52,25 @@ def advance_interval(x, tau, h, n_steps, data, track_energy, trapezoidal):
     r_inv = np.empty((nr, nr))
     _factor_reduced(a21, a22, c, r_inv)
     tmp, v = np.empty(nr), np.empty(nr)
-    k1, k2 = np.empty(2 * nr), np.empty(2 * nr)
+    k1, k2, g = np.empty(2 * nr), np.empty(2 * nr), np.empty(2 * nr)
+    rhs_work = compiled.rhs_workspace(data)
+    x = x.copy()
     work = 0.0
     dissipated = 0.0
     if track_energy:
         p_in, p_d = compiled.power_terms(x, tau, data)
     for _ in range(n_steps):
-        _solve_reduced_into(k1, a22, r_inv, c, compiled.rhs(x, tau, data), tmp, v)
+        compiled.rhs_into(g, x, tau, data, rhs_work)
+        _solve_reduced_into(k1, a22, r_inv, c, g, tmp, v)
         k1 *= c
         if trapezoidal:
-            x = x + h * k1
+            x += h * k1
         else:
-            g = compiled.rhs(x + h * k1, tau, data) - 2.0 * k1
+            compiled.rhs_into(g, x + h * k1, tau, data, rhs_work)
+            g -= 2.0 * k1
             _solve_reduced_into(k2, a22, r_inv, c, g, tmp, v)
             k2 *= c
-            x = x + h * (1.5 * k1 + 0.5 * k2)
+            x += h * (1.5 * k1 + 0.5 * k2)
         if track_energy:
             p_in1, p_d1 = compiled.power_terms(x, tau, data)
             work += 0.5 * h * (p_in + p_in1)

@@ -20,6 +20,7 @@ __all__ = [
     "DEFAULT_METHOD",
     "DEFAULT_STEP_S",
     "METHODS",
+    "POLL_SAMPLES",
     "OpenLoopResult",
     "PiecewiseConstant",
     "PlantSimulator",
@@ -28,6 +29,9 @@ __all__ = [
 
 DEFAULT_STEP_S = 5e-5
 """Step of the fixed-step methods: 50 µs (step-size convergence is shown in the tests)."""
+
+POLL_SAMPLES = 50
+"""Output samples :func:`simulate` advances in one compiled call, between polls of ``stop``."""
 
 DEFAULT_METHOD = "ros34pw2"
 """The default integrator: error-controlled ROS34PW2 (see :mod:`flexlink.simulation.rosw`)."""
@@ -108,6 +112,7 @@ class PlantSimulator:
         self.rtol = positive(rtol, "integrator rtol")
         self.atol = positive(atol, "integrator atol")
         self._workspace = rosw.new_workspace(model.n_x)
+        self._scratch = rosw.new_scratch(model.data)
         self._stats = np.zeros(len(rosw.STAT_FIELDS), dtype=np.int64)
 
     @property
@@ -122,7 +127,7 @@ class PlantSimulator:
         if self.method == DEFAULT_METHOD:
             return rosw.advance_adaptive(
                 np.asarray(x, dtype=float), np.asarray(tau, dtype=float), float(duration),
-                self.model.data, self._workspace, self.rtol, self.atol,
+                self.model.data, self._workspace, self._scratch, self.rtol, self.atol,
                 rosw.DEFAULT_JAC_DQ_RAD, float(duration), self.track_energy, self._stats,
             )  # fmt: skip
         n = max(1, round(duration / self.step_s))
@@ -130,6 +135,80 @@ class PlantSimulator:
         return advance_interval(
             x, tau, h, n, self.model.data, self.track_energy, self.method == "trapezoidal"
         )
+
+    def advance_samples(
+        self, x: np.ndarray, taus: np.ndarray, sample_s: float, bounds: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, int]:
+        """:meth:`advance` over consecutive intervals of ``sample_s`` s, in one compiled call.
+
+        Parameters
+        ----------
+        x
+            State at the start.
+        taus
+            Torques, one row per interval.
+        sample_s
+            Length of each interval (s).
+        bounds
+            Largest admissible ``|u_i|`` per elastic coordinate
+            (:attr:`~flexlink.simulation.divergence.DivergenceCheck.bounds`).
+
+        Returns
+        -------
+        states : numpy.ndarray
+            ``x`` and the state after each interval, ``(len(taus) + 1, n_x)``.
+        energy : numpy.ndarray
+            Work of the inputs and energy dissipated in each interval, ``(2, len(taus))``
+            (zero unless ``track_energy``).
+        done : int
+            Intervals that ended within ``bounds``: all of them, or the index of the interval
+            after which the state (in ``states[done + 1]``) left them; the rows after it are
+            not set.
+        """
+        adaptive = self.method == DEFAULT_METHOD
+        n_steps = 1 if adaptive else max(1, round(sample_s / self.step_s))
+        settings = (
+            0 if adaptive else 1 if self.method == "ros2" else 2, sample_s / n_steps, n_steps,
+            self.rtol, self.atol, self.track_energy,
+        )  # fmt: skip
+        taus = np.ascontiguousarray(taus, dtype=float)
+        states = np.empty((len(taus) + 1, self.model.n_x))
+        energy = np.zeros((2, len(taus)))
+        done = _advance_samples(
+            np.asarray(x, dtype=float), taus, float(sample_s), self.model.data,
+            self._workspace, self._scratch, settings, self._stats, bounds, states, energy,
+        )  # fmt: skip
+        return states, energy, int(done)
+
+
+@njit(cache=True, nogil=True)
+def _advance_samples(x, taus, sample_s, data, ws, scratch, settings, stats, bounds, xs, energy):
+    """The loop of :meth:`PlantSimulator.advance_samples`; returns ``done``.
+
+    ``settings`` is ``(method, h, n_steps, rtol, atol, track_energy)`` with ``method`` 0 for
+    ROS34PW2, 1 for ROS2 and 2 for the trapezoidal rule (``h`` and ``n_steps`` per interval).
+    """
+    method, h, n_steps, rtol, atol, track_energy = settings
+    xs[0] = x
+    n_u = bounds.size
+    for i in range(taus.shape[0]):
+        tau = taus[i]
+        if method == 0:
+            x, w, d = rosw.advance_adaptive(
+                x, tau, sample_s, data, ws, scratch, rtol, atol,
+                rosw.DEFAULT_JAC_DQ_RAD, sample_s, track_energy, stats,
+            )  # fmt: skip
+        else:
+            x, w, d = advance_interval(x, tau, h, n_steps, data, track_energy, method == 2)
+        xs[i + 1] = x
+        energy[0, i] = w
+        energy[1, i] = d
+        if not np.all(np.isfinite(x)):
+            return i
+        for j in range(n_u):
+            if abs(x[j]) > bounds[j]:
+                return i
+    return taus.shape[0]
 
 
 @dataclass(frozen=True)
@@ -206,7 +285,8 @@ def simulate(
     the output times and the torque's sampling, not the accuracy. The run stops early, marked
     incomplete, if the state becomes non-finite, an elastic translation exceeds
     ``max_elastic_m`` (default: a tenth of the shortest link) or an elastic rotation
-    ``max_elastic_rad``, or when ``stop()`` (polled before every output sample) returns true.
+    ``max_elastic_rad``, or when ``stop()`` (polled every :data:`POLL_SAMPLES` output samples)
+    returns true.
     """
     duration = positive(duration, "duration")
     sample_s = positive(sample_s, "sample_s")
@@ -218,34 +298,40 @@ def simulate(
     n = max(1, round(duration / sample_s))
     plant = PlantSimulator(model, step_s, track_energy, method, rtol, atol)
     diverged = DivergenceCheck(model, max_elastic_m, max_elastic_rad)
-    ts, xs, taus, work, diss = [0.0], [x], [], [0.0], [0.0]
+    states, taus, energy = [x[None, :]], [], [np.zeros((2, 1))]
     completed, message = True, ""
-    for i in range(n):
+    i = 0
+    while i < n:
         if stop is not None and stop():
             completed, message = False, f"interrupted at t = {i * sample_s:.6g} s"
             break
-        tau = tau_of(i * sample_s)
-        taus.append(tau)
-        x, w, d = plant.advance(x, tau, sample_s)
-        reason = diverged(x)
-        if reason is not None:
-            completed, message = False, f"diverged at t = {(i + 1) * sample_s:.6g} s: {reason}"
+        count = min(POLL_SAMPLES, n - i)
+        chunk = np.array([tau_of((i + k) * sample_s) for k in range(count)])
+        xs_c, energy_c, done = plant.advance_samples(x, chunk, sample_s, diverged.bounds)
+        states.append(xs_c[1 : done + 1])
+        taus.append(chunk[: done + 1])  # with the torque of an interval that diverged
+        energy.append(energy_c[:, :done])
+        if done < count:
+            reason = diverged(xs_c[done + 1]) or "the state left its bounds"
+            t_stop = (i + done + 1) * sample_s
+            completed, message = False, f"diverged at t = {t_stop:.6g} s: {reason}"
             break
-        ts.append((i + 1) * sample_s)
-        xs.append(x)
-        work.append(work[-1] + w)
-        diss.append(diss[-1] + d)
-    taus.append(taus[-1] if taus else tau_of(0.0))
-    xs_arr = np.array(xs)
+        x = xs_c[done]
+        i += count
+    xs_arr = np.concatenate(states)
+    # the torque of each sample's interval; the last sample holds the one before it
+    tail = taus[-1][-1:] if taus else tau_of(0.0)[None, :]
+    tau_arr = np.concatenate([*taus, tail])[: len(xs_arr)]
+    work, dissipated = np.cumsum(np.concatenate(energy, axis=1), axis=1)
     kinetic, elastic = _state_energies(xs_arr, model.data)
     return OpenLoopResult(
-        t=np.array(ts),
+        t=sample_s * np.arange(len(xs_arr)),
         x=xs_arr,
-        tau=np.array(taus[: len(ts)]),
+        tau=tau_arr,
         kinetic=kinetic,
         elastic=elastic,
-        work=np.array(work),
-        dissipated=np.array(diss),
+        work=work,
+        dissipated=dissipated,
         completed=completed,
         message=message,
     )

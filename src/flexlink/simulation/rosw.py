@@ -87,6 +87,7 @@ __all__ = [
     "TABLEAU",
     "TIME_SCALE_S",
     "advance_adaptive",
+    "new_scratch",
     "new_workspace",
     "transformed_coefficients",
 ]
@@ -199,6 +200,19 @@ def new_workspace(n_x: int) -> tuple[np.ndarray, ...]:
     )
 
 
+@njit(cache=True, nogil=True)
+def new_scratch(data):
+    """Arrays :func:`advance_adaptive` overwrites in every call (one set per thread).
+
+    ``(U, states, half, rhs_work)``: the stage variables, six states (a stage's, its
+    right-hand side, the current and the new state, the error estimate and its filtered value),
+    two half-size vectors and the workspace of :func:`flexlink.dynamics.compiled.rhs_into`.
+    """
+    n_x = 2 * (data.n_u + data.n_q)
+    half = np.empty((2, n_x // 2))
+    return np.empty((_M.size, n_x)), np.empty((6, n_x)), half, compiled.rhs_workspace(data)
+
+
 @njit(cache=True, nogil=True, inline="always")
 def _refresh_jacobian(x, tau, data, a21, a22, r_c):
     A, _ = compiled.jacobian(x, tau, data)
@@ -266,17 +280,29 @@ def _combine_stages(x_new, err_vec, x, U):
 
 @njit(cache=True, nogil=True)
 def advance_adaptive(
-    x, tau, duration, data, ws, rtol, atol, jac_dq_rad, h_max, track_energy, stats
+    x_in, tau, duration, data, ws, scratch, rtol, atol, jac_dq_rad, h_max, track_energy, stats
 ):
-    """Advance ``x`` by ``duration`` s under the held torque ``tau`` with error control.
+    """Advance ``x_in`` by ``duration`` s under the held torque ``tau`` with error control.
 
     ``ws`` is a workspace of :func:`new_workspace`, updated in place (the Jacobian, the
     factorised iteration matrix and the step proposal carry over to the next interval);
-    ``stats`` (int64, :data:`STAT_FIELDS`) is incremented. Returns ``(x, work, dissipated)``
-    like the fixed-step integrators; ``work`` and ``dissipated`` are trapezoidal sums over the
-    accepted steps when ``track_energy``.
+    ``scratch`` is one of :func:`new_scratch`; ``stats`` (int64, :data:`STAT_FIELDS`) is
+    incremented. Returns ``(x, work, dissipated)`` like the fixed-step integrators (``x`` a new
+    array); ``work`` and ``dissipated`` are trapezoidal sums over the accepted steps when
+    ``track_energy``.
     """
     a21, a22, r_inv, r_c, ctrl, x_jac = ws
+    U, states, half, rhs_work = scratch
+    xi, g, x, x_new, err_vec, err_f = (
+        states[0],
+        states[1],
+        states[2],
+        states[3],
+        states[4],
+        states[5],
+    )
+    x[:] = x_in  # x and x_new swap: the caller's array is not written
+    tmp, v = half[0], half[1]
     n_x = x.size
     nr = n_x // 2
     n_u = nr - tau.size
@@ -303,12 +329,6 @@ def advance_adaptive(
     rejected_here = 0
     err_prev = 1.0
     n_st = _M.size
-    U = np.empty((n_st, n_x))
-    rhs_work = compiled.rhs_workspace(data)
-    x = x.copy()  # x and x_new swap: the caller's array is not written
-    xi, g = np.empty(n_x), np.empty(n_x)
-    x_new, err_vec, err_f = np.empty(n_x), np.empty(n_x), np.empty(n_x)
-    tmp, v = np.empty(nr), np.empty(nr)
     while duration - t > 1e-12 * duration:
         remaining = duration - t
         n_left = np.ceil(remaining / min(h_prop, h_max) * (1.0 - 1e-9))
@@ -366,7 +386,7 @@ def advance_adaptive(
                 stats[3] += 1
                 fresh = True
             if h_prop < 1e-12:
-                x = np.full(n_x, np.nan)
+                x[:] = np.nan
                 break
     ctrl[0] = h_prop
-    return x, work, dissipated
+    return x.copy(), work, dissipated

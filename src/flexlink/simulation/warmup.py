@@ -65,7 +65,7 @@ def _dispatchers(energy: bool = True) -> tuple:
 
     model = (compiled.rhs, compiled.jacobian, compiled.power_terms)
     integrators = (integrator.advance_interval, rosw.advance_adaptive)
-    energies = (compiled.energies, plant._state_energies) if energy else ()
+    energies = (compiled.energies, plant._state_energies, plant._advance_samples) if energy else ()
     return model + integrators + energies
 
 
@@ -122,9 +122,11 @@ def _model_jacobian(a: _Inputs) -> None:
 def _adaptive(a: _Inputs) -> None:
     from flexlink.simulation import rosw
 
-    ws = rosw.new_workspace(a.n_x)
+    ws, scratch = rosw.new_workspace(a.n_x), rosw.new_scratch(a.data)
     stats = np.zeros(len(rosw.STAT_FIELDS), dtype=np.int64)
-    rosw.advance_adaptive(a.x, a.tau, 1e-4, a.data, ws, 1e-4, 1e-7, 0.01, 1e-4, True, stats)
+    rosw.advance_adaptive(
+        a.x, a.tau, 1e-4, a.data, ws, scratch, 1e-4, 1e-7, 0.01, 1e-4, True, stats
+    )
 
 
 def _fixed_step(a: _Inputs) -> None:
@@ -134,10 +136,18 @@ def _fixed_step(a: _Inputs) -> None:
 
 
 def _energy(a: _Inputs) -> None:
-    from flexlink.simulation import plant
+    from flexlink.simulation import plant, rosw
 
     compiled.energies(a.x, a.data)
     plant._state_energies(a.x.reshape(1, -1), a.data)
+    ws, scratch = rosw.new_workspace(a.n_x), rosw.new_scratch(a.data)
+    stats = np.zeros(len(rosw.STAT_FIELDS), dtype=np.int64)
+    states, energy = np.empty((2, a.n_x)), np.empty((2, 1))
+    settings = (0, 1e-4, 1, 1e-4, 1e-7, True)
+    bounds = np.full(a.x.size // 2 - a.tau.size, np.inf)
+    plant._advance_samples(
+        a.x, a.tau[None, :], 1e-4, a.data, ws, scratch, settings, stats, bounds, states, energy
+    )
 
 
 # (this process, the helper) in each phase; a phase's kernels call those of the phases before
@@ -265,7 +275,8 @@ def warm_up(
         Called once with :data:`COMPILING_MESSAGE` before compiling when the on-disk cache
         is missing (for example ``print``); not called when the kernels are cached.
     energy
-        Also the energy kernels, which only open-loop simulations that track energy call.
+        Also the kernels only open-loop simulations call: the energies and the loop over
+        output samples.
     parallel
         Share the compilation with a helper process when the cache is missing and more
         than one core is usable.
