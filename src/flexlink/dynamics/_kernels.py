@@ -12,10 +12,13 @@ documents the equations and exports the kernels defined here (:func:`rhs`, :func
 link angles, with derivatives up to third order, come from :mod:`flexlink.mechanisms._kernels`;
 the ERLS points' derivatives follow from them term by term as in its ``point_derivatives``.
 
-The mass matrix is assembled row by row over the columns its elements couple, and the coupled
-mass matrix of eq. 2 is factored within its envelope (the Cholesky factor of a matrix whose row
-``i`` starts at column ``first[i]`` starts there too), which skips the zeros of the element
-blocks. Both sum the same non-zero terms in the same order as the dense products would.
+The right-hand side builds the coupled mass matrix of eq. 2 element by element, without a global
+``M``, with its elastic rows in reverse Cuthill–McKee order (``FemData.free_slot``), and factors
+it within its envelope (the Cholesky factor of a matrix whose row ``i`` starts at column
+``first[i]`` starts there too): at 8 elements per link its rows are then at most 5 columns wide
+left of the diagonal instead of 46. Its other arrays come from a workspace
+(:func:`rhs_workspace`), and it needs only the link angles' rates ``ω = J q̇`` and convective
+accelerations ``η = q̇ᵀ (∂²φ/∂q²) q̇``, not their full second derivatives.
 
 Each function reads the fields it needs before its first call of another kernel: a tuple still
 in use after a call is reference-counted array by array, which made ``f(x, τ)`` 4–7 % slower.
@@ -262,29 +265,13 @@ def _convective(Hr, qd):
 
 @njit(cache=True, nogil=True)
 def mass_envelope(element_dofs, free_dofs, n_full, order):
-    """Where the global and the coupled mass matrices can be non-zero (constant for a mesh).
+    """Where the coupled mass matrix, built in the order ``order``, can be non-zero.
 
-    ``order`` lists the elastic coordinates in the order the coupled mass matrix is factored in
-    (the rigid coordinates follow them). Returns ``(lo, hi, ptr, slot, first)``: row ``i`` of
-    the global ``M`` is zero outside ``lo[i] ≤ j ≤ hi[i]`` and starts at ``ptr[i]`` in the packed
-    rows of :func:`_mass_rows`; ``slot[i]`` is the row of full coordinate ``i`` in the factored
-    matrix (−1 where it is not free); elastic row ``i`` of that matrix is zero left of column
-    ``first[i]``.
+    ``order`` lists the elastic coordinates in the order the coupled mass matrix is built and
+    factored in (the rigid coordinates follow them). Returns ``(slot, first)``: ``slot[i]`` is
+    the row of full coordinate ``i`` in that matrix (−1 where it is not free), and elastic row
+    ``i`` is zero left of column ``first[i]`` (constant for a mesh).
     """
-    lo = np.arange(n_full)
-    hi = np.arange(n_full)
-    for e in range(element_dofs.shape[0]):
-        dofs = element_dofs[e]
-        d_min, d_max = dofs[0], dofs[0]
-        for i in range(1, 6):
-            d_min, d_max = min(d_min, dofs[i]), max(d_max, dofs[i])
-        for i in range(6):
-            lo[dofs[i]] = min(lo[dofs[i]], d_min)
-            hi[dofs[i]] = max(hi[dofs[i]], d_max)
-    ptr = np.empty(n_full + 1, dtype=np.int64)
-    ptr[0] = 0
-    for i in range(n_full):
-        ptr[i + 1] = ptr[i] + hi[i] - lo[i] + 1
     n_u = free_dofs.size
     slot = np.full(n_full, -1, dtype=np.int64)
     for k in range(n_u):
@@ -297,106 +284,87 @@ def mass_envelope(element_dofs, free_dofs, n_full, order):
                 sj = slot[element_dofs[e, j]]
                 if si >= 0 and sj >= 0:
                     first[si] = min(first[si], sj)
-    return lo, hi, ptr, slot, first
+    return slot, first
 
 
 @njit(cache=True, nogil=True)
 def _mass_work(fem, m):
-    """Arrays to build and solve the coupled mass matrix in: ``(vals, Mm, first, MS, rot, b, inv)``.
+    """Arrays to build and solve the coupled mass matrix in: ``(Mm, first, MS, rot, b, inv)``.
 
-    ``vals`` holds the packed rows of :func:`_mass_rows`, ``Mm`` and ``first`` the coupled
-    matrix and its envelope (``first`` set here for the elastic rows and by
-    :func:`_coupled_mass_into` for the ``m`` rigid ones), ``MS`` the product ``M S`` and
-    ``rot`` (n_el + 1, 6, 6) the rotated element matrices and a scratch matrix, ``b``
+    ``Mm`` and ``first`` hold the coupled matrix and its envelope (``first`` set here for the
+    elastic rows and by :func:`_coupled_mass_env` for the ``m`` rigid ones), ``MS`` the product
+    ``M S``, ``rot`` (n_el + 1, 6, 6) the rotated element matrices and a scratch matrix, ``b``
     (n_u + m, 1) the right-hand side of :func:`_solve_coupled` in the factor's order and
     ``inv`` (n_u + m) the reciprocals of the factor's diagonal.
     """
-    n_full = fem.mass_row_lo.size
+    n_full = fem.lumped_inertia.size
     n_u = fem.free_dofs.size
     n_c = n_u + m
     first = np.empty(n_c, dtype=np.int64)
     first[:n_u] = fem.coupled_first
-    vals = np.empty(fem.mass_row_start[n_full])
     rot = np.empty((fem.element_link.size + 1, 6, 6))
     b, inv = np.empty((n_c, 1)), np.empty(n_c)
-    return vals, np.empty((n_c, n_c)), first, np.empty((n_full, m)), rot, b, inv
-
-
-@njit(cache=True, nogil=True)
-def _mass_rows(vals, rot, lo, ptr, cs, sn, el, hub_diag):
-    """Global ``M`` at link angles ``φ`` (``cs, sn = cos φ, sin φ``), row by row, into ``vals``.
-
-    ``M[i, j] = vals[ptr[i] + j − lo[i]]`` inside the envelope of :func:`mass_envelope`, zero
-    outside; ``rot`` (n_el + 1, 6, 6) is workspace; ``el`` holds the element links, dofs, mass
-    matrices and the element each one shares its rotated mass matrix with, and ``hub_diag`` the
-    lumped inertias (fields of ``FemData``). Each distinct matrix is rotated once (a uniform
-    mesh has one per link); entries are summed in the order of :func:`_assemble`, so they are
-    the same numbers.
-    """
-    el_link, el_dofs, m_loc, m_src = el
-    vals[:] = 0.0
-    n_el = el_link.size
-    at = rot[n_el]
-    for e in range(n_el):
-        if m_src[e] == e:
-            k = el_link[e]
-            _rotate(rot[e], at, m_loc, e, cs[k], sn[k])
-    for e in range(n_el):
-        g = m_src[e]
-        for i in range(6):
-            di = el_dofs[e, i]
-            row = ptr[di] - lo[di]
-            for j in range(6):
-                vals[row + el_dofs[e, j]] += rot[g, i, j]
-    for d in range(lo.size):
-        vals[ptr[d] + d - lo[d]] += hub_diag[d]
+    return np.empty((n_c, n_c)), first, np.empty((n_full, m)), rot, b, inv
 
 
 @njit(cache=True, nogil=True)
 def _coupled_mass(cs, sn, S, fem):
     """Lower triangle of the coupled mass matrix ``[[PᵀMP, PᵀMS], [SᵀMP, SᵀMS]]`` of eq. 2.
 
-    Returns ``(Mm, first)`` as :func:`_coupled_mass_into`, in new arrays.
+    Returns ``(Mm, first)`` as :func:`_coupled_mass_env`, in new arrays.
     """
-    return _coupled_mass_into(cs, sn, S, fem, _mass_work(fem, S.shape[1]))
-
-
-@njit(cache=True, nogil=True)
-def _coupled_mass_into(cs, sn, S, fem, work):
-    """Lower triangle of the coupled mass matrix, in the arrays of ``work`` (:func:`_mass_work`)."""
-    env = (fem.mass_row_lo, fem.mass_row_hi, fem.mass_row_start, fem.free_slot)
     el = (fem.element_link, fem.element_dofs, fem.element_mass, fem.element_mass_source)
-    return _coupled_mass_env(cs, sn, S, env, el, fem.lumped_inertia, fem.free_dofs.size, work)
+    work = _mass_work(fem, S.shape[1])
+    return _coupled_mass_env(cs, sn, S, fem.free_slot, el, fem.lumped_inertia, work)
 
 
 @njit(cache=True, nogil=True)
-def _coupled_mass_env(cs, sn, S, env, el, hub_diag, n_u, work):
+def _coupled_mass_env(cs, sn, S, slot, el, hub_diag, work):
     """Lower triangle of the coupled mass matrix, in the arrays of ``work`` (:func:`_mass_work`).
 
-    ``env`` is ``(lo, hi, ptr, slot)`` of :func:`mass_envelope`, ``el`` and ``hub_diag`` are
-    as in :func:`_mass_rows`; ``n_u`` is the number of elastic coordinates. Built from the rows
-    of :func:`_mass_rows`, without a dense global ``M``, in the order of ``slot``. Returns
-    ``(Mm, first)``: row ``i`` of ``Mm`` is zero left of column ``first[i]`` (see
-    :func:`_cholesky_factor`); entries right of the diagonal and left of ``first`` are not set.
+    ``cs, sn`` are ``cos φ, sin φ`` of the link angles, ``slot`` the row of each full
+    coordinate (:func:`mass_envelope`), ``el`` the element links, dofs, mass matrices and the
+    element each one shares its rotated mass matrix with, ``hub_diag`` the lumped inertias
+    (fields of ``FemData``). Each distinct element matrix is rotated once (a uniform mesh has one
+    per link) and added where its coordinates couple, without a global ``M``; the entries are
+    summed in the order of :func:`_assemble`. Returns ``(Mm, first)``: row ``i`` of ``Mm`` is
+    zero left of column ``first[i]`` (see :func:`_cholesky_factor`); entries right of the
+    diagonal and left of ``first`` are not set.
     """
-    lo, hi, ptr, slot = env
-    vals, Mm, first, MS, rot, _, _ = work
-    _mass_rows(vals, rot, lo, ptr, cs, sn, el, hub_diag)
+    el_link, el_dofs, m_loc, m_src = el
+    Mm, first, MS, rot, _, _ = work
     n_full, m = S.shape
+    n_u = first.size - m
+    n_el = el_link.size
+    at = rot[n_el]
+    for e in range(n_el):
+        if m_src[e] == e:
+            k = el_link[e]
+            _rotate(rot[e], at, m_loc, e, cs[k], sn[k])
     for si in range(n_u):
         for j in range(first[si], si + 1):
             Mm[si, j] = 0.0
     MS[:, :] = 0.0
-    for i in range(n_full):
-        row = ptr[i] - lo[i]
-        si = slot[i]
-        for j in range(lo[i], hi[i] + 1):
-            mij = vals[row + j]
-            if mij != 0.0:
+    for e in range(n_el):
+        g = m_src[e]
+        for i in range(6):
+            di = el_dofs[e, i]
+            si = slot[di]
+            for j in range(6):
+                dj = el_dofs[e, j]
+                mij = rot[g, i, j]
                 for a in range(m):
-                    MS[i, a] += mij * S[j, a]
-                if 0 <= slot[j] <= si:
-                    Mm[si, slot[j]] = mij
+                    MS[di, a] += mij * S[dj, a]
+                sj = slot[dj]
+                if 0 <= sj <= si:
+                    Mm[si, sj] += mij
+    for d in range(n_full):
+        for a in range(m):
+            MS[d, a] += hub_diag[d] * S[d, a]
+        if slot[d] >= 0:
+            Mm[slot[d], slot[d]] += hub_diag[d]
+    for i in range(n_full):
+        si = slot[i]
         if si >= 0:
             for a in range(m):
                 Mm[n_u + a, si] = MS[i, a]
@@ -623,7 +591,7 @@ def rhs_into(out, x, tau, data, work):
     links = (kin.actuated_links, kin.dependent_links)
     dof_maps = (kin.dof_kind, kin.dof_point, kin.dof_link, kin.point_weights)
     mkx = (fem.element_mass, fem.element_stiffness, fem.element_gyroscopic)
-    env = (fem.mass_row_lo, fem.mass_row_hi, fem.mass_row_start, fem.free_slot)
+    slot = fem.free_slot
     el = (fem.element_link, fem.element_dofs, fem.element_mass, fem.element_mass_source)
     mass_work, rates, vectors = work
     ufd, rows, S, acc_g, vec, h2 = vectors
@@ -638,11 +606,11 @@ def rhs_into(out, x, tau, data, work):
     _element_forces_into(rows, vec, cs, sn, omega, uf, udf, acc_g, damping, el[:2], mkx, hub)
     h = h2[:, 0]
     _generalised_into(h, rows[0], rows[1], S, tau, free, b_full)
-    Mm, first = _coupled_mass_env(cs, sn, S, env, el, hub, n_u, mass_work)
+    Mm, first = _coupled_mass_env(cs, sn, S, slot, el, hub, mass_work)
     out[:nr] = x[nr:]
-    inv = mass_work[6]
+    inv = mass_work[5]
     if regular and _cholesky_factor(Mm, first, inv):
-        _solve_coupled(Mm, first, inv, env[3], free, h2, mass_work[5])
+        _solve_coupled(Mm, first, inv, slot, free, h2, mass_work[4])
         out[nr:] = h
     else:
         out[nr:] = np.nan

@@ -102,10 +102,6 @@ class FemData(NamedTuple):
     lumped_inertia: np.ndarray  # (n_full,) kg or kg m²: rotors and point masses, diagonal of M
     torque_map: np.ndarray  # (n_full, n_q): B_f, nodal load per unit torque (1 at root rotation)
     gravity: np.ndarray  # (n_full,) m/s²: gravitational acceleration of each full coordinate
-    # where the mass matrices can be non-zero (the kernels' mass_envelope of the element dofs):
-    mass_row_lo: np.ndarray  # (n_full,) int64: first column of row i of M inside its envelope
-    mass_row_hi: np.ndarray  # (n_full,) int64: last column of row i of M inside its envelope
-    mass_row_start: np.ndarray  # (n_full + 1,) int64: start of row i in M's packed rows
     # the coupled mass matrix is built and factored with its elastic rows in a narrow-band order
     free_slot: np.ndarray  # (n_full,) int64: row of each full coordinate there, -1 if not free
     coupled_first: np.ndarray  # (n_u,) int64: first column of that matrix's row i

@@ -119,9 +119,7 @@ class ERLSModel:
             point_offset=d.point_c,
             point_weights=d.point_w,
         )
-        lo, hi, start, slot, first = _kernels.mass_envelope(
-            d.element_dofs, d.free, d.n_full, _mass_solve_order(d)
-        )
+        slot, first = _kernels.mass_envelope(d.element_dofs, d.free, d.n_full, _mass_solve_order(d))
         fem = FemData(
             free_dofs=d.free,
             element_link=d.element_link,
@@ -136,9 +134,6 @@ class ERLSModel:
             lumped_inertia=hub,
             torque_map=b_full,
             gravity=g_full,
-            mass_row_lo=lo,
-            mass_row_hi=hi,
-            mass_row_start=start,
             free_slot=slot,
             coupled_first=first,
         )
