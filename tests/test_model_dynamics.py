@@ -139,6 +139,33 @@ def test_state_derivative_solves_equation_2_with_the_dense_matrices(n_elements: 
     np.testing.assert_allclose(got, expected, rtol=0.0, atol=1e-9 * np.abs(expected).max())
 
 
+@pytest.mark.parametrize("n_elements", [2, 8])
+def test_mass_form_of_the_jacobian_gives_its_lower_blocks(n_elements: int) -> None:
+    params = load_parameter_set("paper-5r")
+    model = ERLSModel(build_mechanism("five-bar", params, n_elements))
+    rng = np.random.default_rng(n_elements)
+    x = model.state(
+        np.radians([150.0, 30.0]),
+        u=1e-4 * rng.standard_normal(model.n_u),
+        qd=[1.0, -2.0],
+        ud=1e-2 * rng.standard_normal(model.n_u),
+    )
+    tau = np.array([0.1, -0.2])
+    A, _ = compiled.jacobian(x, tau, model.data)
+    mass, r1, r2, first, position = compiled.jacobian_mass_form(x, tau, model.data)
+    nr = model.n_u + model.n_q
+    lower = np.tril(mass)
+    for i in range(nr):  # only the envelope is set
+        lower[i, : first[i]] = 0.0
+    full = lower + np.tril(lower, -1).T
+    beyond = np.arange(nr)[None, :] < np.maximum(first[:, None], first[None, :])
+    assert np.all(r1[beyond] == 0.0) and np.all(r2[beyond] == 0.0)
+    blocks = np.linalg.solve(full, np.hstack([r1, r2]))
+    back = np.empty_like(blocks)  # rows and columns back in the order of x
+    back[:, :] = blocks[position][:, np.concatenate([position, nr + position])]
+    np.testing.assert_allclose(back, A[nr:], rtol=0.0, atol=1e-9 * np.abs(A[nr:]).max())
+
+
 def test_open_loop_energies_are_those_of_the_compiled_kernel(five_bar_model) -> None:
     model = five_bar_model
     run = simulate(model, model.state(np.radians([150.0, 30.0])), [0.05, -0.03], 0.02)

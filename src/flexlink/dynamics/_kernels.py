@@ -33,7 +33,15 @@ from numba import njit
 
 from flexlink.mechanisms._kernels import angle_derivatives_cs, angle_rates_into, rates_workspace
 
-__all__ = ["energies", "jacobian", "power_terms", "rhs", "rhs_into", "rhs_workspace"]
+__all__ = [
+    "energies",
+    "jacobian",
+    "jacobian_mass_form",
+    "power_terms",
+    "rhs",
+    "rhs_into",
+    "rhs_workspace",
+]
 
 
 @njit(cache=True, nogil=True)
@@ -679,6 +687,84 @@ def jacobian(x, tau, data):
     B : numpy.ndarray
         ``∂f/∂τ``, shape ``(n_x, n_q)``.
     """
+    n_u, n_q = data.n_u, data.n_q
+    free, slot = data.fem.free_dofs, data.fem.free_slot
+    _, L, first, inv, definite, sol = _jacobian_terms(x, tau, data)
+    nr = n_u + n_q
+    nx = x.size
+    if definite:
+        _solve_coupled(L, first, inv, slot, free, sol, np.empty_like(sol))
+    else:
+        sol[:, :] = np.nan
+    A = np.zeros((nx, nx))
+    for i in range(nr):
+        A[i, nr + i] = 1.0
+    A[nr:, :] = sol[:, :nx]
+    B = np.zeros((nx, n_q))
+    B[nr:, :] = sol[:, nx:]
+    return A, B
+
+
+@njit(cache=True, nogil=True)
+def jacobian_mass_form(x, tau, data):
+    """The lower blocks of :func:`jacobian` as ``Mm⁻¹ [R1, R2]``, in the mass solve's order.
+
+    ``Mm`` is the coupled mass matrix of eq. 2 and ``R1``, ``R2`` are the derivatives of its
+    right-hand side (and of ``−Mm`` times the accelerations) with respect to ``[u, q]`` and
+    ``[u̇, q̇]``; all three are zero outside one envelope, narrow for every mesh, which makes
+    the iteration matrix of an implicit integrator cheap to factor.
+
+    Parameters
+    ----------
+    x
+        State ``[u, q, u̇, q̇]``, shape ``(2 (n_u + n_q),)``, float64.
+    tau
+        Actuator torques (N m), shape ``(n_q,)``, float64.
+    data
+        The model's :class:`~flexlink.dynamics.compiled.ModelData`.
+
+    Returns
+    -------
+    mass : numpy.ndarray
+        ``Mm``, shape ``(n_r, n_r)`` with ``n_r = n_u + n_q``: its lower triangle from column
+        ``first[i]`` of each row ``i`` (the rest is not set).
+    r1, r2 : numpy.ndarray
+        ``R1`` and ``R2``, shape ``(n_r, n_r)``, zero outside the same envelope (row ``i`` and
+        column ``i`` from ``first[i]`` to the diagonal).
+    first : numpy.ndarray
+        The envelope, int64, shape ``(n_r,)``.
+    position : numpy.ndarray
+        Row of each coordinate of ``[u, q]`` in these matrices, int64, shape ``(n_r,)``.
+    """
+    n_u, n_q = data.n_u, data.n_q
+    free, slot = data.fem.free_dofs, data.fem.free_slot
+    mass, _, first, _, _, R = _jacobian_terms(x, tau, data)
+    nr = n_u + n_q
+    first = first.copy()
+    first[n_u:] = 0  # R's rigid columns reach every row; the mass matrix's rigid rows are set
+    position = np.arange(nr)
+    for i in range(n_u):
+        position[i] = slot[free[i]]
+    r1 = np.empty((nr, nr))
+    r2 = np.empty((nr, nr))
+    for i in range(nr):
+        pi = position[i]
+        for j in range(nr):
+            pj = position[j]
+            r1[pi, pj] = R[i, j]
+            r2[pi, pj] = R[i, nr + j]
+    return mass, r1, r2, first, position
+
+
+@njit(cache=True, nogil=True)
+def _jacobian_terms(x, tau, data):
+    """``(mass, L, first, inv, definite, R)`` of :func:`jacobian`, before the mass solve.
+
+    ``mass`` is the coupled mass matrix as :func:`_coupled_mass` builds it, ``L``, ``inv`` and
+    ``definite`` its Cholesky factor (:func:`_cholesky_factor`), ``R`` (shape
+    ``(n_u + n_q, n_x + n_q)``, rows in the order of ``x``) the derivatives of the right-hand
+    side of eq. 2 minus ``(∂Mm/∂q) q̈``, with respect to ``x`` and then ``τ``.
+    """
     kin, fem = data.kinematics, data.fem
     n_u, n_q = data.n_u, data.n_q
     alpha, beta = data.rayleigh_alpha, data.rayleigh_beta
@@ -699,6 +785,7 @@ def jacobian(x, tau, data):
     Mm, first = _coupled_mass(cs, sn, S, fem)
     h = _forces(M, K, MG, S, Sdq, uf, udf, tau, alpha, beta, fem)
     inv = np.empty(first.size)
+    mass = Mm.copy()
     definite = _cholesky_factor(Mm, first, inv)  # factored once for both solves
     acc = h.copy() if definite else np.full(h.size, np.nan)
     if definite:
@@ -772,18 +859,7 @@ def jacobian(x, tau, data):
         rhs_cols[n_u:, n_u + c] = dhq - corr_q
     # ∂h/∂τ
     rhs_cols[n_u:, nx:] = S.T @ b_full
-    sol = rhs_cols
-    if definite:
-        _solve_coupled(Mm, first, inv, slot, free, sol, np.empty_like(sol))
-    else:
-        sol[:, :] = np.nan
-    A = np.zeros((nx, nx))
-    for i in range(nr):
-        A[i, nr + i] = 1.0
-    A[nr:, :] = sol[:, :nx]
-    B = np.zeros((nx, n_q))
-    B[nr:, :] = sol[:, nx:]
-    return A, B
+    return mass, Mm, first, inv, definite, rhs_cols
 
 
 @njit(cache=True, nogil=True)

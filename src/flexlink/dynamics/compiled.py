@@ -11,6 +11,7 @@ compiled with ``cache=True, nogil=True``:
    rhs_into
    rhs_workspace
    jacobian
+   jacobian_mass_form
    energies
    power_terms
 
@@ -42,6 +43,7 @@ import numpy as np
 from flexlink.dynamics._kernels import (
     energies,
     jacobian,
+    jacobian_mass_form,
     power_terms,
     rhs,
     rhs_into,
@@ -54,6 +56,7 @@ __all__ = [
     "ModelData",
     "energies",
     "jacobian",
+    "jacobian_mass_form",
     "power_terms",
     "rhs",
     "rhs_into",

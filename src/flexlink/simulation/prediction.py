@@ -176,12 +176,9 @@ class PredictionModel:
             mean = w.mean(axis=0)
             correction = np.einsum("jxu,ju->x", self.input_gains, w - mean)
             w = mean
-        try:
-            x_next, _, _ = advance_interval(x, w, h, self.substeps, self.model.data, False, False)
-        except np.linalg.LinAlgError:  # the compiled solve refuses a non-finite matrix
-            raise SimulationError(
-                "EKF prediction is not finite: the process model diverged"
-            ) from None
+        x_next, _, _ = advance_interval(x, w, h, self.substeps, self.model.data, False, False)
+        if not np.all(np.isfinite(x_next)):
+            raise SimulationError("EKF prediction is not finite: the process model diverged")
         if correction is not None:
             x_next = x_next + correction
         return x_next, self.Ad

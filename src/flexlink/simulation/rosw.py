@@ -30,8 +30,11 @@ rejections (the elementary rule with exact ``W``: 22 and 3.9) and the crank angl
 closer to the converged solution (6e-5° against 3.6e-4°; both with the crank speeds' time scale
 at 1 ms).
 
-The Jacobian of the ERLS state equations has the form ``[[0, I], [A21, A22]]``; the solve with
-``W`` reduces to one with the half-size matrix ``c² I − c A22 − A21`` (``c = 1/(hγ)``).
+The Jacobian of the ERLS state equations has the form ``[[0, I], [A21, A22]]`` with
+``[A21, A22] = Mm⁻¹ [R1, R2]`` (``Mm`` the coupled mass matrix); the solve with ``W`` reduces
+to one with the half-size matrix ``c² Mm − c R2 − R1`` (``c = 1/(hγ)``), which keeps the mass
+matrix's narrow envelope and is factored within it
+(:mod:`flexlink.simulation.integrator`).
 
 Error norm: the largest over the displacements ``u`` of
 ``|e_i| / (atol + rtol·max(|x_i|, |x_new_i|))``, over the crank angles of ``|e_i| / atol`` (an
@@ -75,7 +78,7 @@ import numpy as np
 from numba import njit
 
 from flexlink.dynamics import compiled
-from flexlink.simulation.integrator import _factor_reduced, _solve_reduced_into
+from flexlink.simulation.integrator import _factor_mass_form, _solve_mass_form_into
 
 __all__ = [
     "DEFAULT_ATOL",
@@ -126,9 +129,10 @@ FACTOR_CACHE = 8
 
 The steps of an interval often repeat from one interval to the next: along the bench torques
 (2 Hz sine, 1 ms samples) 8 of them cut the factorisations from 5.8 to 0.7 per ms at 2 elements
-per link and from 2.9 to 0.27 at 8, where one costs as much as 7 right-hand sides. Along the
-torques of the paper's closed loop the steps vary from interval to interval and the cache
-saves nothing.
+per link and from 2.9 to 0.27 at 8, when one cost as much as 2 and 15 right-hand sides (an
+inverse of the dense ``c² I − c A22 − A21``; factored in mass form within its envelope it
+costs a fifth and a third of one). Along the torques of the paper's closed loop the steps vary
+from interval to interval and the Jacobian is renewed every 1.5 ms: the cache saves nothing.
 """
 
 GAMMA_W = 0.435866521508459
@@ -182,18 +186,21 @@ _A, _C, _M, _E = transformed_coefficients(TABLEAU)
 def new_workspace(n_x: int) -> tuple[np.ndarray, ...]:
     """Arrays an integrator carries from one interval to the next (Jacobian, ``W``, control).
 
-    ``(a21, a22, r_inv, r_c, ctrl, x_jac)``: the lower blocks of the last Jacobian, the
-    inverses of the reduced iteration matrix for up to :data:`FACTOR_CACHE` step sizes with
-    that Jacobian, ``r_c`` (2 × :data:`FACTOR_CACHE`: the ``c`` of each inverse, 0 for none,
-    and when it was last used), ``ctrl = [h proposal at the end of the last interval, Jacobian
-    valid, first accepted h of the last interval, steps tried]`` and the state the Jacobian
-    was taken at.
+    ``(jac, envelope, factors, inverses, r_c, ctrl, x_jac)``: the last Jacobian in mass form
+    (``jac`` holds ``Mm``, ``R1``, ``R2`` of
+    :func:`flexlink.dynamics.compiled.jacobian_mass_form`, ``envelope`` its ``first`` and
+    ``position``), the factors of the iteration matrix for up to :data:`FACTOR_CACHE` step sizes
+    with that Jacobian and the reciprocals of their pivots, ``r_c`` (2 × :data:`FACTOR_CACHE`:
+    the ``c`` of each factorisation, 0 for none, and when it was last used), ``ctrl = [h
+    proposal at the end of the last interval, Jacobian valid, first accepted h of the last
+    interval, steps tried]`` and the state the Jacobian was taken at.
     """
     nr = n_x // 2
     return (
-        np.zeros((nr, nr)),
-        np.zeros((nr, nr)),
-        np.zeros((FACTOR_CACHE, nr, nr)),
+        np.zeros((3, nr, nr)),
+        np.zeros((2, nr), dtype=np.int64),
+        np.zeros((FACTOR_CACHE, 2, nr, nr)),
+        np.zeros((FACTOR_CACHE, nr)),
         np.zeros((2, FACTOR_CACHE)),
         np.zeros(4),
         np.zeros(n_x),
@@ -206,27 +213,30 @@ def new_scratch(data):
 
     ``(U, states, half, rhs_work)``: the stage variables, six states (a stage's, its
     right-hand side, the current and the new state, the error estimate and its filtered value),
-    two half-size vectors and the workspace of :func:`flexlink.dynamics.compiled.rhs_into`.
+    three half-size vectors and the workspace of :func:`flexlink.dynamics.compiled.rhs_into`.
     """
     n_x = 2 * (data.n_u + data.n_q)
-    half = np.empty((2, n_x // 2))
+    half = np.empty((3, n_x // 2))
     return np.empty((_M.size, n_x)), np.empty((6, n_x)), half, compiled.rhs_workspace(data)
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _refresh_jacobian(x, tau, data, a21, a22, r_c):
-    A, _ = compiled.jacobian(x, tau, data)
-    nr = a21.shape[0]
-    a21[:, :] = A[nr:, :nr]
-    a22[:, :] = A[nr:, nr:]
+def _refresh_jacobian(x, tau, data, jac, envelope, r_c):
+    mass, r1, r2, first, position = compiled.jacobian_mass_form(x, tau, data)
+    jac[0, :, :] = mass
+    jac[1, :, :] = r1
+    jac[2, :, :] = r2
+    envelope[0, :] = first
+    envelope[1, :] = position
     r_c[:, :] = 0.0  # the factorisations were of the old Jacobian
 
 
 @njit(cache=True, nogil=True)
-def _factor_slot(a21, a22, c, r_inv, r_c, stamp):
-    """Index of the inverse of the iteration matrix for ``c`` in ``r_inv``; factored if needed.
+def _factor_slot(jac, first, c, factors, inverses, r_c, stamp):
+    """Index of the factors of the iteration matrix for ``c`` in ``factors``; factored if needed.
 
-    Returns ``(slot, factored)``; a new factorisation replaces the least recently used one.
+    Returns ``(slot, factored)``; a new factorisation replaces the least recently used one. A
+    matrix that cannot be factored leaves NaN pivots: the step's error is then not finite.
     """
     slot = -1
     for k in range(r_c.shape[1]):
@@ -239,8 +249,11 @@ def _factor_slot(a21, a22, c, r_inv, r_c, stamp):
         for k in range(1, r_c.shape[1]):
             if r_c[1, k] < r_c[1, slot]:
                 slot = k
-        _factor_reduced(a21, a22, c, r_inv[slot])
-        r_c[0, slot] = c
+        if _factor_mass_form(jac[0], jac[1], jac[2], first, c, factors[slot], inverses[slot]):
+            r_c[0, slot] = c
+        else:
+            inverses[slot, :] = np.nan
+            r_c[0, slot] = 0.0
     r_c[1, slot] = stamp
     return slot, factored
 
@@ -291,7 +304,7 @@ def advance_adaptive(
     array); ``work`` and ``dissipated`` are trapezoidal sums over the accepted steps when
     ``track_energy``.
     """
-    a21, a22, r_inv, r_c, ctrl, x_jac = ws
+    jac, envelope, factors, inverses, r_c, ctrl, x_jac = ws
     U, states, half, rhs_work = scratch
     xi, g, x, x_new, err_vec, err_f = (
         states[0],
@@ -302,7 +315,6 @@ def advance_adaptive(
         states[5],
     )
     x[:] = x_in  # x and x_new swap: the caller's array is not written
-    tmp, v = half[0], half[1]
     n_x = x.size
     nr = n_x // 2
     n_u = nr - tau.size
@@ -317,7 +329,7 @@ def advance_adaptive(
     for a in range(n_u, nr):
         moved = max(moved, abs(x[a] - x_jac[a]))
     if ctrl[1] == 0.0 or moved > jac_dq_rad:
-        _refresh_jacobian(x, tau, data, a21, a22, r_c)
+        _refresh_jacobian(x, tau, data, jac, envelope, r_c)
         x_jac[:] = x
         ctrl[1] = 1.0
         stats[3] += 1
@@ -334,20 +346,22 @@ def advance_adaptive(
         n_left = np.ceil(remaining / min(h_prop, h_max) * (1.0 - 1e-9))
         h = remaining / max(n_left, 1.0)
         ctrl[3] += 1.0
-        slot, factored = _factor_slot(a21, a22, 1.0 / (h * GAMMA_W), r_inv, r_c, ctrl[3])
+        c_w = 1.0 / (h * GAMMA_W)
+        slot, factored = _factor_slot(jac, envelope[0], c_w, factors, inverses, r_c, ctrl[3])
         stats[4] += factored
-        r_w = r_inv[slot]
-        c_w = r_c[0, slot]
+        lu, inv = factors[slot], inverses[slot]
+        rows_from, position = envelope[0], envelope[1]
         for i in range(n_st):
             _stage_state(xi, x, U, i)
             compiled.rhs_into(g, xi, tau, data, rhs_work)
             _add_stage_terms(g, U, i, h)
-            _solve_reduced_into(U[i], a22, r_w, c_w, g, tmp, v)
+            _solve_mass_form_into(U[i], jac[0], jac[2], lu, inv, rows_from, position, c_w, g, half)
         stats[2] += n_st
         _combine_stages(x_new, err_vec, x, U)
         # (I − hγJ)⁻¹ e: the embedded solution is not L-stable (R̂(∞) ≈ −0.48); filtered, the
         # estimate of a damped, unresolved stiff component vanishes as it should
-        _solve_reduced_into(err_f, a22, r_w, c_w, err_vec, tmp, v)
+        m_w, r2_w = jac[0], jac[2]
+        _solve_mass_form_into(err_f, m_w, r2_w, lu, inv, rows_from, position, c_w, err_vec, half)
         err = 0.0
         for kk in range(nr + tau.size):  # displacements, angles and crank speeds
             k = kk if kk < nr else kk + n_u
@@ -381,7 +395,7 @@ def advance_adaptive(
             h_prop = h * max(0.9 * err ** (-1.0 / 3.0), 0.2)
             rejected_here += 1
             if not fresh and rejected_here >= 2:  # a stale Jacobian may be the cause
-                _refresh_jacobian(x, tau, data, a21, a22, r_c)
+                _refresh_jacobian(x, tau, data, jac, envelope, r_c)
                 x_jac[:] = x
                 stats[3] += 1
                 fresh = True
