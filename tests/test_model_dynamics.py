@@ -152,7 +152,7 @@ def test_mass_form_of_the_jacobian_gives_its_lower_blocks(n_elements: int) -> No
     )
     tau = np.array([0.1, -0.2])
     A, _ = compiled.jacobian(x, tau, model.data)
-    mass, r1, r2, first, position = compiled.jacobian_mass_form(x, tau, model.data)
+    mass, r1, r2, _, first, position = compiled.jacobian_mass_form(x, tau, model.data)
     nr = model.n_u + model.n_q
     lower = np.tril(mass)
     for i in range(nr):  # only the envelope is set

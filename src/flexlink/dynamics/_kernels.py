@@ -687,21 +687,29 @@ def jacobian(x, tau, data):
     B : numpy.ndarray
         ``∂f/∂τ``, shape ``(n_x, n_q)``.
     """
-    n_u, n_q = data.n_u, data.n_q
-    free, slot = data.fem.free_dofs, data.fem.free_slot
-    _, L, first, inv, definite, sol = _jacobian_terms(x, tau, data)
-    nr = n_u + n_q
+    n_q = data.n_q
+    mass, r1, r2, r_tau, first, position = jacobian_mass_form(x, tau, data)
+    nr = position.size
     nx = x.size
-    if definite:
-        _solve_coupled(L, first, inv, slot, free, sol, np.empty_like(sol))
+    sol = np.empty((nr, nx + n_q))
+    sol[:, :nr] = r1
+    sol[:, nr:nx] = r2
+    sol[:, nx:] = r_tau
+    inv = np.empty(nr)
+    if _cholesky_factor(mass, first, inv):
+        _cholesky_substitute(mass, first, inv, sol)
     else:
         sol[:, :] = np.nan
     A = np.zeros((nx, nx))
+    B = np.zeros((nx, n_q))
     for i in range(nr):
         A[i, nr + i] = 1.0
-    A[nr:, :] = sol[:, :nx]
-    B = np.zeros((nx, n_q))
-    B[nr:, :] = sol[:, nx:]
+        pi = position[i]
+        for j in range(nr):
+            A[nr + i, j] = sol[pi, position[j]]
+            A[nr + i, nr + j] = sol[pi, nr + position[j]]
+        for a in range(n_q):
+            B[nr + i, a] = sol[pi, nx + a]
     return A, B
 
 
@@ -710,9 +718,9 @@ def jacobian_mass_form(x, tau, data):
     """The lower blocks of :func:`jacobian` as ``Mm⁻¹ [R1, R2]``, in the mass solve's order.
 
     ``Mm`` is the coupled mass matrix of eq. 2 and ``R1``, ``R2`` are the derivatives of its
-    right-hand side (and of ``−Mm`` times the accelerations) with respect to ``[u, q]`` and
-    ``[u̇, q̇]``; all three are zero outside one envelope, narrow for every mesh, which makes
-    the iteration matrix of an implicit integrator cheap to factor.
+    right-hand side minus ``(∂Mm/∂q) q̈`` with respect to ``[u, q]`` and ``[u̇, q̇]``; all three
+    are zero outside one envelope, narrow for every mesh, which makes the iteration matrix of an
+    implicit integrator cheap to factor. :func:`jacobian` solves them.
 
     Parameters
     ----------
@@ -731,39 +739,13 @@ def jacobian_mass_form(x, tau, data):
     r1, r2 : numpy.ndarray
         ``R1`` and ``R2``, shape ``(n_r, n_r)``, zero outside the same envelope (row ``i`` and
         column ``i`` from ``first[i]`` to the diagonal).
+    r_tau : numpy.ndarray
+        The derivatives with respect to ``τ``, so that ``∂f/∂τ`` has the lower block
+        ``Mm⁻¹ r_tau``, shape ``(n_r, n_q)``.
     first : numpy.ndarray
         The envelope, int64, shape ``(n_r,)``.
     position : numpy.ndarray
         Row of each coordinate of ``[u, q]`` in these matrices, int64, shape ``(n_r,)``.
-    """
-    n_u, n_q = data.n_u, data.n_q
-    free, slot = data.fem.free_dofs, data.fem.free_slot
-    mass, _, first, _, _, R = _jacobian_terms(x, tau, data)
-    nr = n_u + n_q
-    first = first.copy()
-    first[n_u:] = 0  # R's rigid columns reach every row; the mass matrix's rigid rows are set
-    position = np.arange(nr)
-    for i in range(n_u):
-        position[i] = slot[free[i]]
-    r1 = np.empty((nr, nr))
-    r2 = np.empty((nr, nr))
-    for i in range(nr):
-        pi = position[i]
-        for j in range(nr):
-            pj = position[j]
-            r1[pi, pj] = R[i, j]
-            r2[pi, pj] = R[i, nr + j]
-    return mass, r1, r2, first, position
-
-
-@njit(cache=True, nogil=True)
-def _jacobian_terms(x, tau, data):
-    """``(mass, L, first, inv, definite, R)`` of :func:`jacobian`, before the mass solve.
-
-    ``mass`` is the coupled mass matrix as :func:`_coupled_mass` builds it, ``L``, ``inv`` and
-    ``definite`` its Cholesky factor (:func:`_cholesky_factor`), ``R`` (shape
-    ``(n_u + n_q, n_x + n_q)``, rows in the order of ``x``) the derivatives of the right-hand
-    side of eq. 2 minus ``(∂Mm/∂q) q̈``, with respect to ``x`` and then ``τ``.
     """
     kin, fem = data.kinematics, data.fem
     n_u, n_q = data.n_u, data.n_q
@@ -859,7 +841,24 @@ def _jacobian_terms(x, tau, data):
         rhs_cols[n_u:, n_u + c] = dhq - corr_q
     # ∂h/∂τ
     rhs_cols[n_u:, nx:] = S.T @ b_full
-    return mass, Mm, first, inv, definite, rhs_cols
+    # in the mass solve's order, the envelope extended to R's rigid columns (they reach every
+    # row; the mass matrix's rigid rows are set in full)
+    first = first.copy()
+    first[n_u:] = 0
+    position = np.arange(nr)
+    for i in range(n_u):
+        position[i] = slot[free[i]]
+    r1 = np.empty((nr, nr))
+    r2 = np.empty((nr, nr))
+    r_tau = np.empty((nr, n_q))
+    for i in range(nr):
+        pi = position[i]
+        for j in range(nr):
+            r1[pi, position[j]] = rhs_cols[i, j]
+            r2[pi, position[j]] = rhs_cols[i, nr + j]
+        for a in range(n_q):
+            r_tau[pi, a] = rhs_cols[i, nx + a]
+    return mass, r1, r2, r_tau, first, position
 
 
 @njit(cache=True, nogil=True)

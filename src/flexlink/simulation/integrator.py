@@ -46,7 +46,7 @@ def advance_interval(x, tau, h, n_steps, data, track_energy, trapezoidal):
     the mass form of :func:`_solve_mass_form_into`, as in :mod:`flexlink.simulation.rosw`,
     which shares the two helpers.
     """
-    mass, r1, r2, first, position = compiled.jacobian_mass_form(x, tau, data)
+    mass, r1, r2, _, first, position = compiled.jacobian_mass_form(x, tau, data)
     gamma = 0.5 if trapezoidal else GAMMA
     nr = first.size
     c = 1.0 / (gamma * h)

@@ -222,7 +222,7 @@ def new_scratch(data):
 
 @njit(cache=True, nogil=True, inline="always")
 def _refresh_jacobian(x, tau, data, jac, envelope, r_c):
-    mass, r1, r2, first, position = compiled.jacobian_mass_form(x, tau, data)
+    mass, r1, r2, _, first, position = compiled.jacobian_mass_form(x, tau, data)
     jac[0, :, :] = mass
     jac[1, :, :] = r1
     jac[2, :, :] = r2

@@ -7,12 +7,13 @@ the run's own wall time excludes it.
 
 Compilation is single-threaded, so on a machine with more than one core :func:`warm_up` shares
 it with one helper process that writes the same on-disk cache: the two halves of the model
-(right-hand side, Jacobian), then the two integrators (error-controlled, fixed-step) that call
-both. numba's cache is not safe for two processes that compile different type signatures of
-one function at the same time (an index entry may be lost or name the other's code): the
-helper starts after this process has compiled the kinematics that both halves share with a
-typed order, so that what the two compile at once is either the same entry or different
-functions. If the helper fails or is slow, this process compiles what is missing.
+(right-hand side, Jacobian in mass form), then the two integrators (error-controlled,
+fixed-step) that call both, this process also the solved Jacobian. numba's cache is not safe for
+two processes that compile different type signatures of one function at the same time (an index
+entry may be lost or name the other's code): what the two compile at once is either the same
+entry or different functions (the kinematics that the Jacobian and the energy kernels share
+takes its order as a typed integer, and the right-hand side does not call it). If the helper
+fails or is slow, this process compiles what is missing.
 """
 
 from __future__ import annotations
@@ -63,7 +64,7 @@ class WarmUp:
 def _dispatchers(energy: bool = True) -> tuple:
     from flexlink.simulation import integrator, plant, rosw
 
-    model = (compiled.rhs, compiled.jacobian, compiled.power_terms)
+    model = (compiled.rhs, compiled.jacobian, compiled.jacobian_mass_form, compiled.power_terms)
     integrators = (integrator.advance_interval, rosw.advance_adaptive)
     energies = (compiled.energies, plant._state_energies, plant._advance_samples) if energy else ()
     return model + integrators + energies
@@ -103,7 +104,6 @@ class _Inputs:
 
         model = ERLSModel(five_bar())
         q = np.radians([161.35, 18.65])
-        model.matrices(q)  # the kinematics' typed-order specialisation, before any helper
         self.n_x = model.n_x
         self.x = model.state(q)
         self.tau = np.zeros(model.n_q)
@@ -116,7 +116,7 @@ def _model_rhs(a: _Inputs) -> None:
 
 
 def _model_jacobian(a: _Inputs) -> None:
-    compiled.jacobian(a.x, a.tau, a.data)
+    compiled.jacobian_mass_form(a.x, a.tau, a.data)
 
 
 def _adaptive(a: _Inputs) -> None:
@@ -133,6 +133,10 @@ def _fixed_step(a: _Inputs) -> None:
     from flexlink.simulation.integrator import advance_interval
 
     advance_interval(a.x, a.tau, 1e-4, 1, a.data, True, False)
+
+
+def _solved_jacobian(a: _Inputs) -> None:
+    compiled.jacobian(a.x, a.tau, a.data)  # for linearisations
 
 
 def _energy(a: _Inputs) -> None:
@@ -153,7 +157,7 @@ def _energy(a: _Inputs) -> None:
 # (this process, the helper) in each phase; a phase's kernels call those of the phases before
 _PHASES: tuple[tuple[tuple[Callable[[_Inputs], None], ...], ...], ...] = (
     ((_model_rhs,), (_model_jacobian,)),
-    ((_adaptive,), (_fixed_step,)),
+    ((_adaptive, _solved_jacobian), (_fixed_step,)),
 )
 
 
