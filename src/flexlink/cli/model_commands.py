@@ -613,10 +613,14 @@ def linearize_command(
 # ---------------------------------------------------------------------------------- bench
 @njit(cache=True)
 def _rhs_loop(x, tau, data, n):  # pragma: no cover - compiled
-    """Call the compiled ``f(x, τ)`` ``n`` times from compiled code (no unboxing per call)."""
+    """Evaluate ``f(x, τ)`` ``n`` times from compiled code, as the integrators do (no unboxing
+    per call, one workspace)."""
+    out = np.empty(x.size)
+    work = compiled.rhs_workspace(data)
     acc = 0.0
     for _ in range(n):
-        acc += compiled.rhs(x, tau, data)[0]
+        compiled.rhs_into(out, x, tau, data, work)
+        acc += out[-1]
     return acc
 
 
