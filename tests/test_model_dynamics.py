@@ -111,18 +111,24 @@ def test_model_data_names_the_arrays_of_the_model(five_bar_model) -> None:
     assert compiled.energies(x, data) == model.energies(x)
 
 
-@pytest.mark.parametrize("n_elements", [2, 8])
-def test_state_derivative_solves_equation_2_with_the_dense_matrices(n_elements: int) -> None:
-    # at q̇ = 0 (no gyroscopic or convective terms) the second half of f(x, τ) is the dense
-    # coupled mass matrix's solve of eq. 2's right-hand side, with M and K assembled in full
-    params = load_parameter_set("paper-5r")
-    model = ERLSModel(build_mechanism("five-bar", params, n_elements))
+def _deformed_five_bar(n_elements: int, qd: list[float]) -> tuple[ERLSModel, np.ndarray]:
+    """The paper's five-bar with ``n_elements`` per link, and a state with random elastic terms."""
+    model = ERLSModel(build_mechanism("five-bar", load_parameter_set("paper-5r"), n_elements))
     rng = np.random.default_rng(n_elements)
     x = model.state(
         np.radians([150.0, 30.0]),
         u=1e-4 * rng.standard_normal(model.n_u),
+        qd=qd,
         ud=1e-2 * rng.standard_normal(model.n_u),
     )
+    return model, x
+
+
+@pytest.mark.parametrize("n_elements", [2, 8])
+def test_state_derivative_solves_equation_2_with_the_dense_matrices(n_elements: int) -> None:
+    # at q̇ = 0 (no gyroscopic or convective terms) the second half of f(x, τ) is the dense
+    # coupled mass matrix's solve of eq. 2's right-hand side, with M and K assembled in full
+    model, x = _deformed_five_bar(n_elements, [0.0, 0.0])
     tau = np.array([0.1, -0.2])
     mats = model.matrices(x[model.n_u : model.n_u + model.n_q])
     M, K, S, P = mats["M_full"], mats["K_full"], mats["S"], mats["P"]
@@ -141,15 +147,7 @@ def test_state_derivative_solves_equation_2_with_the_dense_matrices(n_elements: 
 
 @pytest.mark.parametrize("n_elements", [2, 8])
 def test_mass_form_of_the_jacobian_gives_its_lower_blocks(n_elements: int) -> None:
-    params = load_parameter_set("paper-5r")
-    model = ERLSModel(build_mechanism("five-bar", params, n_elements))
-    rng = np.random.default_rng(n_elements)
-    x = model.state(
-        np.radians([150.0, 30.0]),
-        u=1e-4 * rng.standard_normal(model.n_u),
-        qd=[1.0, -2.0],
-        ud=1e-2 * rng.standard_normal(model.n_u),
-    )
+    model, x = _deformed_five_bar(n_elements, [1.0, -2.0])
     tau = np.array([0.1, -0.2])
     A, _ = compiled.jacobian(x, tau, model.data)
     mass, r1, r2, _, first, position = compiled.jacobian_mass_form(x, tau, model.data)

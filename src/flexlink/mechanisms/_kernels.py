@@ -179,30 +179,10 @@ def angle_rates_into(q, qd, ind, dep, loop_c, loop_w, loop_dep, loop_sign, work)
 
 @njit(cache=True, nogil=True)
 def _inverse(a):
-    """Inverse of a small square matrix by Gauss–Jordan elimination with partial pivoting."""
-    n = a.shape[0]
-    m = a.copy()
-    inv = np.eye(n)
-    for c in range(n):
-        p = c
-        for r in range(c + 1, n):
-            if abs(m[r, c]) > abs(m[p, c]):
-                p = r
-        if m[p, c] == 0.0:
-            return np.full((n, n), np.nan)
-        for j in range(n):
-            m[c, j], m[p, j] = m[p, j], m[c, j]
-            inv[c, j], inv[p, j] = inv[p, j], inv[c, j]
-        d = m[c, c]
-        for j in range(n):
-            m[c, j] /= d
-            inv[c, j] /= d
-        for r in range(n):
-            if r != c and m[r, c] != 0.0:
-                f = m[r, c]
-                for j in range(n):
-                    m[r, j] -= f * m[c, j]
-                    inv[r, j] -= f * inv[c, j]
+    """Inverse of a small square matrix (:func:`_solve_square_into`); NaN where it is singular."""
+    inv = np.eye(a.shape[0])
+    if not _solve_square_into(a.copy(), inv):
+        inv[:, :] = np.nan
     return inv
 
 
