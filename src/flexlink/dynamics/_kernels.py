@@ -35,7 +35,6 @@ from flexlink.mechanisms._kernels import angle_derivatives_cs, angle_rates_into,
 
 __all__ = [
     "energies",
-    "jacobian",
     "jacobian_mass_form",
     "power_terms",
     "rhs",
@@ -668,59 +667,13 @@ def _erls_rates_into(S, acc, q, qd, links, loops, dof_maps, rates):
 
 
 @njit(cache=True, nogil=True)
-def jacobian(x, tau, data):
-    """Exact ``A = ∂f/∂x`` and ``B = ∂f/∂τ`` of :func:`rhs` (analytic derivatives).
-
-    Parameters
-    ----------
-    x
-        State ``[u, q, u̇, q̇]``, shape ``(2 (n_u + n_q),)``, float64.
-    tau
-        Actuator torques (N m), shape ``(n_q,)``, float64.
-    data
-        The model's :class:`~flexlink.dynamics.compiled.ModelData`.
-
-    Returns
-    -------
-    A : numpy.ndarray
-        ``∂f/∂x``, shape ``(n_x, n_x)`` with ``n_x = x.size``.
-    B : numpy.ndarray
-        ``∂f/∂τ``, shape ``(n_x, n_q)``.
-    """
-    n_q = data.n_q
-    mass, r1, r2, r_tau, first, position = jacobian_mass_form(x, tau, data)
-    nr = position.size
-    nx = x.size
-    sol = np.empty((nr, nx + n_q))
-    sol[:, :nr] = r1
-    sol[:, nr:nx] = r2
-    sol[:, nx:] = r_tau
-    inv = np.empty(nr)
-    if _cholesky_factor(mass, first, inv):
-        _cholesky_substitute(mass, first, inv, sol)
-    else:
-        sol[:, :] = np.nan
-    A = np.zeros((nx, nx))
-    B = np.zeros((nx, n_q))
-    for i in range(nr):
-        A[i, nr + i] = 1.0
-        pi = position[i]
-        for j in range(nr):
-            A[nr + i, j] = sol[pi, position[j]]
-            A[nr + i, nr + j] = sol[pi, nr + position[j]]
-        for a in range(n_q):
-            B[nr + i, a] = sol[pi, nx + a]
-    return A, B
-
-
-@njit(cache=True, nogil=True)
 def jacobian_mass_form(x, tau, data):
-    """The lower blocks of :func:`jacobian` as ``Mm⁻¹ [R1, R2]``, in the mass solve's order.
+    """The lower blocks of the exact Jacobian of :func:`rhs` as ``Mm⁻¹ [R1, R2]``, unsolved.
 
     ``Mm`` is the coupled mass matrix of eq. 2 and ``R1``, ``R2`` are the derivatives of its
     right-hand side minus ``(∂Mm/∂q) q̈`` with respect to ``[u, q]`` and ``[u̇, q̇]``; all three
     are zero outside one envelope, narrow for every mesh, which makes the iteration matrix of an
-    implicit integrator cheap to factor. :func:`jacobian` solves them.
+    implicit integrator cheap to factor. ``flexlink.dynamics.compiled.jacobian`` solves them.
 
     Parameters
     ----------

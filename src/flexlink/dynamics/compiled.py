@@ -3,7 +3,8 @@
 :attr:`ERLSModel.data <flexlink.dynamics.ERLSModel.data>` is a :class:`ModelData`. Pass it, with
 the state ``x = [u, q, u̇, q̇]`` and the torques ``τ``, to the kernels of this module, from Python
 or from inside another ``@njit`` function (an integrator's loop); they are numba dispatchers
-compiled with ``cache=True, nogil=True``:
+compiled with ``cache=True, nogil=True``, but for :func:`jacobian`, a Python function over
+:func:`jacobian_mass_form`:
 
 .. autosummary::
 
@@ -37,12 +38,12 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
+import scipy.linalg
 
 # The kernels live next to their helpers: numba invalidates the on-disk cache of a function
 # only when its own source file changes.
 from flexlink.dynamics._kernels import (
     energies,
-    jacobian,
     jacobian_mass_form,
     power_terms,
     rhs,
@@ -123,3 +124,45 @@ class ModelData(NamedTuple):
     n_q: np.int64  # number of rigid coordinates q (actuated joints)
     rayleigh_alpha: float  # 1/s: mass-proportional Rayleigh damping α
     rayleigh_beta: float  # s: stiffness-proportional Rayleigh damping β
+
+
+def jacobian(x: np.ndarray, tau: np.ndarray, data: ModelData) -> tuple[np.ndarray, np.ndarray]:
+    """Exact ``A = ∂f/∂x`` and ``B = ∂f/∂τ`` of :func:`rhs` (analytic derivatives).
+
+    A Python function (compiled code calls :func:`jacobian_mass_form`): it solves the mass form
+    with the coupled mass matrix and puts the rows and columns back in the order of ``x``.
+
+    Parameters
+    ----------
+    x
+        State ``[u, q, u̇, q̇]``, shape ``(2 (n_u + n_q),)``, float64.
+    tau
+        Actuator torques (N m), shape ``(n_q,)``, float64.
+    data
+        The model's :class:`ModelData`.
+
+    Returns
+    -------
+    A : numpy.ndarray
+        ``∂f/∂x``, shape ``(n_x, n_x)`` with ``n_x = x.size``; NaN below its first ``n_x / 2``
+        rows where the coupled mass matrix is not positive definite.
+    B : numpy.ndarray
+        ``∂f/∂τ``, shape ``(n_x, n_q)``.
+    """
+    x = np.asarray(x, dtype=float)
+    mass, r1, r2, r_tau, first, position = jacobian_mass_form(x, np.asarray(tau, dtype=float), data)
+    nr = position.size
+    rows, cols = np.indices(mass.shape)
+    lower = np.where((cols >= first[:, None]) & (cols <= rows), mass, 0.0)
+    try:
+        factor = scipy.linalg.cho_factor(lower + np.tril(lower, -1).T, lower=True)
+        sol = scipy.linalg.cho_solve(factor, np.hstack([r1, r2, r_tau]))
+    except np.linalg.LinAlgError:
+        sol = np.full((nr, 2 * nr + r_tau.shape[1]), np.nan)
+    A = np.zeros((x.size, x.size))
+    A[:nr, nr:] = np.eye(nr)
+    A[nr:, :nr] = sol[np.ix_(position, position)]
+    A[nr:, nr:] = sol[np.ix_(position, nr + position)]
+    B = np.zeros((x.size, r_tau.shape[1]))
+    B[nr:] = sol[position, 2 * nr :]
+    return A, B

@@ -8,12 +8,12 @@ the run's own wall time excludes it.
 Compilation is single-threaded, so on a machine with more than one core :func:`warm_up` shares
 it with one helper process that writes the same on-disk cache: the two halves of the model
 (right-hand side, Jacobian in mass form), then the two integrators (error-controlled,
-fixed-step) that call both, this process also the solved Jacobian. numba's cache is not safe for
-two processes that compile different type signatures of one function at the same time (an index
-entry may be lost or name the other's code): what the two compile at once is either the same
-entry or different functions (the kinematics that the Jacobian and the energy kernels share
-takes its order as a typed integer, and the right-hand side does not call it). If the helper
-fails or is slow, this process compiles what is missing.
+fixed-step) that call both. numba's cache is not safe for two processes that compile different
+type signatures of one function at the same time (an index entry may be lost or name the
+other's code): what the two compile at once is either the same entry or different functions
+(the kinematics that the Jacobian and the energy kernels share takes its order as a typed
+integer, and the right-hand side does not call it). If the helper fails or is slow, this
+process compiles what is missing.
 """
 
 from __future__ import annotations
@@ -64,7 +64,7 @@ class WarmUp:
 def _dispatchers(energy: bool = True) -> tuple:
     from flexlink.simulation import integrator, plant, rosw
 
-    model = (compiled.rhs, compiled.jacobian, compiled.jacobian_mass_form, compiled.power_terms)
+    model = (compiled.rhs, compiled.jacobian_mass_form, compiled.power_terms)
     integrators = (integrator.advance_interval, rosw.advance_adaptive)
     energies = (compiled.energies, plant._state_energies, plant._advance_samples) if energy else ()
     return model + integrators + energies
@@ -135,10 +135,6 @@ def _fixed_step(a: _Inputs) -> None:
     advance_interval(a.x, a.tau, 1e-4, 1, a.data, True, False)
 
 
-def _solved_jacobian(a: _Inputs) -> None:
-    compiled.jacobian(a.x, a.tau, a.data)  # for linearisations
-
-
 def _energy(a: _Inputs) -> None:
     from flexlink.simulation import plant, rosw
 
@@ -157,7 +153,7 @@ def _energy(a: _Inputs) -> None:
 # (this process, the helper) in each phase; a phase's kernels call those of the phases before
 _PHASES: tuple[tuple[tuple[Callable[[_Inputs], None], ...], ...], ...] = (
     ((_model_rhs,), (_model_jacobian,)),
-    ((_adaptive, _solved_jacobian), (_fixed_step,)),
+    ((_adaptive,), (_fixed_step,)),
 )
 
 
