@@ -40,6 +40,7 @@ __all__ = [
     "rhs",
     "rhs_into",
     "rhs_workspace",
+    "solve_mass_form",
 ]
 
 
@@ -664,6 +665,40 @@ def _erls_rates_into(S, acc, q, qd, links, loops, dof_maps, rates):
             ad += tk * eta[k] - ek * omega[k] * omega[k]
         acc[d] = ad
     return regular
+
+
+@njit(cache=True, nogil=True)
+def solve_mass_form(mass, r1, r2, r_tau, first, position):
+    """``(A, B)`` from the outputs of :func:`jacobian_mass_form`: its solve, in the order of ``x``.
+
+    A kernel of its own, which does not call :func:`jacobian_mass_form`: compiling a caller
+    optimises its callees' code again, and the Jacobian's body is the costliest to optimise.
+    Rows below the first ``n_r`` are NaN where ``Mm`` is not positive definite.
+    """
+    nr = position.size
+    n_q = r_tau.shape[1]
+    nx = 2 * nr
+    sol = np.empty((nr, nx + n_q))
+    sol[:, :nr] = r1
+    sol[:, nr:nx] = r2
+    sol[:, nx:] = r_tau
+    L = mass.copy()
+    inv = np.empty(nr)
+    if _cholesky_factor(L, first, inv):
+        _cholesky_substitute(L, first, inv, sol)
+    else:
+        sol[:, :] = np.nan
+    A = np.zeros((nx, nx))
+    B = np.zeros((nx, n_q))
+    for i in range(nr):
+        A[i, nr + i] = 1.0
+        pi = position[i]
+        for j in range(nr):
+            A[nr + i, j] = sol[pi, position[j]]
+            A[nr + i, nr + j] = sol[pi, nr + position[j]]
+        for a in range(n_q):
+            B[nr + i, a] = sol[pi, nx + a]
+    return A, B
 
 
 @njit(cache=True, nogil=True)

@@ -4,7 +4,7 @@
 the state ``x = [u, q, u̇, q̇]`` and the torques ``τ``, to the kernels of this module, from Python
 or from inside another ``@njit`` function (an integrator's loop); they are numba dispatchers
 compiled with ``cache=True, nogil=True``, but for :func:`jacobian`, a Python function over
-:func:`jacobian_mass_form`:
+:func:`jacobian_mass_form` and :func:`solve_mass_form`:
 
 .. autosummary::
 
@@ -13,6 +13,7 @@ compiled with ``cache=True, nogil=True``, but for :func:`jacobian`, a Python fun
    rhs_workspace
    jacobian
    jacobian_mass_form
+   solve_mass_form
    energies
    power_terms
 
@@ -38,7 +39,6 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-import scipy.linalg
 
 # The kernels live next to their helpers: numba invalidates the on-disk cache of a function
 # only when its own source file changes.
@@ -49,6 +49,7 @@ from flexlink.dynamics._kernels import (
     rhs,
     rhs_into,
     rhs_workspace,
+    solve_mass_form,
 )
 
 __all__ = [
@@ -62,6 +63,7 @@ __all__ = [
     "rhs",
     "rhs_into",
     "rhs_workspace",
+    "solve_mass_form",
 ]
 
 # numba's on-disk cache knows these classes by name and field types, not field names: after
@@ -129,8 +131,8 @@ class ModelData(NamedTuple):
 def jacobian(x: np.ndarray, tau: np.ndarray, data: ModelData) -> tuple[np.ndarray, np.ndarray]:
     """Exact ``A = ∂f/∂x`` and ``B = ∂f/∂τ`` of :func:`rhs` (analytic derivatives).
 
-    A Python function (compiled code calls :func:`jacobian_mass_form`): it solves the mass form
-    with the coupled mass matrix and puts the rows and columns back in the order of ``x``.
+    A Python function over two kernels (compiled code calls :func:`jacobian_mass_form`): the
+    mass form, then its solve with the coupled mass matrix in the order of ``x``.
 
     Parameters
     ----------
@@ -149,20 +151,5 @@ def jacobian(x: np.ndarray, tau: np.ndarray, data: ModelData) -> tuple[np.ndarra
     B : numpy.ndarray
         ``∂f/∂τ``, shape ``(n_x, n_q)``.
     """
-    x = np.asarray(x, dtype=float)
-    mass, r1, r2, r_tau, first, position = jacobian_mass_form(x, np.asarray(tau, dtype=float), data)
-    nr = position.size
-    rows, cols = np.indices(mass.shape)
-    lower = np.where((cols >= first[:, None]) & (cols <= rows), mass, 0.0)
-    try:
-        factor = scipy.linalg.cho_factor(lower + np.tril(lower, -1).T, lower=True)
-        sol = scipy.linalg.cho_solve(factor, np.hstack([r1, r2, r_tau]))
-    except np.linalg.LinAlgError:
-        sol = np.full((nr, 2 * nr + r_tau.shape[1]), np.nan)
-    A = np.zeros((x.size, x.size))
-    A[:nr, nr:] = np.eye(nr)
-    A[nr:, :nr] = sol[np.ix_(position, position)]
-    A[nr:, nr:] = sol[np.ix_(position, nr + position)]
-    B = np.zeros((x.size, r_tau.shape[1]))
-    B[nr:] = sol[position, 2 * nr :]
-    return A, B
+    terms = jacobian_mass_form(np.asarray(x, dtype=float), np.asarray(tau, dtype=float), data)
+    return solve_mass_form(*terms)

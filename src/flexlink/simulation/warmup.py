@@ -64,7 +64,12 @@ class WarmUp:
 def _dispatchers(energy: bool = True) -> tuple:
     from flexlink.simulation import integrator, plant, rosw
 
-    model = (compiled.rhs, compiled.jacobian_mass_form, compiled.power_terms)
+    model = (
+        compiled.rhs,
+        compiled.jacobian_mass_form,
+        compiled.solve_mass_form,
+        compiled.power_terms,
+    )
     integrators = (integrator.advance_interval, rosw.advance_adaptive)
     energies = (compiled.energies, plant._state_energies, plant._advance_samples) if energy else ()
     return model + integrators + energies
@@ -129,6 +134,10 @@ def _adaptive(a: _Inputs) -> None:
     )
 
 
+def _solved_jacobian(a: _Inputs) -> None:
+    compiled.jacobian(a.x, a.tau, a.data)  # for linearisations: the mass form's solve
+
+
 def _fixed_step(a: _Inputs) -> None:
     from flexlink.simulation.integrator import advance_interval
 
@@ -153,7 +162,7 @@ def _energy(a: _Inputs) -> None:
 # (this process, the helper) in each phase; a phase's kernels call those of the phases before
 _PHASES: tuple[tuple[tuple[Callable[[_Inputs], None], ...], ...], ...] = (
     ((_model_rhs,), (_model_jacobian,)),
-    ((_adaptive,), (_fixed_step,)),
+    ((_adaptive, _solved_jacobian), (_fixed_step,)),
 )
 
 
