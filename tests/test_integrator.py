@@ -149,6 +149,23 @@ def test_default_tolerances_meet_the_accuracy_target(elements: int, damped: bool
     _check_default_accuracy(elements, damped, 0.12)
 
 
+def _sine_torque(t: float) -> np.ndarray:
+    s = 0.02 * np.sin(2.0 * np.pi * 2.0 * t)
+    return np.array([s, -s])
+
+
+@pytest.mark.slow
+def test_default_tolerances_meet_the_accuracy_target_along_slow_torques() -> None:
+    """A 2 Hz sine held over 1 ms samples: long steps, and cranks that move between Jacobians."""
+    model = _model(8)
+    x0 = model.state(Q0)
+    run = simulate(model, x0, _sine_torque, 0.2, track_energy=False)
+    ref = simulate(model, x0, _sine_torque, 0.2, track_energy=False, **TIGHT)
+    dq, de = _errors(model, run, ref)
+    assert dq < 2e-3, f"crank angles off by {dq:.2e} deg"
+    assert de < 5e-6, f"end-effector off by {de * 1e6:.2f} µm"
+
+
 @pytest.mark.parametrize("elements", [2, 4, 8])
 def test_error_falls_with_the_tolerance_on_every_mesh(elements: int) -> None:
     model = _model(elements)

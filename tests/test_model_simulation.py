@@ -98,7 +98,12 @@ def test_rigid_limit_matches_a_separate_rigid_body_model() -> None:
     params = load_parameter_set("paper-5r").stiffened(1e4)
     model = ERLSModel(five_bar(params))
     period = 1e-3
-    result = simulate(model, model.state(Q0), _torque, 0.5, sample_s=period, track_energy=False)
+    # the stiffened links deflect 1e4 times less (tens of nm): their tolerance, absolute in m, is
+    # scaled with them (at the default 1e-7 m the deflections' error goes unchecked, and the
+    # elastic forces it carries let the cranks drift 2e-4 rad from the converged run in 0.5 s)
+    result = simulate(
+        model, model.state(Q0), _torque, 0.5, sample_s=period, track_energy=False, atol=1e-11
+    )
     # the plant holds each torque sample over its interval: give the rigid model the same input
     y, q_rigid = np.concatenate((Q0, [0.0, 0.0])), [Q0]
     for t0 in result.t[:-1]:

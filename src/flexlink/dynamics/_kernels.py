@@ -36,6 +36,8 @@ from flexlink.mechanisms._kernels import angle_derivatives_cs, angle_rates_into,
 __all__ = [
     "energies",
     "jacobian_mass_form",
+    "keep_mass",
+    "kept_mass",
     "power_terms",
     "rhs",
     "rhs_into",
@@ -569,7 +571,30 @@ def rhs_workspace(data):
         np.empty((data.n_u + n_q, 1)),  # generalised forces, then accelerations
     )
     rates = rates_workspace(kin.n_links, n_q, kin.loop_offset.shape[0])
-    return _mass_work(fem, n_q), rates, vectors
+    n_c = data.n_u + n_q
+    kept = (np.empty((n_c, n_c)), np.zeros(1, dtype=np.int64))  # see keep_mass
+    return _mass_work(fem, n_q), rates, vectors, kept
+
+
+@njit(cache=True, nogil=True)
+def keep_mass(work):
+    """Make the next :func:`rhs_into` with ``work`` keep a copy of the coupled mass matrix.
+
+    The copy, for :func:`kept_mass`, costs a fraction of building the matrix again: one
+    ``rhs_into`` builds it anyway, and factors it in place.
+    """
+    work[3][1][0] = 1
+
+
+@njit(cache=True, nogil=True)
+def kept_mass(work):
+    """The coupled mass matrix kept by :func:`rhs_into` after :func:`keep_mass`.
+
+    Laid out as the ``mass`` of :func:`jacobian_mass_form` (the lower triangle of each elastic
+    row from its envelope's first column, the rigid rows in full; the rest is not set), at the
+    state of the ``rhs_into`` call that kept it.
+    """
+    return work[3][0]
 
 
 @njit(cache=True, nogil=True)
@@ -601,7 +626,7 @@ def rhs_into(out, x, tau, data, work):
     mkx = (fem.element_mass, fem.element_stiffness, fem.element_gyroscopic)
     slot = fem.free_slot
     el = (fem.element_link, fem.element_dofs, fem.element_mass, fem.element_mass_source)
-    mass_work, rates, vectors = work
+    mass_work, rates, vectors, kept = work
     ufd, rows, S, acc_g, vec, h2 = vectors
     uf, udf = ufd[0], ufd[1]
     nr = n_u + n_q
@@ -615,6 +640,12 @@ def rhs_into(out, x, tau, data, work):
     h = h2[:, 0]
     _generalised_into(h, rows[0], rows[1], S, tau, free, b_full)
     Mm, first = _coupled_mass_env(cs, sn, S, slot, el, hub, mass_work)
+    if kept[1][0]:
+        kept[1][0] = 0
+        copy = kept[0]
+        for i in range(nr):
+            for j in range(first[i] if i < n_u else 0, i + 1):
+                copy[i, j] = Mm[i, j]
     out[:nr] = x[nr:]
     inv = mass_work[5]
     if regular and _cholesky_factor(Mm, first, inv):

@@ -11,6 +11,8 @@ compiled with ``cache=True, nogil=True``, but for :func:`jacobian`, a Python fun
    rhs
    rhs_into
    rhs_workspace
+   keep_mass
+   kept_mass
    jacobian
    jacobian_mass_form
    solve_mass_form
@@ -45,6 +47,8 @@ import numpy as np
 from flexlink.dynamics._kernels import (
     energies,
     jacobian_mass_form,
+    keep_mass,
+    kept_mass,
     power_terms,
     rhs,
     rhs_into,
@@ -59,6 +63,8 @@ __all__ = [
     "energies",
     "jacobian",
     "jacobian_mass_form",
+    "keep_mass",
+    "kept_mass",
     "power_terms",
     "rhs",
     "rhs_into",

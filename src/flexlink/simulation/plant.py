@@ -83,7 +83,8 @@ class PlantSimulator:
         and :mod:`flexlink.simulation.integrator`.
     rtol, atol
         Relative and absolute tolerances of the local error of ROS34PW2 (``atol`` in m or rad
-        for the displacements and angles, ``atol`` per 0.3 ms for the crank speeds).
+        for the displacements and angles, ``atol`` per 0.3 ms for the crank speeds). Lower
+        ``atol`` for links whose deflections are far below it (much stiffer than the paper's).
 
     Attributes
     ----------

@@ -9,26 +9,34 @@ stage, no product with ``J``)::
     W U_i = f(x + Σ_{j<i} a_ij U_j) + Σ_{j<i} (c_ij / h) U_j
     x_new = x + Σ m_i U_i,      error estimate  e = Σ (m_i − m̂_i) U_i
 
-The exact Jacobian is evaluated only when it is needed — at the start, when the crank angles
-have moved by more than ``jac_dq_rad`` since it was taken, and when a step is rejected twice —
-and ``W`` is factorised once per Jacobian and step size: each zero-order-hold interval is cut
-into equal steps no longer than the proposal, a proposal that would change the step by a
-factor between 1 and 1.1 keeps it, and the factorisations of the last :data:`FACTOR_CACHE` step
-sizes are kept until the Jacobian changes (the same steps recur from one interval to the
-next). ``W`` is always formed with the ``h`` of the step: reusing the factorisation of a step
-up to 25 % longer or shorter (a W-method with ``J + δI``) made the error estimate of the
-retried step 10–40 times larger after a rejection; along the torques of the paper's closed
-loop the crank angles drifted 2.6 times further (9.4e-4° in 1.27 s) and 6 of 30 steps per
-millisecond were rejected.
+The exact Jacobian is evaluated only when it is needed: at the start, when the crank angles
+have moved by more than ``jac_dq_rad`` since it was taken, and when a step is rejected twice.
+Its mass matrix is not kept with it: every step takes the coupled mass matrix ``Mm`` that the
+right-hand side of its first stage builds at the step's state (a copy, no second assembly) and
+factors ``W`` anew. A stale ``Mm`` costs accuracy that the error estimate does not see: along
+the bench torques (a 2 Hz sine held over 1 ms samples) at 8 elements per link, with ``Mm``
+frozen with the rest of the Jacobian until the cranks had moved 1e-3 rad, the crank angles were
+7.0e-4° and the end-effector 4.7 µm from the converged solution, and the error fell in
+proportion to that angle; renewed at every step, 3.5e-5° and 0.23 µm. Renewing the stiffness
+and damping blocks as often changed nothing. ``W`` is always formed with the ``h`` of the step:
+reusing the factorisation of a step up to 25 % longer or shorter (a W-method with ``J + δI``)
+made the error estimate of the retried step 10–40 times larger after a rejection.
+
+Each zero-order-hold interval is cut into equal steps no longer than the proposal. An interval
+starts with a torque step, so its first step is not the proposal at the end of the interval
+before but the one after that interval's first step (not grown after a rejected first step).
+Taking the first step of the interval before itself, as an earlier version did, let the first
+step only shrink: along the bench torques it took 6.4 steps per ms at 2 elements per link and
+5.8 at 8, against 1.5 and 3.2 now.
 
 The step size follows a PI controller (Gustafsson), ``h_new = 0.9 h err^(−0.7/3)
 err_prev^(0.4/3)``, not the elementary ``0.9 h err^(−1/3)``: the error of the crank speeds, which
 sets the step in the closed loop, varies from step to step with the phase of the vibration, and
-the elementary rule grew the step after each small estimate into a rejection. Along the torques
-of the paper's closed loop (1.27 s) the PI controller took 32 steps per millisecond with 0.06
-rejections (the elementary rule with exact ``W``: 22 and 3.9) and the crank angles stayed 6 times
-closer to the converged solution (6e-5° against 3.6e-4°; both with the crank speeds' time scale
-at 1 ms).
+the elementary rule grew the step after each small estimate into a rejection. When this was
+chosen, along the torques of the paper's closed loop (1.27 s), the PI controller took 32 steps
+per millisecond with 0.06 rejections (the elementary rule with exact ``W``: 22 and 3.9) and the
+crank angles stayed 6 times closer to the converged solution (6e-5° against 3.6e-4°; both with
+the crank speeds' time scale at 1 ms).
 
 The Jacobian of the ERLS state equations has the form ``[[0, I], [A21, A22]]`` with
 ``[A21, A22] = Mm⁻¹ [R1, R2]`` (``Mm`` the coupled mass matrix); the solve with ``W`` reduces
@@ -50,16 +58,23 @@ an error.
 
 Default tolerances (``rtol = 1e-4``, ``atol = 1e-7``): from rest under constant torques, over
 0.12 s, against the same method at ``rtol = 1e-8`` (itself within 2e-6° of fixed ROS2 steps of
-1.25 µs), the crank angles were within 1.9e-5° damped (2, 4 and 8 elements per link) and
-7.4e-4°, 1.21e-3° and 5.2e-4° undamped (2, 4, 8), the end-effector within 0.09 µm. Along the
-torques of the paper's closed loop (replayed open loop for 1.27 s, the angles free to drift)
-they gave 8.2e-5° and 0.38 µm.
+1.25 µs), the crank angles were within 3.2e-5°, 4.3e-5° and 8.3e-5° damped (2, 4 and 8 elements
+per link) and 8.6e-4°, 1.34e-3° and 6.3e-4° undamped, the end-effector within 0.23 µm. Along the
+bench torques they were within 2.1e-4° and 1.4 µm at 2 elements and 3.5e-5° and 0.23 µm at 8;
+along the torques of the paper's closed loop (replayed open loop for 1.27 s, the angles free to
+drift) within 1.7e-4° and 1.0 µm. ``atol`` is absolute: for links much stiffer than the paper's,
+whose deflections are far below 1e-7 m, lower it with them. On the five-bar stiffened 1e4 times
+(deflections of tens of nm) the deflections' error went unchecked at the default, and the
+elastic forces it carries made the cranks drift 2.2e-4 rad from the converged run in 0.5 s
+(1.5e-5 rad at ``atol = 1e-10``, 3e-7 rad at 1e-11).
 
 The crank speeds' time scale (:data:`TIME_SCALE_S`, 0.3 ms) is the cheapest that keeps the
 undamped meshes within 0.002° with a margin. The crank speeds set the step in 92 % of the
 closed loop's steps with 1 ms: they carry the links' kHz vibration as the motors see it. With
-the default tolerances (steps per simulated ms in brackets; the undamped angles' errors lose
-little to a loose speed tolerance until a vibration's phase error builds up over the run)::
+the default tolerances, measured when the scale was chosen, before the mass matrix in ``W`` was
+renewed at each step and the first step of an interval allowed to grow (steps per simulated ms
+in brackets; the undamped angles' errors lose little to a loose speed tolerance until a
+vibration's phase error builds up over the run)::
 
     time scale    closed loop (2 el.)     undamped from rest: 2 / 4 / 8 elements per link
     1 ms          6.0e-5°  (32.2)         2.6e-4° (108)  5.5e-4° (362)  3.9e-4° (875)
@@ -84,7 +99,6 @@ __all__ = [
     "DEFAULT_ATOL",
     "DEFAULT_JAC_DQ_RAD",
     "DEFAULT_RTOL",
-    "FACTOR_CACHE",
     "GAMMA_W",
     "STAT_FIELDS",
     "TABLEAU",
@@ -108,33 +122,18 @@ DEFAULT_JAC_DQ_RAD = 1e-3
 """Crank-angle change (rad) after which the Jacobian of the W-method is re-evaluated.
 
 The order of a W-method holds for any Jacobian, but its error estimate does not see all of the
-error a stale one causes: on the stiffened five-bar (E × 1e4, a large rigid motion), the crank
-angles drifted from a separate rigid-body model by 1.6e-4, 1.3e-5 and 1.3e-6 rad with refreshes
-every 0.01, 0.001 and 0.0001 rad, at the same tolerances.
+error a stale one causes (the mass matrix in ``W`` is renewed at every step regardless): along
+the torques of the paper's closed loop, replayed open loop for 1.27 s, the crank angles drifted
+1.7e-4°, 3.1e-4° and 5.6e-4° from the converged run with refreshes every 0.001, 0.003 and
+0.01 rad, at the same cost (0.67, 0.40 and 0.15 Jacobians per ms).
 """
 
 _PI_ALPHA = 0.7 / 3.0
 _PI_BETA = 0.4 / 3.0
 """Exponents of the PI step-size controller: ``h_new = 0.9 h err^(−α) err_prev^β`` (Gustafsson's
 PI.3.4 for an error estimate of order 3)."""
-_GROW_MIN = 1.1
-"""A proposal above the current step by less than this factor keeps the step (and ``W``)."""
 _GROW_MAX = 2.0
 """Largest growth of the step after an accepted step."""
-_SAME_C = 1e-9
-"""Relative change of ``c = 1/(hγ)`` below which ``W`` is not refactored (round-off of ``h``)."""
-
-FACTOR_CACHE = 8
-"""Factorised iteration matrices kept per Jacobian, one per step size (least recently used out).
-
-The steps of an interval often repeat from one interval to the next: along the bench torques
-(2 Hz sine, 1 ms samples) 8 of them cut the factorisations from 5.8 to 0.7 per ms at 2 elements
-per link and from 2.9 to 0.27 at 8, when one cost as much as 2 and 15 right-hand sides (an
-inverse of the dense ``c² I − c A22 − A21``; factored in mass form within its envelope it
-costs a fifth and a third of one). Along the torques of the paper's closed loop the steps vary
-from interval to interval and the Jacobian is renewed every 1.5 ms: the cache saves nothing.
-"""
-
 GAMMA_W = 0.435866521508459
 """Diagonal ``γ`` of ROS34PW2."""
 
@@ -186,23 +185,20 @@ _A, _C, _M, _E = transformed_coefficients(TABLEAU)
 def new_workspace(n_x: int) -> tuple[np.ndarray, ...]:
     """Arrays an integrator carries from one interval to the next (Jacobian, ``W``, control).
 
-    ``(jac, envelope, factors, inverses, r_c, ctrl, x_jac)``: the last Jacobian in mass form
-    (``jac`` holds ``Mm``, ``R1``, ``R2`` of
-    :func:`flexlink.dynamics.compiled.jacobian_mass_form`, ``envelope`` its ``first`` and
-    ``position``), the factors of the iteration matrix for up to :data:`FACTOR_CACHE` step sizes
-    with that Jacobian and the reciprocals of their pivots, ``r_c`` (2 × :data:`FACTOR_CACHE`:
-    the ``c`` of each factorisation, 0 for none, and when it was last used), ``ctrl = [h
-    proposal at the end of the last interval, Jacobian valid, first accepted h of the last
-    interval, steps tried]`` and the state the Jacobian was taken at.
+    ``(jac, envelope, lu, inv, ctrl, x_jac)``: the Jacobian in mass form (``jac`` holds ``Mm``,
+    ``R1``, ``R2`` of :func:`flexlink.dynamics.compiled.jacobian_mass_form`, ``Mm`` renewed at
+    every step; ``envelope`` its ``first`` and ``position``), the factors of the iteration
+    matrix and the reciprocals of their pivots, ``ctrl = [h proposal at the end of the last
+    interval, Jacobian valid, proposal after the first step of the last interval]`` and the
+    state the Jacobian was taken at.
     """
     nr = n_x // 2
     return (
         np.zeros((3, nr, nr)),
         np.zeros((2, nr), dtype=np.int64),
-        np.zeros((FACTOR_CACHE, 2, nr, nr)),
-        np.zeros((FACTOR_CACHE, nr)),
-        np.zeros((2, FACTOR_CACHE)),
-        np.zeros(4),
+        np.zeros((2, nr, nr)),
+        np.zeros(nr),
+        np.zeros(3),
         np.zeros(n_x),
     )
 
@@ -221,41 +217,21 @@ def new_scratch(data):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _refresh_jacobian(x, tau, data, jac, envelope, r_c):
+def _refresh_jacobian(x, tau, data, jac, envelope):
     mass, r1, r2, _, first, position = compiled.jacobian_mass_form(x, tau, data)
     jac[0, :, :] = mass
     jac[1, :, :] = r1
     jac[2, :, :] = r2
     envelope[0, :] = first
     envelope[1, :] = position
-    r_c[:, :] = 0.0  # the factorisations were of the old Jacobian
 
 
 @njit(cache=True, nogil=True)
-def _factor_slot(jac, first, c, factors, inverses, r_c, stamp):
-    """Index of the factors of the iteration matrix for ``c`` in ``factors``; factored if needed.
-
-    Returns ``(slot, factored)``; a new factorisation replaces the least recently used one. A
-    matrix that cannot be factored leaves NaN pivots: the step's error is then not finite.
-    """
-    slot = -1
-    for k in range(r_c.shape[1]):
-        if r_c[0, k] > 0.0 and abs(c - r_c[0, k]) <= _SAME_C * c:
-            slot = k
-            break
-    factored = slot < 0
-    if factored:
-        slot = 0
-        for k in range(1, r_c.shape[1]):
-            if r_c[1, k] < r_c[1, slot]:
-                slot = k
-        if _factor_mass_form(jac[0], jac[1], jac[2], first, c, factors[slot], inverses[slot]):
-            r_c[0, slot] = c
-        else:
-            inverses[slot, :] = np.nan
-            r_c[0, slot] = 0.0
-    r_c[1, slot] = stamp
-    return slot, factored
+def _copy_envelope(dst, src, first):
+    """``dst[i, first[i] : i + 1] = src[i, first[i] : i + 1]`` for every row ``i``."""
+    for i in range(first.size):
+        for j in range(first[i], i + 1):
+            dst[i, j] = src[i, j]
 
 
 @njit(cache=True, nogil=True)
@@ -304,7 +280,7 @@ def advance_adaptive(
     array); ``work`` and ``dissipated`` are trapezoidal sums over the accepted steps when
     ``track_energy``.
     """
-    jac, envelope, factors, inverses, r_c, ctrl, x_jac = ws
+    jac, envelope, lu, inv, ctrl, x_jac = ws
     U, states, half, rhs_work = scratch
     xi, g, x, x_new, err_vec, err_f = (
         states[0],
@@ -329,32 +305,38 @@ def advance_adaptive(
     for a in range(n_u, nr):
         moved = max(moved, abs(x[a] - x_jac[a]))
     if ctrl[1] == 0.0 or moved > jac_dq_rad:
-        _refresh_jacobian(x, tau, data, jac, envelope, r_c)
+        _refresh_jacobian(x, tau, data, jac, envelope)
         x_jac[:] = x
         ctrl[1] = 1.0
         stats[3] += 1
-    # an interval starts with a torque step: begin with the step that worked after the last one
+    # an interval starts with a torque step: begin with what the first step after the last one
+    # proposed
     h_prop = min(ctrl[0], ctrl[2]) if ctrl[0] > 0.0 else min(duration, h_max, 1e-4)
     first = True
     t = 0.0
     fresh = False  # the Jacobian was taken at the current x
     rejected_here = 0
+    rejected_first = False
     err_prev = 1.0
     n_st = _M.size
     while duration - t > 1e-12 * duration:
         remaining = duration - t
         n_left = np.ceil(remaining / min(h_prop, h_max) * (1.0 - 1e-9))
         h = remaining / max(n_left, 1.0)
-        ctrl[3] += 1.0
-        c_w = 1.0 / (h * GAMMA_W)
-        slot, factored = _factor_slot(jac, envelope[0], c_w, factors, inverses, r_c, ctrl[3])
-        stats[4] += factored
-        lu, inv = factors[slot], inverses[slot]
+        compiled.keep_mass(rhs_work)
+        compiled.rhs_into(g, x, tau, data, rhs_work)  # the first stage's
         rows_from, position = envelope[0], envelope[1]
+        if np.isfinite(g[nr]):  # W with the mass matrix at x
+            _copy_envelope(jac[0], compiled.kept_mass(rhs_work), rows_from)
+        c_w = 1.0 / (h * GAMMA_W)
+        if not _factor_mass_form(jac[0], jac[1], jac[2], rows_from, c_w, lu, inv):
+            inv[:] = np.nan  # the step's error is then not finite
+        stats[4] += 1
         for i in range(n_st):
-            _stage_state(xi, x, U, i)
-            compiled.rhs_into(g, xi, tau, data, rhs_work)
-            _add_stage_terms(g, U, i, h)
+            if i > 0:
+                _stage_state(xi, x, U, i)
+                compiled.rhs_into(g, xi, tau, data, rhs_work)
+                _add_stage_terms(g, U, i, h)
             _solve_mass_form_into(U[i], jac[0], jac[2], lu, inv, rows_from, position, c_w, g, half)
         stats[2] += n_st
         _combine_stages(x_new, err_vec, x, U)
@@ -375,9 +357,6 @@ def advance_adaptive(
         if err <= 1.0:
             stats[0] += 1
             t += h
-            if first:
-                ctrl[2] = h
-                first = False
             if track_energy:
                 p_in1, p_d1 = compiled.power_terms(x_new, tau, data)
                 work += 0.5 * h * (p_in + p_in1)
@@ -388,14 +367,17 @@ def advance_adaptive(
             rejected_here = 0
             fac = min(max(0.9 * err ** (-_PI_ALPHA) * err_prev**_PI_BETA, 0.2), _GROW_MAX)
             err_prev = max(err, 1e-4)
-            # keep the step (and W) unless the proposal changes it clearly
-            h_prop = h * fac if (fac >= _GROW_MIN or fac < 1.0) else max(h_prop, h)
+            if first:  # the first step after the next torque step: this one's proposal
+                ctrl[2] = h * (min(fac, 1.0) if rejected_first else fac)
+                first = False
+            h_prop = h * fac
         else:
             stats[1] += 1
             h_prop = h * max(0.9 * err ** (-1.0 / 3.0), 0.2)
             rejected_here += 1
+            rejected_first = rejected_first or first
             if not fresh and rejected_here >= 2:  # a stale Jacobian may be the cause
-                _refresh_jacobian(x, tau, data, jac, envelope, r_c)
+                _refresh_jacobian(x, tau, data, jac, envelope)
                 x_jac[:] = x
                 stats[3] += 1
                 fresh = True
