@@ -730,7 +730,7 @@ def bench_model(
             }
             fine = _model("five-bar", 8)
             fine_s = min(sim_s, 0.2)
-            runs["adaptive_8_elements"] = _bench_run(fine, fine_s, max(1, n_rep // 2), "ros34pw2")
+            runs["adaptive_8_elements"] = _bench_run(fine, fine_s, n_rep, "ros34pw2")
         for name, r in runs.items():
             if not r["completed"]:
                 fail(f"benchmark run {name} did not complete")
