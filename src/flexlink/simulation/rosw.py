@@ -323,20 +323,20 @@ def advance_adaptive(
         remaining = duration - t
         n_left = np.ceil(remaining / min(h_prop, h_max) * (1.0 - 1e-9))
         h = remaining / max(n_left, 1.0)
-        compiled.keep_mass(rhs_work)
-        compiled.rhs_into(g, x, tau, data, rhs_work)  # the first stage's
         rows_from, position = envelope[0], envelope[1]
-        if np.isfinite(g[nr]):  # W with the mass matrix at x
-            _copy_envelope(jac[0], compiled.kept_mass(rhs_work), rows_from)
         c_w = 1.0 / (h * GAMMA_W)
-        if not _factor_mass_form(jac[0], jac[1], jac[2], rows_from, c_w, lu, inv):
-            inv[:] = np.nan  # the step's error is then not finite
-        stats[4] += 1
         for i in range(n_st):
-            if i > 0:
-                _stage_state(xi, x, U, i)
-                compiled.rhs_into(g, xi, tau, data, rhs_work)
-                _add_stage_terms(g, U, i, h)
+            _stage_state(xi, x, U, i)
+            if i == 0:
+                compiled.keep_mass(rhs_work)
+            compiled.rhs_into(g, xi, tau, data, rhs_work)
+            if i == 0:  # W with the mass matrix at x
+                if np.isfinite(g[nr]):
+                    _copy_envelope(jac[0], compiled.kept_mass(rhs_work), rows_from)
+                if not _factor_mass_form(jac[0], jac[1], jac[2], rows_from, c_w, lu, inv):
+                    inv[:] = np.nan  # the step's error is then not finite
+                stats[4] += 1
+            _add_stage_terms(g, U, i, h)
             _solve_mass_form_into(U[i], jac[0], jac[2], lu, inv, rows_from, position, c_w, g, half)
         stats[2] += n_st
         _combine_stages(x_new, err_vec, x, U)
