@@ -613,7 +613,8 @@ def rhs_into(out, x, tau, data, work):
     data
         The model's :class:`~flexlink.dynamics.compiled.ModelData`.
     work
-        A workspace of :func:`rhs_workspace` for the same model.
+        A workspace of :func:`rhs_workspace` for the same model; after :func:`keep_mass` it
+        also receives a copy of the coupled mass matrix at ``x``.
     """
     kin, fem = data.kinematics, data.fem
     n_u, n_q = data.n_u, data.n_q
