@@ -125,7 +125,7 @@ The order of a W-method holds for any Jacobian, but its error estimate does not 
 error a stale one causes (the mass matrix in ``W`` is renewed at every step regardless): along
 the torques of the paper's closed loop, replayed open loop for 1.27 s, the crank angles drifted
 1.7e-4°, 3.1e-4° and 5.6e-4° from the converged run with refreshes every 0.001, 0.003 and
-0.01 rad, at the same cost (0.67, 0.40 and 0.15 Jacobians per ms).
+0.01 rad (0.67, 0.40 and 0.15 Jacobians per ms), with no gain in wall time.
 """
 
 _PI_ALPHA = 0.7 / 3.0
