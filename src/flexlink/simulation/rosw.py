@@ -185,16 +185,16 @@ _A, _C, _M, _E = transformed_coefficients(TABLEAU)
 def new_workspace(n_x: int) -> tuple[np.ndarray, ...]:
     """Arrays an integrator carries from one interval to the next (Jacobian, ``W``, control).
 
-    ``(jac, envelope, lu, inv, ctrl, x_jac)``: the Jacobian in mass form (``jac`` holds ``Mm``,
-    ``R1``, ``R2`` of :func:`flexlink.dynamics.compiled.jacobian_mass_form`, ``Mm`` renewed at
-    every step; ``envelope`` its ``first`` and ``position``), the factors of the iteration
-    matrix and the reciprocals of their pivots, ``ctrl = [h proposal at the end of the last
-    interval, Jacobian valid, proposal after the first step of the last interval]`` and the
-    state the Jacobian was taken at.
+    ``(jac, envelope, lu, inv, ctrl, x_jac)``: the Jacobian in mass form (``jac`` holds ``R1``
+    and ``R2`` of :func:`flexlink.dynamics.compiled.jacobian_mass_form`, ``envelope`` its
+    ``first`` and ``position``; the mass matrix of each step is the one its first right-hand
+    side keeps), the factors of the iteration matrix and the reciprocals of their pivots,
+    ``ctrl = [h proposal at the end of the last interval, Jacobian valid, proposal after the
+    first step of the last interval]`` and the state the Jacobian was taken at.
     """
     nr = n_x // 2
     return (
-        np.zeros((3, nr, nr)),
+        np.zeros((2, nr, nr)),
         np.zeros((2, nr), dtype=np.int64),
         np.zeros((2, nr, nr)),
         np.zeros(nr),
@@ -218,20 +218,11 @@ def new_scratch(data):
 
 @njit(cache=True, nogil=True, inline="always")
 def _refresh_jacobian(x, tau, data, jac, envelope):
-    mass, r1, r2, _, first, position = compiled.jacobian_mass_form(x, tau, data)
-    jac[0, :, :] = mass
-    jac[1, :, :] = r1
-    jac[2, :, :] = r2
+    _, r1, r2, _, first, position = compiled.jacobian_mass_form(x, tau, data)
+    jac[0, :, :] = r1
+    jac[1, :, :] = r2
     envelope[0, :] = first
     envelope[1, :] = position
-
-
-@njit(cache=True, nogil=True)
-def _copy_envelope(dst, src, first):
-    """``dst[i, first[i] : i + 1] = src[i, first[i] : i + 1]`` for every row ``i``."""
-    for i in range(first.size):
-        for j in range(first[i], i + 1):
-            dst[i, j] = src[i, j]
 
 
 @njit(cache=True, nogil=True)
@@ -282,6 +273,7 @@ def advance_adaptive(
     """
     jac, envelope, lu, inv, ctrl, x_jac = ws
     U, states, half, rhs_work = scratch
+    mass = compiled.kept_mass(rhs_work)  # kept by each step's first right-hand side
     xi, g, x, x_new, err_vec, err_f = (
         states[0],
         states[1],
@@ -331,19 +323,17 @@ def advance_adaptive(
                 compiled.keep_mass(rhs_work)
             compiled.rhs_into(g, xi, tau, data, rhs_work)
             if i == 0:  # W with the mass matrix at x
-                if np.isfinite(g[nr]):
-                    _copy_envelope(jac[0], compiled.kept_mass(rhs_work), rows_from)
-                if not _factor_mass_form(jac[0], jac[1], jac[2], rows_from, c_w, lu, inv):
+                if not _factor_mass_form(mass, jac[0], jac[1], rows_from, c_w, lu, inv):
                     inv[:] = np.nan  # the step's error is then not finite
                 stats[4] += 1
             _add_stage_terms(g, U, i, h)
-            _solve_mass_form_into(U[i], jac[0], jac[2], lu, inv, rows_from, position, c_w, g, half)
+            _solve_mass_form_into(U[i], mass, jac[1], lu, inv, rows_from, position, c_w, g, half)
         stats[2] += n_st
         _combine_stages(x_new, err_vec, x, U)
         # (I − hγJ)⁻¹ e: the embedded solution is not L-stable (R̂(∞) ≈ −0.48); filtered, the
         # estimate of a damped, unresolved stiff component vanishes as it should
-        m_w, r2_w = jac[0], jac[2]
-        _solve_mass_form_into(err_f, m_w, r2_w, lu, inv, rows_from, position, c_w, err_vec, half)
+        r2 = jac[1]
+        _solve_mass_form_into(err_f, mass, r2, lu, inv, rows_from, position, c_w, err_vec, half)
         err = 0.0
         for kk in range(nr + tau.size):  # displacements, angles and crank speeds
             k = kk if kk < nr else kk + n_u
