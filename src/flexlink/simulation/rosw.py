@@ -272,6 +272,8 @@ def advance_adaptive(
     ``track_energy``.
     """
     jac, envelope, lu, inv, ctrl, x_jac = ws
+    r1, r2 = jac[0], jac[1]  # views: a refreshed Jacobian is written into them
+    rows_from, position = envelope[0], envelope[1]
     U, states, half, rhs_work = scratch
     mass = compiled.kept_mass(rhs_work)  # kept by each step's first right-hand side
     xi, g, x, x_new, err_vec, err_f = (
@@ -315,7 +317,6 @@ def advance_adaptive(
         remaining = duration - t
         n_left = np.ceil(remaining / min(h_prop, h_max) * (1.0 - 1e-9))
         h = remaining / max(n_left, 1.0)
-        rows_from, position = envelope[0], envelope[1]
         c_w = 1.0 / (h * GAMMA_W)
         for i in range(n_st):
             _stage_state(xi, x, U, i)
@@ -323,16 +324,15 @@ def advance_adaptive(
                 compiled.keep_mass(rhs_work)
             compiled.rhs_into(g, xi, tau, data, rhs_work)
             if i == 0:  # W with the mass matrix at x
-                if not _factor_mass_form(mass, jac[0], jac[1], rows_from, c_w, lu, inv):
+                if not _factor_mass_form(mass, r1, r2, rows_from, c_w, lu, inv):
                     inv[:] = np.nan  # the step's error is then not finite
                 stats[4] += 1
             _add_stage_terms(g, U, i, h)
-            _solve_mass_form_into(U[i], mass, jac[1], lu, inv, rows_from, position, c_w, g, half)
+            _solve_mass_form_into(U[i], mass, r2, lu, inv, rows_from, position, c_w, g, half)
         stats[2] += n_st
         _combine_stages(x_new, err_vec, x, U)
         # (I − hγJ)⁻¹ e: the embedded solution is not L-stable (R̂(∞) ≈ −0.48); filtered, the
         # estimate of a damped, unresolved stiff component vanishes as it should
-        r2 = jac[1]
         _solve_mass_form_into(err_f, mass, r2, lu, inv, rows_from, position, c_w, err_vec, half)
         err = 0.0
         for kk in range(nr + tau.size):  # displacements, angles and crank speeds
