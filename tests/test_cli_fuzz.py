@@ -17,6 +17,7 @@ Two subprocess calls of the installed ``flexlink`` script check the same on a re
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -414,3 +415,32 @@ def test_script_entry_point_turns_any_exception_into_one_line(
     if code == 1:  # with the variable set, the bug shows its traceback
         with pytest.raises(type(error)):
             flexlink.cli.main()
+
+
+def _processes_with(marker: str) -> list[str]:
+    """Ids of the processes whose environment holds ``marker`` (Linux ``/proc``)."""
+    found = []
+    for environ in Path("/proc").glob("[0-9]*/environ"):
+        with contextlib.suppress(OSError):
+            if marker.encode() in environ.read_bytes():
+                found.append(environ.parent.name)
+    return found
+
+
+def test_bad_input_on_a_cold_cache_fails_in_one_line_and_ends_the_compiling_helper(
+    tmp_path: Path,
+) -> None:
+    if not Path("/proc/self/environ").exists():
+        pytest.skip("needs Linux /proc to find the helper process")
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "bad"\n[controller]\nHp = 0\n')
+    marker = f"NUMBA_CACHE_DIR={tmp_path / 'cold-cache'}"
+    env = {**os.environ, "NUMBA_CACHE_DIR": marker.partition("=")[2]}
+    proc = subprocess.run(
+        [_flexlink_script(), "run", str(bad)], env=env, capture_output=True, text=True,
+        timeout=300, check=False,
+    )  # fmt: skip
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "controller.Hp" in lines[0], proc.stderr
+    assert not _processes_with(marker)  # the helper that began compiling is gone too

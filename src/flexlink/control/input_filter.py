@@ -36,7 +36,6 @@ sub-interval, ``substeps`` times, driven by the filter's output held over the sa
 from __future__ import annotations
 
 import numpy as np
-import scipy.signal
 
 from flexlink.errors import ConfigurationError
 
@@ -50,6 +49,8 @@ MAX_SUBSTEPS = 50
 
 def _butterworth(order: int, cutoff_Hz: float, fs: float, n_inputs: int) -> tuple:
     """``(A, B, C, D)`` of a discrete Butterworth low-pass at ``fs``, one per input."""
+    import scipy.signal  # here: importing it takes a second, and only filtered loops need it
+
     z, p, k = scipy.signal.butter(order, cutoff_Hz, fs=fs, output="zpk")
     eye = np.eye(n_inputs)
     return tuple(np.kron(eye, m) for m in scipy.signal.zpk2ss(z, p, k))

@@ -10,7 +10,14 @@ from flexlink.simulation.plant import (
     PlantSimulator,
     simulate,
 )
-from flexlink.simulation.warmup import COMPILING_MESSAGE, WarmUp, kernels_cached, warm_up
+from flexlink.simulation.warmup import (
+    COMPILING_MESSAGE,
+    WarmingUp,
+    WarmUp,
+    kernels_cached,
+    start_warm_up,
+    warm_up,
+)
 
 __all__ = [
     "COMPILING_MESSAGE",
@@ -22,7 +29,9 @@ __all__ = [
     "PiecewiseConstant",
     "PlantSimulator",
     "WarmUp",
+    "WarmingUp",
     "kernels_cached",
     "simulate",
+    "start_warm_up",
     "warm_up",
 ]

@@ -14,6 +14,10 @@ other's code): what the two compile at once is either the same entry or differen
 (the kinematics that the Jacobian and the energy kernels share takes its order as a typed
 integer, and the right-hand side does not call it). If the helper fails or is slow, this
 process compiles what is missing.
+
+:func:`start_warm_up` lets the helper begin before this process's share: a run's command
+line checks its input meanwhile, whose planning and inverse kinematics compile the kinematics
+kernels with the signatures the Jacobian uses (the same entries, not rival ones).
 """
 
 from __future__ import annotations
@@ -33,7 +37,7 @@ import numpy as np
 
 from flexlink.dynamics import compiled
 
-__all__ = ["COMPILING_MESSAGE", "WarmUp", "kernels_cached", "warm_up"]
+__all__ = ["COMPILING_MESSAGE", "WarmUp", "WarmingUp", "kernels_cached", "start_warm_up", "warm_up"]
 
 COMPILING_MESSAGE = "compiling the model kernels, first run only"
 """What to show while :func:`warm_up` compiles."""
@@ -269,6 +273,87 @@ def _usable_cores() -> int:
         return os.cpu_count() or 1
 
 
+class WarmingUp:
+    """A warm-up under way, made by :func:`start_warm_up`: its helper process, if any, compiles
+    while this process does other work (for example loading and checking a run's input, which
+    compiles the kinematics), until :meth:`finish`.
+
+    As a context manager it ends the helper on exit, whether or not :meth:`finish` was called.
+    """
+
+    def __init__(
+        self, notify: Callable[[str], None] | None, energy: bool, parallel: bool, extra: str
+    ) -> None:
+        self._energy = energy
+        cached = kernels_cached(energy)
+        if notify is not None and not cached:
+            notify(COMPILING_MESSAGE)
+        self._misses = _cache_misses(energy)
+        self._start = time.perf_counter()
+        self._helper: _Helper | None = None
+        if parallel and not cached and _usable_cores() > 1 and sys.executable:
+            with contextlib.suppress(OSError):  # no new process here: compile alone
+                self._helper = _Helper(extra)
+
+    def finish(self) -> WarmUp:
+        """Load or compile this process's share of the kernels, and what the helper left.
+
+        Returns
+        -------
+        WarmUp
+            Whether compilation happened (cache misses), the wall time since
+            :func:`start_warm_up` in s and the number of processes that compiled.
+        """
+        helper = self._helper
+        inputs = _Inputs()
+        try:
+            for phase, (mine, theirs) in enumerate(_PHASES):
+                for job in mine:
+                    job(inputs)
+                if helper is not None:
+                    helper.go_on()
+                    helper.wait_for(str(phase + 1))
+                for job in theirs:  # from the cache when the helper finished them
+                    job(inputs)
+            if self._energy:
+                _energy(inputs)
+            if helper is not None:
+                helper.wait_for("done")
+                helper.stop(grace_s=10.0)
+        finally:
+            self.close()
+        seconds = time.perf_counter() - self._start
+        missed = _cache_misses(self._energy) > self._misses
+        return WarmUp(compiled=missed or helper is not None, seconds=seconds,
+                      processes=1 if helper is None else 2)  # fmt: skip
+
+    def close(self) -> None:
+        """End the helper process now, if there is one (what it compiled stays cached)."""
+        if self._helper is not None:
+            self._helper.stop()
+
+    def __enter__(self) -> WarmingUp:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def start_warm_up(
+    notify: Callable[[str], None] | None = None,
+    *,
+    energy: bool = True,
+    parallel: bool = True,
+    extra: str = "",
+) -> WarmingUp:
+    """Start :func:`warm_up`: the helper process begins now, this process's share at
+    :meth:`WarmingUp.finish`.
+
+    Parameters are those of :func:`warm_up`.
+    """
+    return WarmingUp(notify, energy, parallel, extra)
+
+
 def warm_up(
     notify: Callable[[str], None] | None = None,
     *,
@@ -299,36 +384,5 @@ def warm_up(
         Whether compilation happened (cache misses), the wall time of the warm-up in s and
         the number of processes that compiled.
     """
-    cached = kernels_cached(energy)
-    if notify is not None and not cached:
-        notify(COMPILING_MESSAGE)
-    misses = _cache_misses(energy)
-    start = time.perf_counter()
-    inputs = _Inputs()
-    helper = None
-    if parallel and not cached and _usable_cores() > 1 and sys.executable:
-        try:
-            helper = _Helper(extra)
-        except OSError:  # no new process here: compile alone
-            helper = None
-    try:
-        for phase, (mine, theirs) in enumerate(_PHASES):
-            for job in mine:
-                job(inputs)
-            if helper is not None:
-                helper.go_on()
-                helper.wait_for(str(phase + 1))
-            for job in theirs:  # from the cache when the helper finished them
-                job(inputs)
-        if energy:
-            _energy(inputs)
-        if helper is not None:
-            helper.wait_for("done")
-            helper.stop(grace_s=10.0)
-    finally:
-        if helper is not None:
-            helper.stop()
-    seconds = time.perf_counter() - start
-    missed = _cache_misses(energy) > misses
-    return WarmUp(compiled=missed or helper is not None, seconds=seconds,
-                  processes=1 if helper is None else 2)  # fmt: skip
+    with start_warm_up(notify, energy=energy, parallel=parallel, extra=extra) as warming:
+        return warming.finish()
