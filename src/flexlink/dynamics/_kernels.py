@@ -141,26 +141,18 @@ def _add_rotated(target, dofs, a, e, c, s, scale):
 
 
 @njit(cache=True, nogil=True)
-def _add_rotated_times(out, a, e, c, s, scale, v, dofs, tmp):
-    """``out[dofs] += scale · Tᵀ a[e] T v[dofs]`` for each column of ``v``, ``T`` as in
-    :func:`_rotate` (``out``, ``v``: ``(n_full, k)``; ``tmp``: ``(2, 6)`` workspace)."""
+def _add_rotated_times(out, a, e, c, s, scale, v, el_dofs, tmp):
+    """``out[i][dofs] += scale · Tᵀ a[e] T v[i][dofs]`` for each row ``i`` of ``v``, ``T`` as in
+    :func:`_rotate` (``out``, ``v``: ``(k, n_full)``; ``tmp``: ``(2, 6)`` workspace)."""
     local, w = tmp[0], tmp[1]
-    for col in range(v.shape[1]):
-        for p in (0, 3):  # local = T v[dofs]
-            x, y = v[dofs[p], col], v[dofs[p + 1], col]
-            local[p] = c * x + s * y
-            local[p + 1] = -s * x + c * y
-            local[p + 2] = v[dofs[p + 2], col]
+    for row in range(v.shape[0]):
+        _to_local(local, v[row], el_dofs, e, c, s)
         for i in range(6):
             acc = 0.0
             for j in range(6):
                 acc += a[e, i, j] * local[j]
-            w[i] = acc
-        for p in (0, 3):  # out[dofs] += scale Tᵀ w
-            x, y = w[p], w[p + 1]
-            out[dofs[p], col] += scale * (c * x - s * y)
-            out[dofs[p + 1], col] += scale * (s * x + c * y)
-            out[dofs[p + 2], col] += scale * w[p + 2]
+            w[i] = scale * acc
+        _add_global(out[row], w, el_dofs, e, c, s)
 
 
 @njit(cache=True, nogil=True)
@@ -839,43 +831,43 @@ def jacobian_mass_form(x, tau, data):
     base = D @ udf + M @ (Sdq - g_full)  # Coriolis-like and inertial terms of the q row
     MS = M @ S
     tau_f = b_full @ tau
-    # the vectors that ∂M/∂q_c multiplies: Sdq − g, u̇, the acceleration's u part, S's columns
-    by_dm = np.empty((n_full, 3 + n_q))
-    by_dm[:, 0] = Sdq - g_full
-    by_dm[:, 1] = udf
-    by_dm[:, 2] = accf_u
-    by_dm[:, 3:] = S
-    by_dk = np.empty((n_full, 2))  # those ∂K/∂q_c multiplies: u̇ and u
-    by_dk[:, 0] = udf
-    by_dk[:, 1] = uf
-    by_mg = by_dk[:, :1].copy()  # that M_G and its derivative multiply: u̇
+    # the vectors that ∂M/∂q_c multiplies, one per row: Sdq − g, u̇, the acceleration's u part,
+    # S's columns
+    by_dm = np.empty((3 + n_q, n_full))
+    by_dm[0] = Sdq - g_full
+    by_dm[1] = udf
+    by_dm[2] = accf_u
+    by_dm[3:] = S.T
+    by_dk = np.empty((2, n_full))  # those ∂K/∂q_c multiplies: u̇ and u
+    by_dk[0] = udf
+    by_dk[1] = uf
+    by_mg = by_dk[:1].copy()  # that M_G and its derivative multiply: u̇
     tmp = np.empty((2, 6))
     for c in range(n_q):
-        dm_v = np.zeros((n_full, 3 + n_q))  # (∂M/∂q_c) by_dm
-        dk_v = np.zeros((n_full, 2))  # (∂K/∂q_c) by_dk
-        mg1_v = np.zeros((n_full, 1))  # (∂M_G/∂q̇_c) u̇
-        dmg_v = np.zeros((n_full, 1))  # (∂M_G/∂q_c) u̇
+        dm_v = np.zeros((3 + n_q, n_full))  # (∂M/∂q_c) by_dm, row by row
+        dk_v = np.zeros((2, n_full))  # (∂K/∂q_c) by_dk
+        mg1_v = np.zeros((1, n_full))  # (∂M_G/∂q̇_c) u̇
+        dmg_v = np.zeros((1, n_full))  # (∂M_G/∂q_c) u̇
         for e in range(el_link.size):
             k = el_link[e]
             jc = J[k, c]
             domega = 0.0
             for a in range(n_q):
                 domega += H[k, a, c] * qd[a]
-            dofs = el_dofs[e]
             ck, sk = cs[k], sn[k]
             if jc != 0.0:
-                _add_rotated_times(mg1_v, x_loc, e, ck, sk, jc, by_mg, dofs, tmp)
-                _add_rotated_times(dm_v, dm_loc, e, ck, sk, jc, by_dm, dofs, tmp)
-                _add_rotated_times(dk_v, dk_loc, e, ck, sk, jc, by_dk, dofs, tmp)
-                _add_rotated_times(dmg_v, dx_loc, e, ck, sk, omega[k] * jc, by_mg, dofs, tmp)
+                _add_rotated_times(mg1_v, x_loc, e, ck, sk, jc, by_mg, el_dofs, tmp)
+                _add_rotated_times(dm_v, dm_loc, e, ck, sk, jc, by_dm, el_dofs, tmp)
+                _add_rotated_times(dk_v, dk_loc, e, ck, sk, jc, by_dk, el_dofs, tmp)
+                _add_rotated_times(dmg_v, dx_loc, e, ck, sk, omega[k] * jc, by_mg, el_dofs, tmp)
             if domega != 0.0:
-                _add_rotated_times(dmg_v, x_loc, e, ck, sk, domega, by_mg, dofs, tmp)
+                _add_rotated_times(dmg_v, x_loc, e, ck, sk, domega, by_mg, el_dofs, tmp)
         # q̇ column
         dsdq_qd = np.zeros(n_full)
         for d in range(n_full):
             for b in range(n_q):
                 dsdq_qd[d] += 2.0 * Hr[d, c, b] * qd[b]
-        v = -2.0 * mg1_v[:, 0] - M @ dsdq_qd
+        v = -2.0 * mg1_v[0] - M @ dsdq_qd
         col = nr + n_u + c
         rhs_cols[:n_u, col] = v[free]
         rhs_cols[n_u:, col] = S.T @ v
@@ -886,13 +878,13 @@ def jacobian_mass_form(x, tau, data):
             for a in range(n_q):
                 for b in range(n_q):
                     dSdq[d] += Tr[d, a, b, c] * qd[a] * qd[b]
-        dcor = 2.0 * dmg_v[:, 0] + alpha * dm_v[:, 1]
-        dinertial = dm_v[:, 0] + M @ dSdq
-        dhu = -(dcor + beta * dk_v[:, 0] + dinertial + dk_v[:, 1])
+        dcor = 2.0 * dmg_v[0] + alpha * dm_v[1]
+        dinertial = dm_v[0] + M @ dSdq
+        dhu = -(dcor + beta * dk_v[0] + dinertial + dk_v[1])
         dhq = -dS.T @ base - S.T @ (dcor + dinertial) + dS.T @ tau_f
         # − (∂Mm/∂q_c) acc
-        dMS = dm_v[:, 3:] + M @ dS
-        corr_u = dm_v[:, 2] + dMS @ acc_q
+        dMS = dm_v[3:].T + M @ dS
+        corr_u = dm_v[2] + dMS @ acc_q
         corr_q = dMS.T @ accf_u + (dS.T @ MS + S.T @ dMS) @ acc_q
         rhs_cols[:n_u, n_u + c] = dhu[free] - corr_u[free]
         rhs_cols[n_u:, n_u + c] = dhq - corr_q
