@@ -36,12 +36,11 @@ def _run(
 ) -> None:
     """Validate, run into ``out`` and report; exit codes as :mod:`flexlink.experiments.output`."""
     from flexlink.experiments.output import check_output_dir, run_into
-    from flexlink.simulation import COMPILING_MESSAGE, kernels_cached, start_warm_up
+    from flexlink.simulation import COMPILING_MESSAGE, start_warm_up
     from flexlink.simulation.closed_loop import check_run_size
 
     with InterruptGuard() as guard:
         try:
-            compiling = not kernels_cached(energy=False)
             # on a cold cache, the helper process compiles while the input is checked here
             with start_warm_up(energy=False, extra=CLOSED_LOOP_KERNELS) as warming:
                 config = load_with_sets(file, sets)
@@ -50,7 +49,7 @@ def _run(
                                    config.simulation.integrator_step_s)  # fmt: skip
                 if out is not None:
                     check_output_dir(out, force)
-                if compiling:  # say why the first run pauses; its wall time excludes it
+                if warming.compiling:  # say why the first run pauses; its wall time excludes it
                     typer.echo(f"{COMPILING_MESSAGE} ...", err=True)
                     done = warming.finish()
                     typer.echo(f"compiled in {done.seconds:.1f} s", err=True)

@@ -286,6 +286,8 @@ class WarmingUp:
     ) -> None:
         self._energy = energy
         cached = kernels_cached(energy)
+        self.compiling = not cached
+        """Whether the on-disk cache lacked a kernel when the warm-up started."""
         if notify is not None and not cached:
             notify(COMPILING_MESSAGE)
         self._misses = _cache_misses(energy)
