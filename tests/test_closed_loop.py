@@ -88,8 +88,8 @@ def test_paper_experiment_file_loads_and_validates() -> None:
                 ("controller", "elastic_reference"): "planned",
                 ("controller", "inertia_adaptation_s"): 0.3,
                 ("controller", "bending_compensation"): 0.5,
-                ("limits", "nis_band"): "mean",
-                ("limits", "nis_probability"): 0.95,
+                ("limits", "joint_error_max_deg"): False,
+                ("limits", "joint_tracking_error_max_deg"): 0.12,
             },
         ),
     ],
@@ -192,7 +192,7 @@ def test_diverging_run_stops_and_writes_what_it_recorded(tmp_path: Path) -> None
     path.write_text(text)
     out = tmp_path / "out"
     res = CliRunner().invoke(app, ["run", str(path), "--out", str(out), "--json"])
-    assert res.exit_code == 1
+    assert res.exit_code == 4  # diverged
     assert "incomplete" in res.output
     import xarray as xr
 
@@ -326,10 +326,11 @@ def test_loading_and_running_an_experiment_plans_it_once(monkeypatch) -> None:
     assert len(plans) == 2
 
 
-def test_the_joint_error_is_measured_against_the_compensated_reference() -> None:
+def test_both_joint_errors_are_measured_with_the_compensated_reference() -> None:
     """With the bending compensation the run records the crank reference the controller was
     given (the plan shifted by a fraction of the predicted bending) as ``q_ref``, the plan as
-    ``q_plan``, and measures the joint error against the former."""
+    ``q_plan`` and the true cranks as ``q_true``; the joint error is measured against the plan
+    and the joint tracking error against the reference."""
     from flexlink import Experiment
     from flexlink.control.bending_compensation import BendingCompensation
 
@@ -345,9 +346,18 @@ def test_the_joint_error_is_measured_against_the_compensated_reference() -> None
     np.testing.assert_allclose(ds["q_ref"].values, compensation.cranks(t)[0], atol=1e-14)
     np.testing.assert_allclose(ds["q_plan"].values, exp.trajectory.sample(t).q, atol=1e-14)
     q_true = exp.plant.split(ds["x_true"].values)[1]
-    np.testing.assert_allclose(ds["joint_error"].values, ds["q_ref"].values - q_true, atol=1e-15)
+    np.testing.assert_array_equal(ds["q_true"].values, q_true)
+    np.testing.assert_allclose(ds["joint_error"].values, ds["q_plan"].values - q_true, atol=1e-15)
+    np.testing.assert_allclose(ds["joint_tracking_error"].values, ds["q_ref"].values - q_true,
+                               atol=1e-15)  # fmt: skip
     offset = np.degrees(np.abs(ds["q_ref"].values - ds["q_plan"].values)).max(axis=0)
     assert offset.min() > 0.01  # the shift is not negligible
     np.testing.assert_allclose(metrics["reference_offset_max_deg"], offset, rtol=1e-12)
     error = np.degrees(np.abs(ds["joint_error"].values)).max(axis=0)
     np.testing.assert_allclose(metrics["joint_error_max_deg"], error, rtol=1e-12)
+    tracking = np.degrees(np.abs(ds["joint_tracking_error"].values)).max(axis=0)
+    np.testing.assert_allclose(metrics["joint_tracking_error_max_deg"], tracking, rtol=1e-12)
+    rms = np.degrees(np.sqrt(np.mean(ds["joint_tracking_error"].values ** 2, axis=0)))
+    np.testing.assert_allclose(metrics["joint_tracking_error_rms_deg"], rms, rtol=1e-12)
+    # the cranks follow their reference far more closely than the plan they were moved from
+    assert max(tracking) < 0.5 * max(error)

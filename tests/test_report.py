@@ -381,7 +381,7 @@ def test_report_opens_in_headless_chromium(run_dir: Path, tmp_path: Path) -> Non
 def test_a_run_with_the_inertia_adaptation_plots_its_estimate(tmp_path: Path) -> None:
     out = tmp_path / "robust"
     result = runner.invoke(app, ["run", "robust", "--out", str(out), "--duration", "0.1"])
-    assert result.exit_code == 3, result.output  # unhealthy: too short for robust's NIS check
+    assert result.exit_code == 0, result.output  # a short run is not judged on what it cannot test
     page = (out / REPORT_FILE).read_text(encoding="utf-8")
     ids = re.findall(r'<div id="(plot-[a-z-]+)" class="plotly-graph-div"', page)
     assert ids == [*PLOT_IDS[:-1], "plot-inertia", "plot-qp"]

@@ -23,7 +23,7 @@ from conftest import assert_one_line_error
 from flexlink.cli import app
 from flexlink.errors import ConfigurationError
 from flexlink.experiments import load_experiment
-from flexlink.results.health import assess_health, nis_interval
+from flexlink.results.health import assess_health
 from flexlink.results.manifest import read_manifest
 
 runner = CliRunner()
@@ -210,35 +210,56 @@ def _fake_run(nis: np.ndarray, tau: np.ndarray, m: int = 4) -> SimpleNamespace:
                            completed=True)  # fmt: skip
 
 
-def test_health_reads_the_nis_against_chi_square_intervals() -> None:
+def test_estimator_consistency_is_a_warning_unless_a_limit_requires_it() -> None:
     rng = np.random.default_rng(0)
     tau = np.zeros((2000, 2))
-    good = {"joint_error_max_deg": [0.01, 0.01], "cartesian_error_max_mm": 0.1}
+    good = {"joint_error_max_deg": [0.01, 0.01], "cartesian_error_max_mm": 0.1, "qp_failures": 0}
     limits = load_experiment("paper").limits.model_dump()
     consistent = rng.chisquare(4, size=2000)
     verdict = assess_health(_fake_run(consistent, tau), good, limits, (-5.0, 5.0))
-    assert verdict["health"] == "healthy", verdict
-    for factor in (1e-4, 100.0):  # an estimator that ignores or over-trusts its sensors
+    assert verdict["health"] == "healthy" and verdict["estimator_consistent"] is True, verdict
+    assert verdict["estimator_warning"] is None
+    for factor, which in ((1e-2, "under-confident"), (100.0, "over-confident")):
         verdict = assess_health(_fake_run(factor * consistent, tau), good, limits, (-5.0, 5.0))
-        assert verdict["health"] == "unhealthy" and "NIS" in verdict["health_reasons"][0]
-    strict = {**limits, "nis_band": "mean"}
-    assert assess_health(_fake_run(consistent, tau), good, strict, (-5, 5))["health"] == "healthy"
-    inflated = assess_health(_fake_run(1.2 * consistent, tau), good, strict, (-5, 5))
-    assert inflated["health"] == "unhealthy"  # 20 % over-confident is caught by the strict test
-    low, high = nis_interval("mean", 0.99, 4, 2000)
-    assert low < 4.0 < high and high - low < 0.5
-    short = assess_health(_fake_run(100 * consistent[:80], tau[:80]), good, limits, (-5, 5))
-    assert short["health"] == "healthy" and short["nis_interval"] is None  # 30 samples after 50 ms
-    switched_off = {**limits, "nis_band": False}
-    assert assess_health(_fake_run(100 * consistent, tau), good, switched_off,
-                         (-5, 5))["health"] == "healthy"  # fmt: skip
+        assert verdict["health"] == "healthy" and verdict["estimator_consistent"] is False
+        assert which in verdict["estimator_warning"]
+        # the figure quoted is the metric of that name
+        assert f"nis_test_mean {verdict['nis_test_mean']:.4g}" in verdict["estimator_warning"]
+    strict = {**limits, "require_consistent_estimator": True}
+    verdict = assess_health(_fake_run(100 * consistent, tau), good, strict, (-5, 5))
+    assert verdict["health"] == "unhealthy"
+    assert "limits.require_consistent_estimator" in verdict["health_reasons"][0]
+    short = assess_health(_fake_run(100 * consistent[:80], tau[:80]), good, strict, (-5, 5))
+    assert short["health"] == "healthy" and short["estimator_consistent"] is None  # 30 samples
+    assert [line.split(":")[0] for line in short["limits_not_tested"]] == [
+        "limits.require_consistent_estimator"
+    ]
+
+
+def test_each_limit_bounds_the_metric_of_its_name_and_quotes_it() -> None:
+    tau = np.zeros((100, 2))
+    measured = {"joint_error_max_deg": [0.01, 0.2], "joint_tracking_error_max_deg": [0.3, 0.02],
+                "cartesian_error_max_mm": 0.1, "residual_vibration_mm": None,
+                "qp_failures": 2}  # fmt: skip
+    limits = {**load_experiment("paper").limits.model_dump(), "qp_failures_max": 1,
+              "joint_tracking_error_max_deg": 0.25, "residual_vibration_max_mm": 0.1}  # fmt: skip
+    verdict = assess_health(_fake_run(np.ones(100), tau), measured, limits, (-5.0, 5.0))
+    reasons = verdict["health_reasons"]
+    assert verdict["health"] == "unhealthy" and len(reasons) == 3, reasons
+    assert "joint_error_max_deg[2] 0.2° > 0.12°" in reasons[0]
+    assert "joint_tracking_error_max_deg[1] 0.3° > 0.25°" in reasons[1]
+    assert "qp_failures 2 > 1" in reasons[2]
+    # the run ended before the motion did: its residual vibration cannot be tested
+    assert verdict["limits_not_tested"] == [
+        "limits.residual_vibration_max_mm: the run ended before the motion did"
+    ]
 
 
 def test_health_counts_saturated_samples() -> None:
     tau = np.zeros((100, 2))
     tau[:10, 1] = 5.0
     good = {"joint_error_max_deg": [0.01, 0.01], "cartesian_error_max_mm": 0.1}
-    limits = {**load_experiment("paper").limits.model_dump(), "nis_band": False}
+    limits = load_experiment("paper").limits.model_dump()
     verdict = assess_health(_fake_run(np.ones(100), tau), good, limits, (-5.0, 5.0))
     assert verdict["torque_saturated_fraction"] == pytest.approx(0.1)
     assert verdict["health"] == "unhealthy"
@@ -258,7 +279,7 @@ def test_divergence_names_the_kind_that_tripped_in_its_own_unit(
     file = _experiment(tmp_path, key, f"[simulation]\n{key} = {value}")
     out = tmp_path / "out"
     result = runner.invoke(app, ["run", str(file), "--out", str(out), "--no-report"])
-    assert result.exit_code == 1, result.output
+    assert result.exit_code == 4, result.output  # diverged
     line = result.stderr.strip().splitlines()[-1]
     assert f"elastic {kind}" in line and unit in line and f"simulation.{key}" in line, line
     assert read_manifest(out)["status"] == "incomplete"

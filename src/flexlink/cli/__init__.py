@@ -19,7 +19,7 @@ import typer
 from typer.core import TyperGroup
 
 from flexlink import __version__
-from flexlink.errors import FlexlinkError
+from flexlink.errors import EXIT_BAD_INPUT, EXIT_USER_CODE, FlexlinkError, UserCodeError
 
 __all__ = [
     "TRACEBACK_ENV",
@@ -241,7 +241,9 @@ def main() -> None:
     """Entry point of the ``flexlink`` script.
 
     Bad input (any :class:`~flexlink.errors.FlexlinkError`) and running out of memory are one
-    ``error:`` line with exit code 2; SIGINT or SIGTERM one line with exit code 130 or 143.
+    ``error:`` line with exit code 2, a failing user-supplied controller or estimator
+    (:class:`~flexlink.errors.UserCodeError`) one line with exit code 5; SIGINT or SIGTERM one
+    line with exit code 130 or 143 (the codes: :mod:`flexlink.errors`).
     Any other exception is a bug in flexlink: one line naming it, exit code 1, and its traceback
     only when ``FLEXLINK_TRACEBACK`` is set.
     """
@@ -254,9 +256,12 @@ def main() -> None:
     except Interrupted as exc:
         typer.echo(f"error: interrupted by {exc.signal_name}", err=True)
         sys.exit(exc.exit_code)
+    except UserCodeError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        sys.exit(EXIT_USER_CODE)
     except FlexlinkError as exc:
         typer.echo(f"error: {exc}", err=True)
-        sys.exit(2)
+        sys.exit(EXIT_BAD_INPUT)
     except MemoryError:
         typer.echo(
             "error: out of memory; choose a smaller mesh (--elements), a shorter duration or a "

@@ -67,12 +67,15 @@ def _run(
         raise typer.Exit(code=outcome.exit_code)
 
     def human(m: dict) -> None:
-        for key, value in m.items():
-            typer.echo(f"{key:28s} {value}")
+        from flexlink.results.summary import summary_table
+
+        typer.echo(summary_table(m, config.limits.model_dump()))
         if out is not None:
-            typer.echo(f"results and figures in {out}")
+            typer.echo(f"results and figures in {out} (exact values in metrics.json)")
 
     emit(outcome.metrics, as_json, human)
+    if outcome.metrics.get("estimator_warning"):
+        typer.echo(f"warning: {outcome.metrics['estimator_warning']}", err=True)
     if outcome.status == "incomplete":
         typer.echo(f"error: run incomplete: {outcome.reason}", err=True)
     elif outcome.metrics.get("health") == "unhealthy":

@@ -223,14 +223,35 @@ class LimitsSection(Table):
     """What a completed run must achieve to be healthy; ``false`` switches a check off.
 
     A completed run that breaks one is reported ``unhealthy`` (``flexlink run`` exits with 3).
+    Each limit bounds the metric of its name (:data:`flexlink.results.health.LIMITS`): the
+    joint error against the plan, or against the crank reference, the end-effector error, the
+    residual vibration, the saturated share of the samples and the failed QP solves. The
+    estimator's consistency is a verdict of its own (a warning) unless
+    ``require_consistent_estimator``.
     """
 
-    joint_error_max_deg: _Positive | Literal[False] = 0.12  # the paper's bound
+    joint_error_max_deg: _Positive | Literal[False] = 0.12  # against the plan: the paper's bound
+    joint_tracking_error_max_deg: _Positive | Literal[False] = False  # against the reference
     cartesian_error_max_mm: _Positive | Literal[False] = 1.5
+    residual_vibration_max_mm: _Positive | Literal[False] = False
     saturated_fraction_max: _Fraction | Literal[False] = 0.05
-    nis_band: Literal["sample", "mean", False] = "sample"
-    nis_probability: float = Field(0.99, gt=0.0, lt=1.0)
-    nis_from_s: float = Field(0.05, ge=0.0)  # the filter's start-up transient is left out
+    qp_failures_max: Annotated[int, Field(ge=0)] | Literal[False] = 0
+    require_consistent_estimator: bool = False
+    # the consistency test (flexlink.results.consistency): its band's probability, and the
+    # filter's start-up transient left out
+    nis_probability: float = Field(0.95, ge=0.5, le=0.9999)
+    nis_from_s: float = Field(0.05, ge=0.0, le=3600.0)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _removed_keys(cls, data: Any) -> Any:
+        if isinstance(data, Mapping) and "nis_band" in data:
+            raise ValueError(
+                "nis_band was removed: the estimator's consistency is its own verdict "
+                "(estimator_consistent, a test that allows for correlated innovations); "
+                "set require_consistent_estimator = true to make it a limit"
+            )
+        return data
 
 
 class ExperimentConfig(Table):

@@ -15,9 +15,11 @@ A signal or a write failure during step 4 stops the writing; the manifest then s
 ``interrupted`` or ``failed`` and lists the files that exist. A SIGKILL leaves the manifest at
 ``running``, which every reader takes as a partial directory.
 
-Exit codes of :class:`RunOutcome`: 0 complete and healthy; 1 the run stopped early (diverged);
-3 complete but unhealthy (a ``[limits]`` check failed); 128 + signal number (130 SIGINT, 143
-SIGTERM) interrupted. Bad input and unwritable outputs raise the project's errors (exit 2).
+Exit codes of :class:`RunOutcome` (:mod:`flexlink.errors`): 0 complete and healthy; 3 complete
+but unhealthy (a ``[limits]`` check failed); 4 the run stopped early (diverged); 128 + signal
+number (130 SIGINT, 143 SIGTERM) interrupted. Bad input and unwritable outputs raise the
+project's errors (exit 2); a failing user-supplied controller or estimator raises
+:class:`~flexlink.errors.UserCodeError` (exit 5).
 """
 
 from __future__ import annotations
@@ -29,7 +31,13 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from flexlink.atomic import check_writable_directory
-from flexlink.errors import ConfigurationError, FlexlinkError, OutputError
+from flexlink.errors import (
+    EXIT_DIVERGED,
+    EXIT_UNHEALTHY,
+    ConfigurationError,
+    FlexlinkError,
+    OutputError,
+)
 from flexlink.experiments.config import ExperimentConfig
 from flexlink.experiments.metrics import run_metrics
 from flexlink.experiments.runner import build_experiment
@@ -46,18 +54,11 @@ if TYPE_CHECKING:
     from flexlink.experiments.result import RunResult
 
 __all__ = [
-    "EXIT_DIVERGED",
-    "EXIT_UNHEALTHY",
     "RunOutcome",
     "check_output_dir",
     "run_into",
     "save_run",
 ]
-
-EXIT_DIVERGED = 1
-"""Exit code of a run that stopped early (diverged or could not go on)."""
-EXIT_UNHEALTHY = 3
-"""Exit code of a run that completed but broke one of its ``[limits]``."""
 
 REPORT_FILE = "report.html"
 

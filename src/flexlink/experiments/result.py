@@ -103,30 +103,28 @@ class RunResult:
 
         return save_run(self, Path(directory), force=force, report=report)
 
+    def summary(self) -> str:
+        """The run's figures as a readable table, with units and targets (as ``flexlink run``)."""
+        from flexlink.results.summary import summary_table
+
+        return summary_table(self.metrics, self.experiment.config.limits.model_dump())
+
     def _repr_html_(self) -> str:
-        m = self.metrics
-        rows = [
-            ("experiment", self.experiment.config.name),
-            ("status", m.get("status") or ("complete" if self.completed else "incomplete")),
-            ("health", m.get("health") or "not assessed"),
-            ("joint error max [deg]", m.get("joint_error_max_deg")),
-            ("end-effector error max [mm]", m.get("cartesian_error_max_mm")),
-            ("residual vibration [mm]", m.get("residual_vibration_mm")),
-            ("simulated [s]", m.get("simulated_s")),
-        ]
-        rows += [("unhealthy", reason) for reason in m.get("health_reasons", [])]
-        if self.record.message:
-            rows.append(("message", self.record.message))
+        from flexlink.results.summary import summary_rows
+
+        rows = summary_rows(self.metrics, self.experiment.config.limits.model_dump())
         body = "".join(
-            f"<tr><th style='text-align:left'>{html.escape(k)}</th>"
-            f"<td>{html.escape(str(v))}</td></tr>"
-            for k, v in rows
+            f"<tr><th style='text-align:left'>{html.escape(figure)}</th>"
+            f"<td>{html.escape(value)}</td><td>{html.escape(target)}</td></tr>"
+            for figure, value, target in rows
         )
-        return f"<table><caption>flexlink run</caption>{body}</table>"
+        name = html.escape(self.experiment.config.name)
+        return f"<table><caption>flexlink run of {name}</caption>{body}</table>"
 
     def __repr__(self) -> str:
         m = self.metrics
         return (
             f"RunResult({self.experiment.config.name!r}, status={m.get('status')!r}, "
-            f"health={m.get('health')!r}, joint_error_max_deg={m.get('joint_error_max_deg')})"
+            f"health={m.get('health')!r}, joint_error_max_deg={m.get('joint_error_max_deg')}, "
+            f"joint_tracking_error_max_deg={m.get('joint_tracking_error_max_deg')})"
         )

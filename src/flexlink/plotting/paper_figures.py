@@ -91,6 +91,7 @@ class _RunData:
         x = np.asarray(result.x_true, dtype=float).reshape(n, plant.n_x)
         self.q_true = plant.split(x)[1]
         self.q_ref = np.asarray(result.q_ref, dtype=float).reshape(n, self.n_q)
+        self.q_plan = np.asarray(result.planned_q, dtype=float).reshape(n, self.n_q)
         self.tau = np.asarray(result.tau, dtype=float).reshape(n, self.n_q)
         self.ee_true = end_effector_true(result, plant)
         self.ee_ref = (
@@ -125,13 +126,18 @@ def _fig3a(d: _RunData) -> Figure:
 
 def _fig3b(d: _RunData) -> Figure:
     fig, (ax_q, ax_e) = plt.subplots(2, 1, sharex=True, figsize=(7.5, 6), layout="constrained")
+    compensated = not np.array_equal(d.q_ref, d.q_plan)  # the cranks' reference is not the plan
     for j in range(d.n_q):
-        label = f"q{j + 1} reference"
-        (line,) = ax_q.plot(d.t, np.degrees(d.q_ref[:, j]), "--", lw=1.0, label=label)
-        ax_q.plot(d.t, np.degrees(d.q_true[:, j]), color=line.get_color(), label=f"q{j + 1} true")
-        ax_e.plot(d.t, np.degrees(d.q_ref[:, j] - d.q_true[:, j]), label=f"e{j + 1}")
+        (line,) = ax_q.plot(d.t, np.degrees(d.q_plan[:, j]), "--", lw=1.0, label=f"q{j + 1} plan")
+        colour = line.get_color()
+        ax_q.plot(d.t, np.degrees(d.q_true[:, j]), color=colour, label=f"q{j + 1} true")
+        ax_e.plot(d.t, np.degrees(d.q_plan[:, j] - d.q_true[:, j]), color=colour,
+                  label=f"e{j + 1} (plan − true)")  # fmt: skip
+        if compensated:
+            ax_e.plot(d.t, np.degrees(d.q_ref[:, j] - d.q_true[:, j]), ":", color=colour,
+                      lw=1.0, label=f"e{j + 1} (reference − true)")  # fmt: skip
     ax_q.set_ylabel("crank angle [deg]")
-    ax_e.set_ylabel("joint error (reference − true) [deg]")
+    ax_e.set_ylabel("joint error [deg]")
     ax_e.set_xlabel("time [s]")
     for ax in (ax_q, ax_e):
         _mark_end(ax, d.t_end, d.t)

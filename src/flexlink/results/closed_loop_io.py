@@ -11,8 +11,9 @@ Layout of the dataset written by :func:`closed_loop_dataset` (coordinate ``time`
   (``state_hat_units``, ``state_hat_long_name``);
 * ``q_ref`` (rad) and ``qd_ref`` (rad/s): the crank reference the controller was given (the
   planned crank angles, shifted by the bending compensation if any); ``q_plan`` (rad): the
-  planned crank angles; ``tau`` (N m, held from the sample on); ``joint_error`` (rad, reference
-  minus true crank angle); all (``time``, ``joint``);
+  planned crank angles; ``q_true`` (rad): the true crank angles; ``tau`` (N m, held from the
+  sample on); ``joint_error`` (rad, planned minus true crank angle) and ``joint_tracking_error``
+  (rad, reference minus true crank angle); all (``time``, ``joint``);
 * ``y`` and ``innovation`` (``time``, ``measurement``): the measurements and the EKF innovations,
   ``measurement_units`` per entry;
 * ``z_elastic_true`` (``time``, ``penalised``, m): the penalised elastic outputs on the true plant;
@@ -171,8 +172,11 @@ def closed_loop_dataset(
         "qd_ref": var(("time", "joint"), np.asarray(result.qd_ref, dtype=float).reshape(n, n_q),
                       "rad/s", "crank reference rate"),
         "q_plan": var(("time", "joint"), q_plan, "rad", "planned crank angle"),
-        "joint_error": var(("time", "joint"), q_ref - q_true, "rad",
-                           "joint error: crank reference minus true crank angle"),
+        "q_true": var(("time", "joint"), q_true, "rad", "true crank angle"),
+        "joint_error": var(("time", "joint"), q_plan - q_true, "rad",
+                           "joint error: planned minus true crank angle"),
+        "joint_tracking_error": var(("time", "joint"), q_ref - q_true, "rad",
+                                    "joint tracking error: crank reference minus true crank angle"),
         "tau": var(("time", "joint"), np.asarray(result.tau, dtype=float).reshape(n, n_q), "N m",
                    "motor torque, held from this sample on"),
         "y": var(("time", "measurement"),

@@ -1,20 +1,23 @@
-"""The health verdict of a completed run: did it do its job, not only finish?
+"""The health verdict of a completed run, from its outcomes: did it do its job, not only finish?
 
-A run can complete without diverging and still fail: torques pinned at their bounds, a joint
-error of tens of degrees, or an estimator whose innovations are far from consistent. The limits
-(an experiment's ``[limits]`` table, each check switched off by ``false``) are:
+A run is unhealthy when it completed but broke one of its experiment's ``[limits]``; a run that
+did not complete has no health (``None``: it diverged, failed or was interrupted). Each limit
+bounds one metric of the run, named in :data:`LIMITS`, and ``false`` switches it off:
 
-* ``joint_error_max_deg``: the largest joint error (default 0.12°, the paper's bound);
-* ``cartesian_error_max_mm``: the largest end-effector error (default 1.5 mm);
-* ``saturated_fraction_max``: the share of samples with a torque at a bound (default 5 %);
-* ``nis_band``: the mean normalised innovation squared (NIS) of the EKF must lie in a two-sided
-  χ² interval of probability ``nis_probability`` (default 0.99). ``"sample"`` (default) takes
-  the interval of one sample's NIS, χ²(m) for m measurements: a check of gross inconsistency
-  (an estimator that ignores its sensors or trusts them blindly). ``"mean"`` takes that of the
-  mean of N independent samples, χ²(N m) / N: the textbook consistency test, strict because
-  real innovations are correlated in time. The NIS of the filter's start-up transient (before
-  ``nis_from_s``, default 50 ms) is left out, and a run with fewer than
-  :data:`MIN_NIS_SAMPLES` samples after it is not judged on its NIS.
+* ``joint_error_max_deg``: the largest joint error against the **plan** (the paper's 0.12°);
+* ``joint_tracking_error_max_deg``: the largest joint error against the **crank reference**
+  (the plan plus any bending compensation);
+* ``cartesian_error_max_mm``: the largest end-effector error;
+* ``residual_vibration_max_mm``: the residual vibration after the motion;
+* ``saturated_fraction_max``: the share of samples with a torque at a bound;
+* ``qp_failures_max``: the QP solves that failed.
+
+A limit whose metric the run could not measure (the residual vibration of a run cut short
+before the motion ended) is "not tested": listed in ``limits_not_tested``, not a failure.
+
+The estimator's consistency (:mod:`flexlink.results.consistency`) is a verdict of its own,
+``estimator_consistent``: an inconsistent estimator is a warning (``estimator_warning``), and
+makes the run unhealthy only with ``require_consistent_estimator = true``.
 """
 
 from __future__ import annotations
@@ -23,14 +26,25 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
-from scipy.stats import chi2
 
+from flexlink.results.consistency import nis_consistency
 from flexlink.simulation.closed_loop import ClosedLoopResult
 
-__all__ = ["MIN_NIS_SAMPLES", "assess_health", "nis_interval", "saturated_fraction"]
+__all__ = ["LIMITS", "assess_health", "saturated_fraction"]
 
-MIN_NIS_SAMPLES = 50
-"""Fewest samples whose mean NIS is judged (a shorter mean says little)."""
+LIMITS: dict[str, tuple[str, str, str]] = {
+    "joint_error_max_deg": ("joint_error_max_deg", "joint error against the plan", "°"),
+    "joint_tracking_error_max_deg": (
+        "joint_tracking_error_max_deg", "joint error against the crank reference", "°",
+    ),
+    "cartesian_error_max_mm": ("cartesian_error_max_mm", "end-effector error", " mm"),
+    "residual_vibration_max_mm": ("residual_vibration_mm", "residual vibration", " mm"),
+    "saturated_fraction_max": (
+        "torque_saturated_fraction", "share of samples with a saturated torque", "",
+    ),
+    "qp_failures_max": ("qp_failures", "failed QP solves", ""),
+}  # fmt: skip
+"""Each limit of ``[limits]``: the metric it bounds, what that is, and its unit."""
 
 _AT_BOUND = 1e-6
 """A torque within this fraction of the bound range of a bound counts as saturated."""
@@ -46,30 +60,27 @@ def saturated_fraction(tau: np.ndarray, w_min: float, w_max: float) -> float:
     return float(np.mean(np.any(at_bound.reshape(tau.shape[0], -1), axis=1)))
 
 
-def nis_interval(band: str, probability: float, n_measurements: int, n_samples: int) -> tuple:
-    """The two-sided χ² interval of probability ``probability`` for the mean NIS.
+def _worst(value: Any) -> tuple[float | None, str]:
+    """The largest entry of a metric and its label suffix (``[j]`` for per-joint lists)."""
+    if isinstance(value, list):
+        entries = [(v, j) for j, v in enumerate(value, start=1) if v is not None]
+        if len(entries) < len(value):
+            return None, ""
+        v, j = max(entries) if entries else (None, 0)
+        return v, f"[{j}]"
+    return value, ""
 
-    Parameters
-    ----------
-    band
-        ``"sample"`` (χ²(m)) or ``"mean"`` (χ²(N m) / N).
-    probability
-        Probability of the interval, in (0, 1).
-    n_measurements
-        m, the measurements per sample.
-    n_samples
-        N, the samples averaged.
 
-    Returns
-    -------
-    tuple of float
-        ``(low, high)``.
-    """
-    tail = 0.5 * (1.0 - probability)
-    if band == "sample":
-        return float(chi2.ppf(tail, n_measurements)), float(chi2.ppf(1.0 - tail, n_measurements))
-    dof = n_measurements * n_samples
-    return float(chi2.ppf(tail, dof)) / n_samples, float(chi2.ppf(1.0 - tail, dof)) / n_samples
+def _consistency_warning(c: Mapping[str, Any]) -> str | None:
+    if c["estimator_consistent"] is not False:
+        return None
+    mean, (low, high) = c["nis_test_mean"], c["nis_test_band"]
+    which = "over-confident" if mean > high else "under-confident"
+    return (
+        f"estimator inconsistent ({which}): nis_test_mean {mean:.4g} outside "
+        f"[{low:.4g}, {high:.4g}], the {c['nis_test_probability']:g} band for {c['nis_dof']} "
+        f"measurements and {c['nis_effective_samples']:.3g} effective samples"
+    )
 
 
 def assess_health(
@@ -87,51 +98,59 @@ def assess_health(
     metrics
         Its metrics (:func:`~flexlink.results.metrics.compute_metrics`).
     limits
-        ``joint_error_max_deg``, ``cartesian_error_max_mm``, ``saturated_fraction_max`` (a
-        number, or ``False`` for no check), ``nis_band`` (``"sample"``, ``"mean"`` or
-        ``False``) and ``nis_probability``.
+        The bounds of :data:`LIMITS` (a number, or ``False`` for no check),
+        ``require_consistent_estimator``, and the consistency test's ``nis_from_s`` and
+        ``nis_probability``.
     torque_bounds_Nm
-        The controller's torque bounds ``(min, max)``.
+        The torque bounds ``(min, max)`` the saturation is measured against.
 
     Returns
     -------
     dict
         ``health`` (``"healthy"``, ``"unhealthy"``, or ``None`` for a run that did not
-        complete), ``health_reasons`` (one line per broken limit), ``torque_saturated_fraction``
-        and ``nis_interval`` (``[low, high]`` or ``None``).
+        complete), ``health_reasons`` (one line per broken limit, quoting the metric by name),
+        ``limits_not_tested`` (one line per limit the run could not test),
+        ``torque_saturated_fraction``, the consistency verdict
+        (:func:`~flexlink.results.consistency.nis_consistency`) and ``estimator_warning``.
     """
+    measured = dict(metrics)
+    measured["torque_saturated_fraction"] = saturated_fraction(result.tau, *torque_bounds_Nm)
+    consistency = nis_consistency(
+        result.t, result.nis, len(result.y_names),
+        from_s=limits.get("nis_from_s", 0.05), probability=limits.get("nis_probability", 0.95),
+    )  # fmt: skip
     reasons: list[str] = []
-    saturated = saturated_fraction(result.tau, *torque_bounds_Nm)
-    nis = np.asarray(result.nis, dtype=float)
-    t = np.asarray(result.t, dtype=float)
-    nis = nis[np.isfinite(nis) & (t >= limits.get("nis_from_s", 0.0))]
-    band = limits.get("nis_band", False)
-    interval = None
-    if band and nis.size >= MIN_NIS_SAMPLES:
-        interval = nis_interval(band, limits["nis_probability"], len(result.y_names), nis.size)
-
-    def exceeds(value: float | None, key: str, what: str, unit: str) -> None:
+    not_tested: list[str] = []
+    for key, (metric, what, unit) in LIMITS.items():
         bound = limits.get(key, False)
-        if bound is not False and (value is None or not value <= bound):
-            shown = "not finite" if value is None else f"{value:.4g}{unit}"
-            reasons.append(f"{what} {shown} > {bound:g}{unit} (limits.{key})")
-
-    joint = [v for v in metrics.get("joint_error_max_deg", []) if v is not None]
-    exceeds(max(joint) if joint else None, "joint_error_max_deg", "joint error", "°")
-    exceeds(metrics.get("cartesian_error_max_mm"), "cartesian_error_max_mm",
-            "end-effector error", " mm")  # fmt: skip
-    exceeds(saturated, "saturated_fraction_max", "share of samples with a saturated torque", "")
-    if interval is not None:
-        mean = float(np.mean(nis))
-        if not interval[0] <= mean <= interval[1]:
-            reasons.append(
-                f"EKF NIS mean {mean:.4g} outside the {limits['nis_probability']:g} χ² interval "
-                f"[{interval[0]:.4g}, {interval[1]:.4g}] (limits.nis_band = {band!r})"
+        if bound is False or bound is None:
+            continue
+        if metric not in measured:
+            not_tested.append(f"limits.{key}: the run does not measure {metric}")
+            continue
+        value, which = _worst(measured[metric])
+        if value is None:
+            if metric == "residual_vibration_mm" and measured[metric] is None:
+                not_tested.append(f"limits.{key}: the run ended before the motion did")
+            else:
+                reasons.append(f"{metric} is not finite (limits.{key} = {bound:g}{unit})")
+        elif not value <= bound:
+            reasons.append(f"{what}: {metric}{which} {value:.4g}{unit} > {bound:g}{unit} "
+                           f"(limits.{key})")  # fmt: skip
+    warning = _consistency_warning(consistency)
+    if limits.get("require_consistent_estimator", False):
+        if warning is not None:
+            reasons.append(f"{warning} (limits.require_consistent_estimator)")
+        elif consistency["estimator_consistent"] is None:
+            not_tested.append(
+                f"limits.require_consistent_estimator: {consistency['nis_test_note']}"
             )
     verdict = "unhealthy" if reasons else "healthy"
     return {
         "health": verdict if result.completed else None,
         "health_reasons": reasons,
-        "torque_saturated_fraction": saturated,
-        "nis_interval": list(interval) if interval is not None else None,
+        "limits_not_tested": not_tested,
+        "torque_saturated_fraction": measured["torque_saturated_fraction"],
+        **consistency,
+        "estimator_warning": warning,
     }

@@ -2,10 +2,14 @@
 
 Definitions (sample ``k`` at ``t_k``; ``x_true`` is the plant state ``[u, q, u̇, q̇]``):
 
-* joint error ``e_q(k) = q_ref(k) − q_true(k)``, in degrees: the crank reference the controller
-  was given minus the true crank angle. The reference is the planned crank angle, or with the
-  bending compensation the planned angle shifted so that the bent links' end-effector nears the
-  path; ``reference_offset_max_deg`` is then the largest shift, ``max_k |q_ref(k) − q_plan(k)|``;
+* joint error ``e_q(k) = q_plan(k) − q_true(k)``, in degrees: the planned joint trajectory minus
+  the true crank angle, the paper's figure (``joint_error_max_deg``, ``joint_error_rms_deg``);
+* joint tracking error ``e_r(k) = q_ref(k) − q_true(k)``, in degrees: the crank reference the
+  controller was given minus the true crank angle (``joint_tracking_error_max_deg``,
+  ``joint_tracking_error_rms_deg``). The reference is the planned crank angle, or with the
+  bending compensation the planned angle shifted on purpose so that the bent links'
+  end-effector nears the path; without compensation the two errors are equal.
+  ``reference_offset_max_deg`` is the largest shift, ``max_k |q_ref(k) − q_plan(k)|``;
 * Cartesian error ``e_C(k) = C_ref(t_k) − C_true(k)``: the planned end-effector point (the ERLS
   end-effector at the planned crank angles, :meth:`Trajectory.end_effector`) minus the true
   end-effector position, i.e. the ERLS position at the true crank angles plus the elastic nodal
@@ -163,8 +167,9 @@ def compute_metrics(
     Returns
     -------
     dict
-        JSON-ready: ``joint_error_max_deg`` [n_q], ``joint_error_rms_deg`` [n_q],
-        ``reference_offset_max_deg`` [n_q],
+        JSON-ready: ``joint_error_max_deg`` [n_q], ``joint_error_rms_deg`` [n_q] (against the
+        plan), ``joint_tracking_error_max_deg`` [n_q], ``joint_tracking_error_rms_deg`` [n_q]
+        (against the crank reference), ``reference_offset_max_deg`` [n_q],
         ``cartesian_error_max_mm``, ``cartesian_error_rms_mm``, ``elastic_max_m`` {name: m},
         ``elastic_residual_max_m`` {name: m}, ``residual_vibration_mm``, ``torque_max_Nm`` [n_q],
         ``torque_rate_max_Nm_s`` [n_q], ``trajectory_duration_s``, ``Ts_s``, ``Hp`` and ``Hc``
@@ -187,7 +192,8 @@ def compute_metrics(
         vals = np.sqrt(np.mean(a**2, axis=0)) if n else [np.nan] * n_q
         return [_finite_or_none(v) for v in vals]
 
-    e_q_deg = np.degrees(q_ref - q_true)
+    e_q_deg = np.degrees(q_plan - q_true)
+    e_r_deg = np.degrees(q_ref - q_true)
     e_c_mm = 1e3 * np.linalg.norm(cartesian_error(result, plant, trajectory), axis=1)
     elastic = penalised_outputs_true(result, plant)
     u_c_mm = 1e3 * np.linalg.norm(end_effector_elastic(result, plant), axis=1)
@@ -198,6 +204,8 @@ def compute_metrics(
     return {
         "joint_error_max_deg": col_max(e_q_deg),
         "joint_error_rms_deg": col_rms(e_q_deg),
+        "joint_tracking_error_max_deg": col_max(e_r_deg),
+        "joint_tracking_error_rms_deg": col_rms(e_r_deg),
         "reference_offset_max_deg": col_max(np.degrees(q_ref - q_plan)),
         "cartesian_error_max_mm": _finite_or_none(np.max(e_c_mm) if n else np.nan),
         "cartesian_error_rms_mm": _finite_or_none(np.sqrt(np.mean(e_c_mm**2)) if n else np.nan),

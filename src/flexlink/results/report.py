@@ -48,6 +48,7 @@ from flexlink.results.closed_loop_io import (
     read_metrics,
 )
 from flexlink.results.compare import format_value
+from flexlink.results.summary import summary_rows
 from flexlink.simulation.inertia_adaptation import DEAD_ZONE
 
 __all__ = [
@@ -313,15 +314,22 @@ def _plots(ds: xr.Dataset, settings: Mapping[str, Any], max_points: int) -> list
         "" if ee_ref is not None else f"Planned path not shown: {why}.")  # fmt: skip
 
     # Joint angles and errors ------------------------------------------------------------------
-    fig = _figure(2, ["crank angles", "joint error (reference − true)"])
-    err = np.asarray(ds["joint_error"].values, dtype=float)
+    fig = _figure(2, ["crank angles", "joint errors (plan − true; reference − true)"])
+    compensated = not np.array_equal(q_ref, q_plan)  # the cranks' reference is not the plan
     colours = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd"]
     for j, name in enumerate(joints):
         c = colours[j % len(colours)]
-        p.line(fig, _DEG * q_ref[:, j], f"{name} reference", 1, "deg",
+        p.line(fig, _DEG * q_plan[:, j], f"{name} plan", 1, "deg",
                line={"dash": "dash", "color": c, "width": 1})  # fmt: skip
+        if compensated:
+            p.line(fig, _DEG * q_ref[:, j], f"{name} reference", 1, "deg",
+                   line={"dash": "dot", "color": c, "width": 1})  # fmt: skip
         p.line(fig, _DEG * q_true[:, j], f"{name} true", 1, "deg", line={"color": c})
-        p.line(fig, _DEG * err[:, j], f"e{j + 1}", 2, "deg", line={"color": c})
+        p.line(fig, _DEG * (q_plan[:, j] - q_true[:, j]), f"e{j + 1} (plan − true)", 2, "deg",
+               line={"color": c})  # fmt: skip
+        if compensated:
+            p.line(fig, _DEG * (q_ref[:, j] - q_true[:, j]), f"e{j + 1} (reference − true)", 2,
+                   "deg", line={"dash": "dot", "color": c})  # fmt: skip
     p.finish(fig, ["angle [deg]", "error [deg]"])
     add("plot-joints", "Joint angles and joint errors", fig)
 
@@ -500,6 +508,21 @@ def _table(rows: Sequence[tuple[str, Any]], css: str = "kv") -> str:
     return f'<table class="{css}">\n{body}\n</table>'
 
 
+def _metrics_html(metrics: Mapping[str, Any] | None, settings: Mapping[str, Any]) -> str:
+    """The summary (figures with units and targets), then every metric as stored."""
+    if not metrics:
+        return "<p>No metrics.</p>"
+    limits = settings.get("limits") if isinstance(settings, Mapping) else None
+    rows = summary_rows(metrics, limits if isinstance(limits, Mapping) else None)
+    body = "\n".join(
+        f"<tr><th>{html.escape(figure)}</th><td>{html.escape(value)}</td>"
+        f"<td>{html.escape(target)}</td></tr>"
+        for figure, value, target in rows
+    )
+    return (f'<table class="kv summary">\n{body}\n</table>\n<h3>All metrics (metrics.json)</h3>'
+            f'{_table(_flatten(metrics), "kv metrics")}')  # fmt: skip
+
+
 def _settings_html(settings: Mapping[str, Any]) -> str:
     if not settings:
         return "<p>No settings were recorded.</p>"
@@ -666,6 +689,16 @@ def report_html(
     if reasons:
         items = "".join(f"<li>{html.escape(str(r))}</li>" for r in reasons)
         extra.append(f"<p><strong>Unhealthy:</strong></p><ul>{items}</ul>")
+    warning = (metrics or {}).get("estimator_warning")
+    if warning:
+        extra.append(f'<p class="warning"><strong>Warning:</strong> {html.escape(str(warning))}'
+                     " (a warning: no limit requires a consistent estimator)</p>"
+                     if "require_consistent_estimator" not in " ".join(map(str, reasons))
+                     else "")  # fmt: skip
+    untested = (metrics or {}).get("limits_not_tested") or []
+    if untested:
+        items = "".join(f"<li>{html.escape(str(r))}</li>" for r in untested)
+        extra.append(f"<p><strong>Not tested:</strong></p><ul>{items}</ul>")
     return _PAGE.substitute(
         version=html.escape(__version__),
         title=html.escape(title),
@@ -674,7 +707,7 @@ def report_html(
         summary=html.escape(" · ".join(facts)),
         message="\n".join(extra),
         nav=" ".join(nav),
-        metrics=_table(_flatten(metrics or {}), "kv metrics") if metrics else "<p>No metrics.</p>",
+        metrics=_metrics_html(metrics, settings),
         plots="\n".join(sections),
         robustness=_robustness_html(settings) if settings else "<p>No settings stored.</p>",
         settings=_settings_html(settings),
@@ -752,7 +785,7 @@ def build_report(
         ds = read_closed_loop(run_dir)
     except (OSError, ValueError, RuntimeError) as exc:
         raise ConfigurationError(f"{run_dir / RUN_FILE}: cannot be read ({exc})") from None
-    required = ("x_true", "x_hat", "q_ref", "joint_error", "tau", "end_effector_true")
+    required = ("x_true", "x_hat", "q_ref", "tau", "end_effector_true")
     missing = [v for v in required if v not in ds]
     if missing:
         raise ConfigurationError(
