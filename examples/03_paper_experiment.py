@@ -28,7 +28,7 @@ def main(out_dir: Path) -> None:
     result = experiment.run(duration=DURATION_S)
     metrics = result.metrics  # computed on the true plant, with the run's own settings
     print(f"simulated {metrics['simulated_s']:.3f} s in {metrics['wall_time_s']:.2f} s wall")
-    print(f"joint errors max {_fmt(metrics['joint_error_max_deg'])} deg")
+    print(f"joint errors max {_fmt(metrics['joint_error_max_deg'])} deg (against the plan)")
     print(f"end-effector error max {metrics['cartesian_error_max_mm']:.3f} mm")
     print(f"torques max {_fmt(metrics['torque_max_Nm'])} N m, QP failures {metrics['qp_failures']}")
     ds = result.dataset  # the recorded signals, labelled, in SI units

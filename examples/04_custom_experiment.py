@@ -34,7 +34,7 @@ def main() -> None:
     planned = experiment.trajectory.duration_s
     print(f"{config.name}: planned motion {planned:.3f} s, simulated {DURATION_S} s")
     print(f"plant {experiment.plant.n_u} elastic coordinates, model {experiment.prediction.n_u}")
-    print(f"joint errors max {_fmt(m['joint_error_max_deg'])} deg")
+    print(f"joint errors max {_fmt(m['joint_error_max_deg'])} deg (against the plan)")
     print(f"end-effector error max {m['cartesian_error_max_mm']:.3f} mm")
     print(f"controller step median {m['controller_step_ms']['median']:.2f} ms")
 

@@ -52,10 +52,11 @@ def test_the_end_effector_controller_beats_joint_space_mpc_on_the_end_effector(r
     half = runs["robust"].metrics
     assert cartesian["cartesian_error_max_mm"] < 0.2 * joint["cartesian_error_max_mm"]
     assert cartesian["cartesian_error_rms_mm"] < 0.2 * joint["cartesian_error_rms_mm"]
-    # after the motion both leave the vibration the sensor noise excites (0.03–0.05 mm; a change
-    # of integrator settings within their accuracy moves each by up to 15 %): compensating the
-    # bending must not add to it materially (on the 0.6 s circle the whole shift doubles it)
-    assert cartesian["residual_vibration_mm"] <= 1.25 * joint["residual_vibration_mm"]
+    # after the motion both leave the vibration the sensor noise excites (0.03–0.05 mm):
+    # compensating the bending must not add to it materially (on the 0.6 s circle the whole
+    # shift doubles it). Measured over seeds 0-4: 0.93-1.01 times joint-space tracking's, so
+    # "no more than joint space" cannot hold on every seed; 10 % more would be material
+    assert cartesian["residual_vibration_mm"] <= 1.1 * joint["residual_vibration_mm"]
     ends = [m["cartesian_error_max_mm"] for m in (cartesian, joint)]
     assert ends[0] < half["cartesian_error_max_mm"] < 0.6 * ends[1]
     # its reference leaves the rigid plan on purpose, to bend the end-effector onto the path,

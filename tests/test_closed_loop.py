@@ -165,11 +165,10 @@ def test_headline_holds_over_the_whole_circle(name: str) -> None:
     assert result.t[-1] > exp.trajectory.duration_s  # the whole circle and the settling
     assert max(metrics["joint_error_max_deg"]) < 0.12
     assert metrics["qp_failures"] == 0
-    # EKF consistency: the filter is tuned over-confident (NIS mean about 10 for 4
-    # measurements) for a quieter loop; a diverging or badly mismatched filter is far above.
-    # On the error-controlled plant the EKF's fixed-step ROS2 prediction (numerically damped)
-    # is further from the plant: 20 (paper) and 30 (fine plant) instead of 9.6 and below 20
-    assert 2.0 < metrics["nis_mean"] < 40.0
+    # EKF consistency: 4 for a consistent filter of 4 measurements. With the measurement-noise
+    # factor 2.5 the filter is over-confident: NIS mean 5.6-6.8 (paper) and 5.6-7.3 (fine plant)
+    # over seeds 0-4; a diverging or badly mismatched filter is tens to thousands
+    assert 3.0 < metrics["nis_mean"] < 8.0
 
 
 def test_elastic_terms_suppress_the_vibration() -> None:
@@ -177,11 +176,11 @@ def test_elastic_terms_suppress_the_vibration() -> None:
     after the motion and deviates less from the path than without them."""
     with_terms = _shipped_run("paper")[2]
     without = _shipped_run("paper-no-elastic-cost")[2]
-    # 0.78 on the error-controlled plant (0.093 against 0.119 mm); below 0.75 on fixed 50 µs
-    # ROS2 steps, whose numerical damping had helped
-    assert with_terms["residual_vibration_mm"] < 0.85 * without["residual_vibration_mm"]
-    for name, residual in with_terms["elastic_residual_max_m"].items():  # L3: 0.78 (was < 0.75)
-        assert residual < 0.85 * without["elastic_residual_max_m"][name], name
+    # measured over seeds 0-4: residual vibration 0.62-0.68 of the run without the terms, the
+    # penalised outputs' 0.58-0.69, the end-effector error's RMS 0.78
+    assert with_terms["residual_vibration_mm"] < 0.75 * without["residual_vibration_mm"]
+    for name, residual in with_terms["elastic_residual_max_m"].items():
+        assert residual < 0.75 * without["elastic_residual_max_m"][name], name
     assert with_terms["cartesian_error_rms_mm"] < 0.9 * without["cartesian_error_rms_mm"]
     assert max(without["joint_error_max_deg"]) < 0.12
 

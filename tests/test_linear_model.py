@@ -134,9 +134,8 @@ def test_eigenvalues_at_rest_are_the_free_natural_frequencies(
 def test_to_statespace_has_labelled_signals(
     five_bar_model: ERLSModel, continuous: LinearModel, q0: np.ndarray
 ) -> None:
-    control = pytest.importorskip(
-        "control", reason="python-control not installed (pip install 'flexlink[control]')"
-    )
+    import control  # python-control: in the test extras, so this runs wherever the suite does
+
     sys_c = continuous.to_statespace()
     assert isinstance(sys_c, control.StateSpace)
     assert sys_c.dt == 0 and sys_c.isctime()

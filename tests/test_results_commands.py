@@ -107,7 +107,9 @@ def test_compare_prints_a_rich_table_with_the_formatted_values(
     assert "overlay figure" not in result.stdout
     ma = json.loads((a / "metrics.json").read_text())
     mb = json.loads((b / "metrics.json").read_text())
-    rows = {line.split("│")[1].strip(): line for line in result.stdout.splitlines() if "│" in line}
+    rows = {line.split("│")[1].strip().split(" (")[0]: line
+            for line in result.stdout.splitlines() if "│" in line}  # fmt: skip
+    assert "cartesian_error_max_mm (vs plan)" in result.stdout  # what the error is measured against
     row = rows["cartesian_error_max_mm"].split("│")
     assert [c.strip() for c in row[2:4]] == [
         format_value(ma["cartesian_error_max_mm"]),

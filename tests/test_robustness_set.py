@@ -101,6 +101,9 @@ def test_the_robust_tuning_holds_a_subset_of_r(robustness_set, case: str) -> Non
     overrides = next(r.overrides for r in robustness_set.runs if r.case == case)
     metrics = Experiment.load("robust", overrides).run().metrics
     assert metrics["status"] == "complete", metrics["message"]
-    assert max(metrics["joint_error_max_deg"]) <= 0.12
+    # robust's bound: the cranks against the reference they are given (the plan shifted by half
+    # the predicted bending); against the plan itself the 0.6 s circle is 0.27° away on purpose
+    assert max(metrics["joint_tracking_error_max_deg"]) <= 0.12
+    assert metrics["health"] == "healthy", metrics["health_reasons"]
     assert metrics["cartesian_error_max_mm"] <= 1.5
     assert metrics["residual_vibration_mm"] <= 0.15

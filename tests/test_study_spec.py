@@ -87,7 +87,7 @@ def test_the_shipped_sweep_loads() -> None:
         (('"plant.stiffness_factor"', '"plant.stiffness"'),
          "sweep.grid[0]: plant.stiffness: unknown key"),
         (("[0.95, 1.0, 1.05]", "[0.95, -1.0]"),
-         "sweep.grid[0]: plant.stiffness_factor: Input should be greater than 0"),
+         "sweep.grid[0]: plant.stiffness_factor: Input should be greater than"),
         (("[0.95, 1.0, 1.05]", "[1.0, 1.0]"), "sweep.grid[0]: values of plant.stiffness_factor "
          "must be distinct"),
         (('base = "paper"', 'base = "nope"'), "base: experiment file"),

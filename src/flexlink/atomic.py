@@ -8,7 +8,9 @@ removed. Every operating-system failure (permission, read-only or full file syst
 
 from __future__ import annotations
 
+import errno
 import os
+import stat
 import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -18,9 +20,15 @@ from flexlink.errors import OutputError
 
 __all__ = [
     "FILE_MODE",
+    "NAME_MAX",
+    "PATH_MAX",
     "atomic_path",
+    "check_path",
     "check_writable_directory",
     "check_writable_file",
+    "exists",
+    "is_directory",
+    "is_file",
     "write_text_atomic",
 ]
 
@@ -38,6 +46,145 @@ FILE_MODE = 0o666 & ~_umask()
 
 def _reason(exc: OSError) -> str:
     return exc.strerror or str(exc) or type(exc).__name__
+
+
+NAME_MAX = 255
+"""Longest file or folder name (one path component), in bytes, that the file systems accept."""
+PATH_MAX = 4096
+"""Longest path, in bytes, that the operating system accepts."""
+
+
+def _shown(text: str, limit: int = 60) -> str:
+    """``text`` quoted, cut to ``limit`` characters (a path of 4 000 characters is no message)."""
+    return repr(text if len(text) <= limit else f"{text[:limit]}...")
+
+
+def check_path(path: str | os.PathLike[str], field: str) -> Path:
+    """Check that ``path`` is a path the operating system can be asked about.
+
+    A path with a NUL character, a name (component) longer than :data:`NAME_MAX` bytes or a
+    length beyond :data:`PATH_MAX` bytes cannot be opened, created or even tested for existence;
+    it is refused here with one line naming ``field``.
+
+    Parameters
+    ----------
+    path
+        The path, as given.
+    field
+        The option or key that named it, for the error message (``--out``, ``experiment file``).
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+
+    Raises
+    ------
+    OutputError
+        If the path cannot be used.
+    """
+    text = os.fspath(path)
+    if isinstance(text, bytes):
+        text = os.fsdecode(text)
+    if "\x00" in text:
+        raise OutputError(f"{field} {_shown(text)}: a path cannot contain a NUL character")
+    try:
+        size = len(os.fsencode(text))
+    except UnicodeError:
+        raise OutputError(f"{field} {_shown(text)}: not a valid file name") from None
+    if size > PATH_MAX:
+        raise OutputError(f"{field} {_shown(text)}: the path has {size} bytes; at most "
+                          f"{PATH_MAX} are valid")  # fmt: skip
+    for part in Path(text).parts:
+        length = len(os.fsencode(part))
+        if length > NAME_MAX:
+            raise OutputError(
+                f"{field} {_shown(text)}: the name {_shown(part, 40)} has {length} bytes; a "
+                f"file or folder name may have at most {NAME_MAX}"
+            )
+    return Path(text)
+
+
+def _stat_test(path: Path, field: str, test: str) -> bool:
+    check_path(path, field)
+    try:
+        mode = path.stat().st_mode
+    except OSError as exc:
+        if exc.errno in (errno.ENOENT, errno.ENOTDIR, errno.ELOOP, errno.EBADF):
+            return False
+        raise OutputError(f"{field} {_shown(str(path))}: cannot be read ({_reason(exc)})") from None
+    if test == "any":
+        return True
+    return stat.S_ISDIR(mode) if test == "dir" else stat.S_ISREG(mode)
+
+
+def is_file(path: str | os.PathLike[str], field: str) -> bool:
+    """Whether ``path`` is a file, with the path checked first (:func:`check_path`).
+
+    Parameters
+    ----------
+    path
+        The path to test.
+    field
+        The option or key that named it, for the error message.
+
+    Returns
+    -------
+    bool
+        ``True`` for a regular file (or a link to one); ``False`` when nothing is there.
+
+    Raises
+    ------
+    OutputError
+        If the path cannot be used, or the operating system refuses to look (no permission).
+    """
+    return _stat_test(Path(path), field, "file")
+
+
+def exists(path: str | os.PathLike[str], field: str) -> bool:
+    """Whether anything is at ``path``, with the path checked first (:func:`check_path`).
+
+    Parameters
+    ----------
+    path
+        The path to test.
+    field
+        The option or key that named it, for the error message.
+
+    Returns
+    -------
+    bool
+        ``True`` when a file, directory or anything else is there.
+
+    Raises
+    ------
+    OutputError
+        If the path cannot be used, or the operating system refuses to look (no permission).
+    """
+    return _stat_test(Path(path), field, "any")
+
+
+def is_directory(path: str | os.PathLike[str], field: str) -> bool:
+    """Whether ``path`` is a directory, with the path checked first (:func:`check_path`).
+
+    Parameters
+    ----------
+    path
+        The path to test.
+    field
+        The option or key that named it, for the error message.
+
+    Returns
+    -------
+    bool
+        ``True`` for a directory (or a link to one); ``False`` when nothing is there.
+
+    Raises
+    ------
+    OutputError
+        If the path cannot be used, or the operating system refuses to look (no permission).
+    """
+    return _stat_test(Path(path), field, "dir")
 
 
 def check_writable_directory(path: str | os.PathLike[str], field: str) -> Path:
@@ -61,15 +208,20 @@ def check_writable_directory(path: str | os.PathLike[str], field: str) -> Path:
     Raises
     ------
     OutputError
-        If ``path`` (or an ancestor) is not a directory, or no file can be created there.
+        If the path cannot be used (:func:`check_path`), ``path`` (or an ancestor) is not a
+        directory, or no file can be created there.
     """
-    path = Path(path)
+    path = check_path(path, field)
     probe_dir = path
-    while not probe_dir.exists():
-        if probe_dir.parent == probe_dir:
-            break
-        probe_dir = probe_dir.parent
-    if not probe_dir.is_dir():
+    try:
+        while not probe_dir.exists():
+            if probe_dir.parent == probe_dir:
+                break
+            probe_dir = probe_dir.parent
+        probe_is_dir = probe_dir.is_dir()
+    except OSError as exc:
+        raise OutputError(f"{field} {_shown(str(path))}: cannot be used ({_reason(exc)})") from None
+    if not probe_is_dir:
         what = (
             "exists and is not a directory"
             if probe_dir == path
@@ -114,12 +266,12 @@ def check_writable_file(
     OutputError
         If any of the checks fails.
     """
-    path = Path(path)
+    path = check_path(path, field)
     if suffixes and path.suffix.lower() not in suffixes:
         raise OutputError(f"{field} {str(path)!r} must end in {' or '.join(suffixes)}")
-    if path.is_dir():
+    if is_directory(path, field):
         raise OutputError(f"{field} {str(path)!r} is a directory; give a file name")
-    if path.exists() and not force:
+    if exists(path, field) and not force:
         raise OutputError(f"{str(path)!r} already exists; pass --force to overwrite")
     check_writable_directory(path.parent, f"the directory of {field}")
     return path

@@ -67,6 +67,19 @@ class FlagHelpGroup(TyperGroup):
         _flags_without_metavar(params)
         return params
 
+    def _main_shell_completion(
+        self, ctx_args: Any, prog_name: str, complete_var: str | None = None
+    ) -> None:
+        """Answer the shell's completion request; a malformed one offers nothing."""
+        from flexlink.cli.completion import quiet_completion
+
+        # super() with its arguments: a bare super() does not work inside a lambda
+        quiet_completion(
+            lambda: super(FlagHelpGroup, self)._main_shell_completion(
+                ctx_args, prog_name, complete_var
+            )
+        )
+
     def main(self, *args: Any, standalone_mode: bool = True, **kwargs: Any) -> Any:
         """Run the command line, usage errors as one ``error:`` line on stderr with exit code 2.
 

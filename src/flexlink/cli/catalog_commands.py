@@ -35,8 +35,10 @@ def parse_sets(items: list[str] | None) -> dict[str, Any]:
     Raises
     ------
     ConfigurationError
-        If an item has no ``=`` or no key.
+        If an item has no ``=`` or no key, or its value nests arrays or tables too deeply.
     """
+    from flexlink.studies.spec import MAX_NESTING, check_nesting
+
     out: dict[str, Any] = {}
     for item in items or []:
         key, sep, text = item.partition("=")
@@ -44,16 +46,28 @@ def parse_sets(items: list[str] | None) -> dict[str, Any]:
         if not sep or not key:
             raise ConfigurationError(f"--set {item!r}: expected KEY=VALUE, e.g. seed=3")
         try:
-            out[key] = tomllib.loads(f"v = {text.strip()}")["v"]
+            value = tomllib.loads(f"v = {text.strip()}")["v"]
         except tomllib.TOMLDecodeError:
-            out[key] = text.strip()
+            value = text.strip()
+        except RecursionError:
+            raise ConfigurationError(
+                f"--set {key}: arrays or tables nest too deeply to read; at most {MAX_NESTING} "
+                "levels are valid"
+            ) from None
+        out[key] = check_nesting(value, f"--set {key}")
     return out
 
 
 def load_with_sets(file: Path, sets: list[str] | None):
-    """The validated experiment of ``file`` with the ``--set`` overrides applied."""
+    """The validated experiment of ``file`` with the ``--set`` overrides applied.
+
+    ``file`` is checked first (:func:`flexlink.atomic.check_path`): a name or path longer than
+    the operating system accepts is one error naming the experiment file.
+    """
+    from flexlink.atomic import check_path
     from flexlink.experiments import load_experiment, with_overrides
 
+    check_path(file, "experiment file")
     config = load_experiment(file)
     overrides = parse_sets(sets)
     return with_overrides(config, overrides, f"{file} --set") if overrides else config

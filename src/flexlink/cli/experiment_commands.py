@@ -13,7 +13,7 @@ import typer
 from flexlink.cli import app, bench_app, emit, fail, parse_floats
 from flexlink.cli.catalog_commands import SetOption, load_with_sets
 from flexlink.cli.completion import complete_experiment
-from flexlink.errors import FlexlinkError
+from flexlink.errors import EXIT_USER_CODE, FlexlinkError, UserCodeError
 from flexlink.experiments import load_experiment, paper_experiment_path
 from flexlink.interrupts import Interrupted, InterruptGuard
 from flexlink.progress import ProgressBar
@@ -55,6 +55,9 @@ def _run(
                     typer.echo(f"compiled in {done.seconds:.1f} s", err=True)
             with ProgressBar(quiet) as bar:
                 outcome = run_into(config, out, guard, duration, report=report, progress=bar)
+        except UserCodeError as exc:
+            typer.echo(f"error: {exc}", err=True)
+            raise typer.Exit(code=EXIT_USER_CODE) from None
         except FlexlinkError as exc:
             fail(str(exc))
         except Interrupted as exc:

@@ -28,6 +28,24 @@ DEFAULT_ANIMATION = "animation.gif"
 """File name of the animation inside the result directory when ``--out`` is not given."""
 
 
+_AGAINST = {
+    "joint_error_max_deg": "vs plan",
+    "joint_error_rms_deg": "vs plan",
+    "joint_tracking_error_max_deg": "vs crank reference",
+    "joint_tracking_error_rms_deg": "vs crank reference",
+    "cartesian_error_max_mm": "vs plan",
+    "cartesian_error_rms_mm": "vs plan",
+}
+"""What an error metric of the comparison table is measured against."""
+
+
+def _labelled(name: str) -> str:
+    """A row name of the comparison table with what it is measured against, where it says."""
+    base = name.removeprefix("worst over the sweep: ").split("[")[0]
+    against = _AGAINST.get(base)
+    return f"{name} ({against})" if against else name
+
+
 @app.command()
 def animate(
     run_dir: Annotated[
@@ -163,14 +181,14 @@ def compare(
         if not console.is_terminal:
             console = Console(width=max(100, 40 + 16 * len(p["runs"])))
         grid = Table(title="metrics (true plant)")
-        grid.add_column("metric", style="bold")
+        grid.add_column("metric", style="bold", no_wrap=True)
         for r in p["runs"]:
             grid.add_column(r["label"], justify="right")
-        verdicts = [r["health"] or ("complete" if r["completed"] else "incomplete")
+        verdicts = [str(r["health"] or ("complete" if r["completed"] else "incomplete"))
                     for r in p["runs"]]  # fmt: skip
         grid.add_row("verdict", *verdicts)
         for name, values in p["metrics"].items():
-            grid.add_row(name, *(format_value(v) for v in values))
+            grid.add_row(_labelled(name), *(format_value(v) for v in values))
         console.print(grid)
         if p["figure"] is not None:
             typer.echo(f"overlay figure: {p['figure']}")

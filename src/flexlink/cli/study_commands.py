@@ -12,7 +12,7 @@ import typer
 
 from flexlink.cli import app, bench_app, emit, fail
 from flexlink.cli.completion import complete_sweep
-from flexlink.errors import FlexlinkError
+from flexlink.errors import EXIT_OK, FlexlinkError
 from flexlink.interrupts import Interrupted, InterruptGuard
 from flexlink.progress import ProgressBar
 
@@ -36,6 +36,13 @@ def _check_engine(workers: int | None, scheduler: str | None) -> None:
         fail("give --workers or --scheduler, not both (a scheduler brings its own workers)")
     if workers is not None and workers < 1:
         fail(f"--workers must be >= 1, got {workers}")
+    if scheduler is not None:
+        from flexlink.studies.engine import check_scheduler_address
+
+        try:
+            check_scheduler_address(scheduler, "--scheduler")
+        except FlexlinkError as exc:
+            fail(str(exc))
 
 
 @app.command()
@@ -55,13 +62,24 @@ def sweep(
     as_json: _Json = False,
     no_report: Annotated[bool, typer.Option("--no-report", help="Skip report.html.")] = False,
     quiet: _Quiet = False,
+    force: Annotated[
+        bool,
+        typer.Option(
+            "--force",
+            help="Redefine the sweep in --out when its file changed: the index, summary and "
+            "report then list this sweep's runs only (runs already done stay in runs/).",
+        ),
+    ] = False,
 ) -> None:
     """Run a sweep or Monte Carlo of an experiment on Dask; rerun the same command to resume.
 
-    Exit codes: 0 every run has its result (diverged and unhealthy runs included); 1 some runs
-    failed after their retries; 2 bad input; 130 / 143 interrupted (rerun to resume).
+    Exit codes: 0 a run completed and none failed (diverged and unhealthy runs are results);
+    with failed runs the code of their class: 1 a bug in flexlink, 5 a user-supplied
+    controller or estimator failed, 2 bad input; 4 no run completed (every run diverged);
+    2 bad input of the command; 130 / 143 interrupted (rerun to resume).
     """
     from flexlink.studies import load_sweep, run_sweep
+    from flexlink.studies.sweep import check_sweep_out
 
     _check_engine(workers, scheduler)
     if retries < 0:
@@ -69,9 +87,11 @@ def sweep(
     with InterruptGuard() as guard:
         try:
             spec = load_sweep(file)
+            check_sweep_out(spec, out, force, cli=True)
             with ProgressBar(quiet or as_json, "runs") as bar:
                 outcome = run_sweep(spec, out, guard, workers, scheduler, retries,
-                                    progress=bar, report=not no_report)  # fmt: skip
+                                    progress=bar, report=not no_report,
+                                    force=force)  # fmt: skip
         except FlexlinkError as exc:
             fail(str(exc))
         except Interrupted as exc:
@@ -79,9 +99,13 @@ def sweep(
             raise typer.Exit(code=exc.exit_code) from None
 
     def human(p: dict[str, Any]) -> None:
-        typer.echo(f"{p['n_runs']} runs: {p['n_done']} done now, {p['n_skipped']} found done, "
-                   f"{p['n_failed']} failed, {p['n_diverged']} diverged, "
-                   f"{p['n_unhealthy']} unhealthy in {p['wall_time_s']:.1f} s")  # fmt: skip
+        by_class = p["n_failed_by_class"]
+        typer.echo(f"{p['n_runs']} runs ({p['n_done']} done now, {p['n_skipped']} found done): "
+                   f"{p['n_healthy']} healthy, {p['n_unhealthy']} unhealthy, "
+                   f"{p['n_diverged']} diverged, {p['n_failed']} failed "
+                   f"({by_class['user_code']} user code, {by_class['bad_input']} bad input, "
+                   f"{by_class['bug']} bug), {p['n_interrupted']} interrupted "
+                   f"in {p['wall_time_s']:.1f} s")  # fmt: skip
         report = "" if no_report else " and report.html"
         typer.echo(f"index.parquet, sweep.nc, summary.json{report} in {p['out']}")
 
@@ -91,9 +115,9 @@ def sweep(
         typer.echo(f"error: interrupted by {name}; {stopped} run(s) stopped, rerun to resume",
                    err=True)  # fmt: skip
         raise typer.Exit(code=outcome.interrupted.exit_code)
-    if outcome.n_failed:
-        typer.echo(f"error: {outcome.n_failed} run(s) failed; see {out}/index.parquet", err=True)
-        raise typer.Exit(code=1)
+    if outcome.exit_code != EXIT_OK:
+        typer.echo(f"error: {outcome.verdict()}; see {out}/summary.json (reasons)", err=True)
+        raise typer.Exit(code=outcome.exit_code)
 
 
 @app.command()
@@ -104,20 +128,35 @@ def tune(
     scheduler: _Scheduler = None,
     as_json: _Json = False,
     quiet: _Quiet = False,
+    force: Annotated[
+        bool,
+        typer.Option(
+            "--force",
+            help="Start a new study in --out when its tuning file changed (the old study is "
+            "kept in study.db, never mixed with the new one).",
+        ),
+    ] = False,
 ) -> None:
     """Tune experiment keys with Optuna (TPE) on the Dask engine; rerun to resume.
 
     Writes DIR/study.db (the Optuna study), DIR/trials/<n>/ (each trial's runs), DIR/best.toml
     (an experiment file for ``flexlink run``) and DIR/history.png.
+
+    Exit codes: 0 a trial completed; 1 a trial met a bug in flexlink; 5 a user-supplied
+    controller or estimator failed; when no trial completed, 2 (bad input, or no objective
+    value) or 4 (every trial diverged); 2 bad input of the command; 130 / 143 interrupted
+    (rerun to resume).
     """
-    from flexlink.studies.tune import load_tuning, run_tuning
+    from flexlink.studies.tune import check_tune_out, load_tuning, run_tuning
 
     _check_engine(workers, scheduler)
     with InterruptGuard() as guard:
         try:
             spec = load_tuning(file)
+            check_tune_out(out, cli=True)
             with ProgressBar(quiet or as_json, "trials") as bar:
-                outcome = run_tuning(spec, out, guard, workers, scheduler, progress=bar)
+                outcome = run_tuning(spec, out, guard, workers, scheduler, progress=bar,
+                                     force=force, cli=True)  # fmt: skip
         except FlexlinkError as exc:
             fail(str(exc))
         except Interrupted as exc:
@@ -125,14 +164,22 @@ def tune(
             raise typer.Exit(code=exc.exit_code) from None
 
     def human(p: dict[str, Any]) -> None:
-        typer.echo(f"{p['n_trials']} trials ({p['n_complete']} complete, {p['n_failed']} failed)")
+        by_class = ", ".join(f"{n} {c.replace('_', ' ')}"
+                             for c, n in p["n_failed_by_class"].items() if n)  # fmt: skip
+        typer.echo(f"{p['n_trials']} trials: {p['n_complete']} complete, {p['n_failed']} failed"
+                   + (f" ({by_class})" if by_class else ""))  # fmt: skip
         if p["best_value"] is not None:
             typer.echo(f"best objective {p['best_value']:.6g} at {p['best_params']}")
             typer.echo(f"best experiment: {p['best_file']}  (flexlink run {p['best_file']})")
 
     emit(outcome, as_json, human)
     if outcome.get("interrupted"):
-        raise typer.Exit(code=130)
+        typer.echo(f"error: interrupted by {outcome['interrupted_by']}; rerun to resume",
+                   err=True)  # fmt: skip
+        raise typer.Exit(code=outcome["interrupted_exit_code"])
+    if outcome["exit_code"] != EXIT_OK:
+        typer.echo(f"error: {outcome['verdict']}; see {out}/history.json", err=True)
+        raise typer.Exit(code=outcome["exit_code"])
 
 
 @bench_app.command("sweep")

@@ -39,12 +39,16 @@ import numpy as np
 
 from flexlink.errors import ConfigurationError
 
-__all__ = ["MAX_ORDER", "MAX_SUBSTEPS", "InputFilter"]
+__all__ = ["MAX_ORDER", "MAX_SUBSTEPS", "MIN_CUTOFF_HZ", "InputFilter"]
 
 MAX_ORDER = 4
 """Highest filter order accepted (beyond it the lag at the controlled modes only grows)."""
 MAX_SUBSTEPS = 50
 """Most smoothing steps per controller sample (50 kHz at 1 ms: a drive's current-loop rate)."""
+MIN_CUTOFF_HZ = 0.1
+"""Lowest cut-off of the filter and of the smoothing (Hz): a lower one holds the torque over a
+whole run (10 s), and its discretisation at the sample rate loses the precision of its poles
+(singular at 1e-300 Hz)."""
 
 
 def _butterworth(order: int, cutoff_Hz: float, fs: float, n_inputs: int) -> tuple:
@@ -104,10 +108,10 @@ class InputFilter:
         substeps: int = 10,
     ) -> None:
         nyquist = 0.5 / Ts
-        if not (np.isfinite(cutoff_Hz) and 0.0 < cutoff_Hz < nyquist):
+        if not (np.isfinite(cutoff_Hz) and MIN_CUTOFF_HZ <= cutoff_Hz < nyquist):
             raise ConfigurationError(
-                f"controller.input_filter_Hz must lie in (0, {nyquist:g}) Hz (below the "
-                f"Nyquist frequency of Ts), got {cutoff_Hz}"
+                f"controller.input_filter_Hz must lie in [{MIN_CUTOFF_HZ:g}, {nyquist:g}) Hz "
+                f"(below the Nyquist frequency of Ts), got {cutoff_Hz}"
             )
         if not (isinstance(order, int) and 1 <= order <= MAX_ORDER):
             raise ConfigurationError(
@@ -124,9 +128,12 @@ class InputFilter:
                     f"controller.input_smoothing_substeps must be an integer from 2 to "
                     f"{MAX_SUBSTEPS}, got {substeps!r}"
                 )
-            if not (np.isfinite(smoothing_Hz) and 0.0 < smoothing_Hz < substeps * nyquist):
+            if not (
+                np.isfinite(smoothing_Hz) and MIN_CUTOFF_HZ <= smoothing_Hz < substeps * nyquist
+            ):
                 raise ConfigurationError(
-                    f"controller.input_smoothing_Hz must lie in (0, {substeps * nyquist:g}) Hz "
+                    f"controller.input_smoothing_Hz must lie in [{MIN_CUTOFF_HZ:g}, "
+                    f"{substeps * nyquist:g}) Hz "
                     f"(below the Nyquist frequency of its {substeps} steps per sample), got "
                     f"{smoothing_Hz}"
                 )

@@ -13,6 +13,7 @@ from flexlink.errors import ConfigurationError, FlexlinkError
 from flexlink.validation import non_negative, positive, positive_int
 
 __all__ = [
+    "MAX_TERMINAL_FACTOR",
     "PAPER_OUTPUT_WEIGHTS",
     "TERMINAL_OPTIONS",
     "MPCSettings",
@@ -27,6 +28,10 @@ the two penalised elastic displacements."""
 TERMINAL_OPTIONS: tuple[str, ...] = ("none", "output", "riccati")
 """Terminal-cost options: none; the last prediction step's output weight scaled by
 ``terminal_factor``; the augmented model's long-horizon Riccati cost-to-go."""
+
+MAX_TERMINAL_FACTOR = 1e6
+"""Largest ``terminal_factor``: beyond a million times the stage cost the QP's Hessian, in
+double precision, no longer sees the other stages (at 1e300 it is not positive definite)."""
 
 _SOLVERS = ("daqp", "quadprog")
 _ERR = ConfigurationError
@@ -145,7 +150,7 @@ class MPCSettings:
         infinite-horizon cost-to-go, a remedy for the short horizon.
     terminal_factor : float
         Scale of the last step's output weight for ``terminal="output"``, or of ``P`` for
-        ``terminal="riccati"``, ≥ 0. Default 1.
+        ``terminal="riccati"``, from 0 to :data:`MAX_TERMINAL_FACTOR`. Default 1.
     solver : {"daqp", "quadprog"}
         QP solver. Default daqp.
     retry_with_quadprog : bool
@@ -203,6 +208,10 @@ class MPCSettings:
         if self.terminal not in TERMINAL_OPTIONS:
             raise _ERR(f"terminal must be one of {list(TERMINAL_OPTIONS)}, got {self.terminal!r}")
         set_(self, "terminal_factor", non_negative(self.terminal_factor, "terminal_factor", _ERR))
+        if self.terminal_factor > MAX_TERMINAL_FACTOR:  # a scale, not a weight: see its doc
+            raise _ERR(
+                f"terminal_factor must be <= {MAX_TERMINAL_FACTOR:g}, got {self.terminal_factor:g}"
+            )
         if self.solver not in _SOLVERS:
             raise _ERR(f"solver must be one of {list(_SOLVERS)}, got {self.solver!r}")
         if not isinstance(self.retry_with_quadprog, bool):

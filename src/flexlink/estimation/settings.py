@@ -13,7 +13,14 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from flexlink.errors import ParameterError
 
-__all__ = ["EKFTuning", "EstimatorSettings"]
+__all__ = ["MAX_STD_Q", "MAX_STD_RATE", "MAX_STD_U", "EKFTuning", "EstimatorSettings"]
+
+MAX_STD_U = 1.0
+"""Largest standard deviation of an elastic coordinate (m, or rad for a rotation): a link."""
+MAX_STD_Q = float(np.pi)
+"""Largest standard deviation of a crank angle (rad): half a turn."""
+MAX_STD_RATE = 1e3
+"""Largest standard deviation of a rate (m/s or rad/s), far beyond any motion of the rig."""
 
 _BLOCKS = ("u_m", "q_rad", "u_dot_m_s", "q_dot_rad_s")
 """The state blocks ``[u, q, u̇, q̇]``, as they end the names of the standard deviations."""
@@ -27,24 +34,29 @@ class EKFTuning(BaseModel):
     ----------
     process_std_u_m, process_std_q_rad, process_std_u_dot_m_s, process_std_q_dot_rad_s : float
         Standard deviation per sample of the process noise on the elastic coordinates (m), the
-        crank angles (rad) and their rates, ≥ 0.
+        crank angles (rad) and their rates, ≥ 0 and at most :data:`MAX_STD_U`,
+        :data:`MAX_STD_Q` and :data:`MAX_STD_RATE`.
     initial_std_u_m, initial_std_q_rad, initial_std_u_dot_m_s, initial_std_q_dot_rad_s : float
-        Standard deviation of the initial estimate, per block, ≥ 0.
+        Standard deviation of the initial estimate, per block, bounded as the process noise.
     measurement_noise_factor : float
-        The filter assumes this × the sensors' own noise variances, > 0.
+        The filter assumes this × the sensors' own noise variances, from 1e-6 to 1e6.
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
 
-    process_std_u_m: float = Field(1e-7, ge=0.0)
-    process_std_q_rad: float = Field(1e-7, ge=0.0)
-    process_std_u_dot_m_s: float = Field(1e-3, ge=0.0)
-    process_std_q_dot_rad_s: float = Field(1e-4, ge=0.0)
-    initial_std_u_m: float = Field(1e-6, ge=0.0)
-    initial_std_q_rad: float = Field(1e-4, ge=0.0)
-    initial_std_u_dot_m_s: float = Field(1e-4, ge=0.0)
-    initial_std_q_dot_rad_s: float = Field(1e-3, ge=0.0)
-    measurement_noise_factor: float = Field(1.0, gt=0.0)
+    # Upper bounds: a standard deviation past the state's physical range tells the filter
+    # nothing more (its variance, squared, overflowed at 1e300): a link's length (1 m, or 1 rad
+    # for an elastic rotation), half a turn of a crank (π rad), and 1000 m/s or rad/s of speed.
+    process_std_u_m: float = Field(1e-7, ge=0.0, le=MAX_STD_U)
+    process_std_q_rad: float = Field(1e-7, ge=0.0, le=MAX_STD_Q)
+    process_std_u_dot_m_s: float = Field(1e-3, ge=0.0, le=MAX_STD_RATE)
+    process_std_q_dot_rad_s: float = Field(1e-4, ge=0.0, le=MAX_STD_RATE)
+    initial_std_u_m: float = Field(1e-6, ge=0.0, le=MAX_STD_U)
+    initial_std_q_rad: float = Field(1e-4, ge=0.0, le=MAX_STD_Q)
+    initial_std_u_dot_m_s: float = Field(1e-4, ge=0.0, le=MAX_STD_RATE)
+    initial_std_q_dot_rad_s: float = Field(1e-3, ge=0.0, le=MAX_STD_RATE)
+    # a factor on variances: six orders of magnitude either way of the sensors' own noise
+    measurement_noise_factor: float = Field(1.0, ge=1e-6, le=1e6)
 
     def block_vector(self, kind: str, n_u: int, n_q: int) -> np.ndarray:
         """Variances over ``[u, q, u̇, q̇]`` for ``kind`` ``"process"`` or ``"initial"``.

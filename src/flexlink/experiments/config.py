@@ -19,6 +19,7 @@ kinds are in :mod:`flexlink.experiments.kinds`.
 
 from __future__ import annotations
 
+import os
 import tomllib
 from collections.abc import Mapping
 from importlib import resources
@@ -44,6 +45,7 @@ from flexlink.simulation.sensors import DEFAULT_GAUGES
 __all__ = [
     "ExperimentConfig",
     "apply_overrides",
+    "check_config",
     "experiment_document",
     "experiment_keys_in_effect",
     "paper_experiment_path",
@@ -54,6 +56,10 @@ __all__ = [
 
 _Positive = Annotated[float, Field(gt=0.0)]
 _Fraction = Annotated[float, Field(ge=0.0, le=1.0)]
+# a rig differs from its drawing by per cent, not by three orders of magnitude: beyond, it is
+# another machine (and at 1e300 the model's matrices overflow)
+_Factor = Annotated[float, Field(ge=1e-3, le=1e3)]
+_DampingFactor = Annotated[float, Field(ge=0.0, le=1e3)]
 
 
 def experiment_document(config: ExperimentConfig) -> dict[str, Any]:
@@ -98,13 +104,14 @@ class ModelSection(Table):
     mechanism: Literal["five-bar"] = "five-bar"
     parameter_set: str = "paper-5r"
     elements_per_link: int = Field(2, ge=1, le=16)
-    stiffness_factor: float = Field(1.0, gt=0.0)  # × Young's modulus
-    mass_factor: float = Field(1.0, gt=0.0)  # × mass per unit length of the links
-    rayleigh_alpha_factor: float = Field(1.0, ge=0.0)  # × Rayleigh α (mass-proportional)
-    rayleigh_beta_factor: float = Field(1.0, ge=0.0)  # × Rayleigh β (stiffness-proportional)
+    stiffness_factor: _Factor = 1.0  # × Young's modulus
+    mass_factor: _Factor = 1.0  # × mass per unit length of the links
+    rayleigh_alpha_factor: _DampingFactor = 1.0  # × Rayleigh α (mass-proportional)
+    rayleigh_beta_factor: _DampingFactor = 1.0  # × Rayleigh β (stiffness-proportional)
     link_length_errors_m: list[float] = Field(default_factory=list)  # + each link length, m
-    rotor_inertia_kg_m2: list[Annotated[float, Field(ge=0.0)]] | None = None  # per motor
-    payload_kg: float = Field(0.0, ge=0.0)  # a point mass at payload_node
+    # per motor; 1 kg m² is a hub of a metre's radius, 100 × the links' own inertia
+    rotor_inertia_kg_m2: list[Annotated[float, Field(ge=0.0, le=1.0)]] | None = None
+    payload_kg: float = Field(0.0, ge=0.0, le=100.0)  # a point mass; 100 × the links' mass
     payload_node: str = ""  # a moving joint or inner node ("L2.n1"); default: the end-effector
 
     conditional_keys: ClassVar[Mapping[str, Condition]] = {
@@ -115,16 +122,20 @@ class ModelSection(Table):
 class PlantSection(ModelSection):
     """The simulated plant: a model, and how the motors turn commands into torques."""
 
-    torque_constant_factor: float = Field(1.0, gt=0.0)  # applied = factor × commanded torque
+    torque_constant_factor: _Factor = 1.0  # applied = factor × commanded torque
 
 
 class DisturbanceSection(Table):
     """A torque added to the motors' torques on the plant (the controller does not know it)."""
 
     kind: Literal["none", "constant", "step", "sine"] = "none"
-    torque_Nm: list[float] = Field(default_factory=lambda: [0.0, 0.0])  # amplitude per motor
-    start_s: float = Field(0.0, ge=0.0)  # onset (the step's time)
-    frequency_Hz: float = Field(1.0, gt=0.0, le=500.0)  # of the sine (held at Ts: keep << 1/Ts)
+    # amplitude per motor, within ±1e4 N m (2000 × the rig's motors: another machine beyond)
+    torque_Nm: list[Annotated[float, Field(ge=-1e4, le=1e4)]] = Field(
+        default_factory=lambda: [0.0, 0.0]
+    )
+    start_s: float = Field(0.0, ge=0.0, le=3600.0)  # onset (the step's time), within an hour
+    # of the sine, held at Ts: below the Nyquist frequency of controller.Ts_s (checked with it)
+    frequency_Hz: float = Field(1.0, ge=1e-3, le=5e4)
 
     conditional_keys: ClassVar[Mapping[str, Condition]] = {
         **{
@@ -138,7 +149,10 @@ class DisturbanceSection(Table):
 class InitialSection(Table):
     """The plant's initial state, relative to the start of the plan (the EKF is not told)."""
 
-    q_offset_deg: list[float] = Field(default_factory=lambda: [0.0, 0.0])  # per crank, degrees
+    # per crank, degrees: within half a turn (a larger offset is the same angle)
+    q_offset_deg: list[Annotated[float, Field(ge=-180.0, le=180.0)]] = Field(
+        default_factory=lambda: [0.0, 0.0]
+    )
 
 
 class TrajectorySection(Table):
@@ -149,15 +163,19 @@ class TrajectorySection(Table):
         default_factory=lambda: [0.150, 0.510], min_length=2, max_length=2
     )
     radius_m: float = Field(0.10, gt=0.0)
-    start_angle_deg: float = 0.0
+    start_angle_deg: float = Field(0.0, ge=-360.0, le=360.0)  # one turn either way
     direction: Literal[1, -1] = 1
     points_m: list[list[float]] = Field(default_factory=list)
     primitive: Literal["quintic", "cubic", "polynomial"] = "quintic"
     n_via: int = Field(31, ge=2, le=200)  # beyond ~200 planning takes minutes
-    k_time: float = Field(1.0, gt=0.0)
-    k_jerk: float = Field(5e-6, gt=0.0)
-    duration_s: float = Field(1.0, gt=0.0, le=600.0)  # of the polynomial time law only
-    vibration_modes_Hz: list[Annotated[float, Field(gt=0.0)]] = Field(default_factory=list)
+    # the planner's weights: their ratio sets the motion's duration (5e-6: ≈ 1 s); beyond
+    # [1e-9, 1e9] its least-squares fits are singular (k_jerk = 1e300)
+    k_time: float = Field(1.0, ge=1e-9, le=1e9)
+    k_jerk: float = Field(5e-6, ge=1e-9, le=1e9)
+    # of the polynomial time law only: 10 ms (10 samples at 1 kHz) to 10 min
+    duration_s: float = Field(1.0, ge=0.01, le=600.0)
+    # the structure's modes: 15 Hz to kHz (0.1 Hz .. 10 kHz)
+    vibration_modes_Hz: list[Annotated[float, Field(ge=0.1, le=1e4)]] = Field(default_factory=list)
     vibration_damping_ratio: float = Field(0.01, ge=0.0, lt=1.0)  # of those modes
     k_vibration: float = Field(0.0, ge=0.0)  # per rad² of residual vibration (0: off)
 
@@ -198,25 +216,32 @@ class TrajectorySection(Table):
 class SensorSection(Table):
     """Encoders and elastic-displacement gauges, with the errors of real ones."""
 
-    encoder_counts: int = Field(2**16, ge=2)  # counts per revolution (14 bit: 16384)
-    encoder_noise_rad: float = Field(0.0, ge=0.0)
+    # counts per revolution (14 bit: 16384); 32 bits is the finest encoder made
+    encoder_counts: int = Field(2**16, ge=2, le=2**32)
+    # standard deviation; 0.1 rad (6°) is no encoder's any more
+    encoder_noise_rad: float = Field(0.0, ge=0.0, le=0.1)
     gauges: list[str] = Field(default_factory=lambda: list(DEFAULT_GAUGES), min_length=1)
-    gauge_noise_m: float = Field(1e-6, ge=0.0)  # standard deviation of white noise
-    gauge_bias_m: float = Field(0.0)  # constant offset of every gauge reading
-    gauge_drift_m_s: float = Field(0.0)  # offset growing linearly with time
+    # the gauges' errors, each within 1 cm (or 1 cm/s): 10 × the links' largest bending in a
+    # run, beyond which a gauge measures nothing (at 1e300 the filter's variances overflowed)
+    gauge_noise_m: float = Field(1e-6, ge=0.0, le=0.01)  # standard deviation of white noise
+    gauge_bias_m: float = Field(0.0, ge=-0.01, le=0.01)  # constant offset of every reading
+    gauge_drift_m_s: float = Field(0.0, ge=-0.01, le=0.01)  # offset growing linearly with time
     dropout_probability: float = Field(0.0, ge=0.0, lt=1.0)  # a reading repeats the last one
 
 
 class SimulationSection(Table):
     """Plant integration and run length."""
 
-    integrator_step_s: float = Field(5e-5, gt=0.0)  # fixed-step methods only
+    # fixed-step methods only; at most the longest sample time (a step spans one sample)
+    integrator_step_s: float = Field(5e-5, gt=0.0, le=0.1)
     method: Literal["ros34pw2", "ros2", "trapezoidal"] = "ros34pw2"
-    rtol: float = Field(rosw.DEFAULT_RTOL, gt=0.0, lt=1.0)
-    atol: float = Field(rosw.DEFAULT_ATOL, gt=0.0)
-    settle_s: float = Field(0.3, ge=0.0)
-    max_elastic_m: float = Field(0.02, gt=0.0)  # a larger elastic translation stops the run
-    max_elastic_rad: float = Field(0.2, gt=0.0)  # a larger elastic rotation stops the run
+    # tolerances above double precision's resolution (atol = 1e-300 made the state NaN)
+    rtol: float = Field(rosw.DEFAULT_RTOL, ge=1e-12, lt=1.0)
+    atol: float = Field(rosw.DEFAULT_ATOL, ge=1e-15, le=1.0)
+    settle_s: float = Field(0.3, ge=0.0, le=600.0)  # as long as the longest motion at most
+    # a larger elastic translation (rotation) stops the run; a link's length (a radian) at most
+    max_elastic_m: float = Field(0.02, gt=0.0, le=1.0)
+    max_elastic_rad: float = Field(0.2, gt=0.0, le=1.0)
 
 
 class LimitsSection(Table):
@@ -283,6 +308,18 @@ _TABLES: dict[str, type[Table] | Kinds] = {
 """The tables whose keys may have no effect with their other values (or their ``kind``)."""
 
 
+def _check_sine(config: ExperimentConfig) -> ExperimentConfig:
+    """Raise unless a sine disturbance lies below the Nyquist frequency of the loop's sample
+    time (it is held over each sample: above, it is another frequency)."""
+    d, Ts = config.disturbance, config.controller.Ts_s
+    if d.kind == "sine" and not d.frequency_Hz < 0.5 / Ts:
+        raise ConfigurationError(
+            f"disturbance.frequency_Hz must be below the Nyquist frequency of controller.Ts_s, "
+            f"{0.5 / Ts:g} Hz, got {d.frequency_Hz:g}"
+        )
+    return config
+
+
 def _one_line(text: str) -> str:
     """``text`` with line breaks and other unprintable characters escaped (one-line messages)."""
     return "".join(ch if ch.isprintable() else repr(ch)[1:-1] for ch in text)
@@ -321,7 +358,7 @@ def _describe(error: dict) -> str:
 def parse_experiment(data: dict, source: str) -> ExperimentConfig:
     """Validate a parsed TOML document; raise :class:`ConfigurationError` naming ``source``."""
     try:
-        return ExperimentConfig.model_validate(data)
+        config = ExperimentConfig.model_validate(data)
     except ValidationError as exc:
         described = [_describe(e) for e in exc.errors()]
         first_key = described[0].split(": ", 1)[0]
@@ -330,6 +367,12 @@ def parse_experiment(data: dict, source: str) -> ExperimentConfig:
         more = f" (and {rest} more)" if rest else ""
         text = f"{source}: {first_key}: {', or '.join(same)}{more}"
         raise ConfigurationError(_one_line(text)) from None
+    except RecursionError:
+        raise ConfigurationError(f"{source}: a value is nested too deeply") from None
+    try:
+        return _check_sine(config)
+    except ConfigurationError as exc:
+        raise ConfigurationError(_one_line(f"{source}: {exc}")) from None
 
 
 def shipped_experiments() -> list[str]:
@@ -341,13 +384,37 @@ def shipped_experiments() -> list[str]:
 
 
 def _experiment_path(name: str | Path, relative_to: Path | None = None) -> Path:
-    """The file of an experiment given by path (relative to ``relative_to``) or shipped name."""
+    """The file of an experiment given by path (relative to ``relative_to``) or shipped name.
+
+    Raises
+    ------
+    ConfigurationError
+        If ``name`` is no path, or one the system refuses (a name over 255 bytes, a path over
+        4096, a NUL character).
+    """
+    if not isinstance(name, (str, os.PathLike)):
+        raise ConfigurationError(
+            "an experiment is the name of a shipped experiment or the path of an experiment "
+            f"file, got {type(name).__name__} {_shortened(repr(name))}"
+        )
     path = Path(name)
     if relative_to is not None and not path.is_absolute():
         path = relative_to / path
-    if not path.is_file() and str(name) in shipped_experiments():
+    try:
+        is_file = path.is_file()
+    except (OSError, ValueError) as exc:  # a name too long, a NUL character
+        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+        raise ConfigurationError(
+            _one_line(f"experiment file {_shortened(str(path))}: {reason}")
+        ) from None
+    if not is_file and str(name) in shipped_experiments():
         path = Path(str(resources.files("flexlink.experiments") / "data" / f"{name}.toml"))
     return path
+
+
+def _shortened(text: str, limit: int = 80) -> str:
+    """``text``, its middle cut out past ``limit`` characters."""
+    return text if len(text) <= limit else f"{text[: limit // 2]}…{text[-limit // 2 :]}"
 
 
 def _merged(base: dict, override: dict) -> dict:
@@ -377,8 +444,10 @@ def _read_document(path: Path, chain: tuple[Path, ...] = ()) -> dict:
     """The TOML document of ``path`` with its ``base`` files applied (the validated input)."""
     if not path.is_file():
         raise ConfigurationError(
-            f"experiment file {path} does not exist (shipped experiments: "
-            f"{', '.join(shipped_experiments())})"
+            _one_line(
+                f"experiment file {_shortened(str(path))} does not exist (shipped experiments: "
+                f"{', '.join(shipped_experiments())})"
+            )
         )
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
@@ -441,10 +510,22 @@ def apply_overrides(
     Raises
     ------
     ConfigurationError
-        Naming ``source`` and the key, if a key does not exist or a value is invalid.
+        Naming ``source`` and the key, if a key does not exist or a value is invalid; naming
+        the argument if ``config`` is no experiment or ``overrides`` no mapping of dotted keys.
     """
+    check_config(config)
+    if not isinstance(overrides, Mapping):
+        raise ConfigurationError(
+            "overrides must be a mapping of dotted keys to values (e.g. "
+            f"{{'plant.mass_factor': 1.1}}), got {type(overrides).__name__}"
+        )
     own: dict[str, Any] = {}
     for path, value in overrides.items():
+        if not isinstance(path, str):
+            raise ConfigurationError(
+                f"overrides: every key must be a dotted key path (a str such as "
+                f"'plant.mass_factor'), got {type(path).__name__} {_shortened(repr(path))}"
+            )
         keys = path.split(".")
         if not all(keys):
             raise ConfigurationError(_one_line(f"{source}: {path!r} is not a dotted key path"))
@@ -457,6 +538,16 @@ def apply_overrides(
         table[keys[-1]] = value
     merged = _merged(config.model_dump(exclude_unset=True), own)
     return parse_experiment(_drop_inherited_ignored(merged, own), source)
+
+
+def check_config(config: object, argument: str = "config") -> ExperimentConfig:
+    """``config`` if it is an :class:`ExperimentConfig`, else an error naming ``argument``."""
+    if not isinstance(config, ExperimentConfig):
+        raise ConfigurationError(
+            f"{argument} must be an ExperimentConfig (from load_experiment), got "
+            f"{type(config).__name__}"
+        )
+    return config
 
 
 def paper_experiment_path() -> Path:

@@ -29,6 +29,7 @@ inherited keys follow from the registry.
 from __future__ import annotations
 
 import importlib
+import inspect
 import re
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -38,11 +39,17 @@ import numpy as np
 from pydantic import Discriminator, Field, Tag, field_validator, model_validator
 
 from flexlink.control.baselines import LinearQuadratic, PDFeedforward
+from flexlink.control.input_filter import MIN_CUTOFF_HZ
 from flexlink.control.input_shaping import Shaper
 from flexlink.control.protocol import Controller
-from flexlink.control.settings import MPCSettings, check_horizons, check_model_latency
+from flexlink.control.settings import (
+    MAX_TERMINAL_FACTOR,
+    MPCSettings,
+    check_horizons,
+    check_model_latency,
+)
 from flexlink.dynamics import modal_analysis
-from flexlink.errors import ConfigurationError
+from flexlink.errors import ConfigurationError, UserCodeError
 from flexlink.estimation import EKFTuning, Estimator, EstimatorSettings
 from flexlink.experiments.tables import Condition, Table
 from flexlink.simulation.sensors import DEFAULT_GAUGES
@@ -71,10 +78,18 @@ __all__ = [
     "import_class",
 ]
 
+MAX_WEIGHT = 1e12
+"""Largest weight of a cost (per rad², per m², per (N m)²): the QP and the Riccati equation are
+solved in double precision, whose 16 digits a larger weight against the others' leaves without
+(a state weight of 1e300 made the LQR torque NaN)."""
+
 IMPORTED = "package.module:Class"
 """The union tag of the imported-class member (what an import path ``kind`` selects)."""
 _IMPORT_PATH = re.compile(r"[A-Za-z_][\w.]*:[A-Za-z_]\w*")
 _Positive = Annotated[float, Field(gt=0.0)]
+_Cutoff = Annotated[float, Field(ge=MIN_CUTOFF_HZ)]  # upper bound: Nyquist, checked at the build
+_Weight = Annotated[float, Field(ge=0.0, le=MAX_WEIGHT)]
+_TORQUE_NM = 1e4  # 2000 × the rig's 5 N m motors: larger torques are another machine
 
 
 # ------------------------------------------------------------------------------- controllers
@@ -90,8 +105,8 @@ class ControllerBase(Table):
 
     kind: str
     Ts_s: float = Field(1e-3, ge=1e-5, le=0.1)  # 10 µs .. 100 ms: the structure is 15 Hz-kHz
-    torque_min_Nm: float = -5.0
-    torque_max_Nm: float = 5.0
+    torque_min_Nm: float = Field(-5.0, ge=-_TORQUE_NM, le=_TORQUE_NM)
+    torque_max_Nm: float = Field(5.0, ge=-_TORQUE_NM, le=_TORQUE_NM)
     torque_rate_max_Nm_s: float = Field(2000.0, gt=0.0)
     relinearize_every: int = Field(10, ge=0)
     model_latency_steps: int = Field(2, ge=0)
@@ -151,22 +166,24 @@ class MPCController(ControllerBase):
     kind: Literal["mpc"] = "mpc"
     Hp: int = Field(5, ge=1, le=500)  # prediction matrices grow as Hp²; 500 samples ~ 0.5 s
     Hc: int = Field(5, ge=1, le=100)  # QP variables: Hc per motor
-    weight_q: float = Field(4e4, ge=0.0)
-    weight_elastic: float = Field(2e3, ge=0.0)
-    input_weight: float = Field(1.0, gt=0.0)
+    weight_q: _Weight = 4e4
+    weight_elastic: _Weight = 2e3
+    input_weight: float = Field(1.0, gt=0.0, le=MAX_WEIGHT)
     solver: Literal["daqp", "quadprog"] = "daqp"
     terminal: Literal["none", "output", "riccati"] = "none"
-    terminal_factor: float = Field(1.0, gt=0.0)
-    input_filter_Hz: _Positive | Literal[False] = False  # low-pass between MPC and motors
+    # a scale of the last stage's cost: past 1e6 the other stages vanish in double precision
+    terminal_factor: float = Field(1.0, ge=1e-6, le=MAX_TERMINAL_FACTOR)
+    input_filter_Hz: _Cutoff | Literal[False] = False  # low-pass between MPC and motors
     input_filter_order: int = Field(2, ge=1, le=4)  # of the Butterworth filter
-    input_smoothing_Hz: _Positive | Literal[False] = False  # the drive's 2nd-order smoothing
+    input_smoothing_Hz: _Cutoff | Literal[False] = False  # the drive's 2nd-order smoothing
     input_smoothing_substeps: int = Field(10, ge=2, le=50)  # its steps per sample
     # the fraction of the crank shift that aims the bent end-effector at the path (true: 1)
     bending_compensation: float = Field(0.0, ge=0.0, le=1.0)
     elastic_reference: Literal["zero", "planned"] = "zero"  # or the bending predicted on the plan
     outputs: Literal["joints", "end_effector"] = "joints"  # what the crank-angle rows measure
-    # the memory (s) of the rig's inertia error estimated from the motor torques (false: off)
-    inertia_adaptation_s: _Positive | Literal[False] = False
+    # the memory (s) of the rig's inertia error estimated from the motor torques (false: off):
+    # from a sample at 1 kHz to 1000 s, longer than any run
+    inertia_adaptation_s: Annotated[float, Field(ge=1e-3, le=1e3)] | Literal[False] = False
 
     conditional_keys: ClassVar[Mapping[str, Condition]] = {
         **ControllerBase.conditional_keys,
@@ -237,8 +254,9 @@ class PDController(ControllerBase):
     as feedforward (:class:`~flexlink.control.baselines.PDFeedforward`)."""
 
     kind: Literal["pd-feedforward"] = "pd-feedforward"
-    kp_Nm_rad: float = Field(40.0, ge=0.0)  # proportional gain, each motor
-    kd_Nms_rad: float = Field(0.5, ge=0.0)  # derivative gain, each motor
+    # gains, each motor: 1e6 is 10⁴ × what the cranks' ≈ 0.01 kg m² hold stable at 1 kHz
+    kp_Nm_rad: float = Field(40.0, ge=0.0, le=1e6)  # proportional gain
+    kd_Nms_rad: float = Field(0.5, ge=0.0, le=1e6)  # derivative gain
     feedforward: bool = True  # add the computed torque (off: PD alone)
 
 
@@ -259,10 +277,10 @@ class LQGController(ControllerBase):
     (:class:`~flexlink.control.baselines.LinearQuadratic`)."""
 
     kind: Literal["lqg"] = "lqg"
-    weight_q: float = Field(4e4, ge=0.0)  # per rad², each crank angle
-    weight_elastic: float = Field(2e3, ge=0.0)  # per m², each penalised output
-    input_weight: float = Field(0.1, gt=0.0)  # per (N m)² of torque off the feedforward
-    state_weight: float = Field(1e-9, ge=0.0)  # on every state: keeps the Riccati equation posed
+    weight_q: _Weight = 4e4  # per rad², each crank angle
+    weight_elastic: _Weight = 2e3  # per m², each penalised output
+    input_weight: float = Field(0.1, gt=0.0, le=MAX_WEIGHT)  # per (N m)² off the feedforward
+    state_weight: _Weight = 1e-9  # on every state: keeps the Riccati equation posed
 
 
 class ImportedController(ControllerBase):
@@ -420,19 +438,24 @@ class Kinds:
         if isinstance(section, self.imported):
             cls = import_class(section.kind, f"{self.table}.kind")
             try:
-                made = cls(experiment, **section.options)
+                inspect.signature(cls).bind(experiment, **section.options)
             except TypeError as exc:
                 raise ConfigurationError(
-                    f"{self.table}.options: {section.kind} does not take them ({exc})".splitlines()[
-                        0
-                    ]
+                    _line(f"{self.table}.options: {section.kind} does not take them ({exc})")
                 ) from None
+            except ValueError:  # no signature to check: the call says
+                pass
+            made = _user_call(f"{self.table} {section.kind}", "__init__", cls, experiment,
+                              **section.options)  # fmt: skip
+            follows = _user_call(f"{self.table} {section.kind}", "an attribute lookup",
+                                 isinstance, made, self.protocol)  # fmt: skip
         else:
             make = self.builtin[section.kind].make
             if make is None:
                 return None
             made = make(section, experiment)
-        if not isinstance(made, self.protocol):
+            follows = isinstance(made, self.protocol)
+        if not follows:
             raise ConfigurationError(
                 f"{self.table}.kind: {section.kind} does not follow the {self.table} step "
                 f"protocol ({self.methods})"
@@ -440,16 +463,50 @@ class Kinds:
         return made
 
 
+def _line(text: str) -> str:
+    """``text`` on one line."""
+    return " ".join(text.split())
+
+
+def _user_call(what: str, call: str, fn: Callable, /, *args: Any, **kwargs: Any) -> Any:
+    """``fn(*args, **kwargs)`` for user code ``what``: anything it raises, ``SystemExit``
+    included, is a :class:`~flexlink.errors.UserCodeError`."""
+    try:
+        return fn(*args, **kwargs)
+    except (Exception, SystemExit) as exc:
+        text = _line(str(exc)) or "(no message)"
+        raise UserCodeError(f"{what} raised {type(exc).__name__} in {call}: {text}") from exc
+
+
 def import_class(path: str, key: str) -> type:
-    """The class named ``"package.module:Class"`` (one-line errors naming ``key``)."""
+    """The class named ``"package.module:Class"`` (one-line errors naming ``key``).
+
+    Raises
+    ------
+    ConfigurationError
+        If the module does not exist or has no such class.
+    UserCodeError
+        If importing the module raises (``SystemExit`` included): the user's code failed.
+    """
     module_name, _, name = path.partition(":")
     try:
         module = importlib.import_module(module_name)
-    except Exception as exc:  # an ImportError, or any error the module raises on import
-        raise ConfigurationError(
-            f"{key}: cannot import {module_name!r} ({type(exc).__name__}: {exc})".splitlines()[0]
-        ) from None
-    cls = getattr(module, name, None)
+    except ModuleNotFoundError as exc:
+        missing = exc.name or ""
+        if missing and (module_name == missing or module_name.startswith(f"{missing}.")):
+            raise ConfigurationError(
+                _line(f"{key}: cannot import {module_name!r} ({exc})")
+            ) from None
+        raise UserCodeError(  # the module exists; something it imports does not
+            _line(f"{key}: importing module {module_name} raised ModuleNotFoundError: {exc}")
+        ) from exc
+    except (Exception, SystemExit) as exc:  # any error the module raises on import
+        text = _line(str(exc)) or "(no message)"
+        raise UserCodeError(
+            f"{key}: importing module {module_name} raised {type(exc).__name__}: {text}"
+        ) from exc
+    cls = _user_call(f"{key}: module {module_name}", f"getattr({name!r})", getattr, module, name,
+                     None)  # fmt: skip
     if not callable(cls):
         raise ConfigurationError(f"{key}: {module_name} has no class {name!r}")
     return cls

@@ -32,11 +32,15 @@ from typing import TYPE_CHECKING, Any
 
 from flexlink.atomic import check_writable_directory
 from flexlink.errors import (
+    EXIT_BAD_INPUT,
+    EXIT_BUG,
     EXIT_DIVERGED,
     EXIT_UNHEALTHY,
+    EXIT_USER_CODE,
     ConfigurationError,
     FlexlinkError,
     OutputError,
+    UserCodeError,
 )
 from flexlink.experiments.config import ExperimentConfig
 from flexlink.experiments.metrics import run_metrics
@@ -74,8 +78,13 @@ def _outputs() -> tuple[str, ...]:
     return (RUN_FILE, *_figure_files(), REPORT_FILE, METRICS_FILE, MANIFEST_FILE)
 
 
-def check_output_dir(out: Path, force: bool) -> None:
+def check_output_dir(
+    out: Path, force: bool, option: str = "--out", force_name: str = "--force"
+) -> None:
     """Fail unless ``out`` can receive a run: writable, and no earlier run unless ``force``.
+
+    ``option`` and ``force_name`` are what the errors call the directory and the overwrite
+    switch: the command line's flags, or a Python function's arguments.
 
     Raises
     ------
@@ -84,11 +93,11 @@ def check_output_dir(out: Path, force: bool) -> None:
     ConfigurationError
         If it holds an earlier run's files and ``force`` is false.
     """
-    check_writable_directory(out, "--out")
+    check_writable_directory(out, option)
     existing = [str(out / name) for name in _outputs() if (out / name).exists()]
     if existing and not force:
         raise ConfigurationError(
-            f"{', '.join(existing)} already exist(s); pass --force to overwrite"
+            f"{', '.join(existing)} already exist(s); pass {force_name} to overwrite"
         )
 
 
@@ -172,8 +181,15 @@ def run_into(
         raise
     except Exception as exc:
         reason = str(exc) if isinstance(exc, FlexlinkError) else f"{type(exc).__name__}: {exc}"
-        _mark(out, "failed", reason, common)
+        _mark(out, "failed", reason, common, _failure_code(exc))
         raise
+
+
+def _failure_code(exc: BaseException) -> int:
+    """The exit code of a run that failed with ``exc``."""
+    if isinstance(exc, UserCodeError):
+        return EXIT_USER_CODE
+    return EXIT_BAD_INPUT if isinstance(exc, FlexlinkError) else EXIT_BUG
 
 
 def _mark(out: Path | None, status: str, reason: str, common: dict, code: int = 2) -> None:
@@ -239,7 +255,7 @@ def _run_and_write(
 
 def save_run(run: RunResult, out: Path, force: bool = False, report: bool = True) -> Path:
     """Write the directory of a finished run (order as :func:`run_into`); returns ``out``."""
-    check_output_dir(out, force)
+    check_output_dir(out, force, "directory", "force=True")
     common = {"experiment": run.experiment.config.name}
     out.mkdir(parents=True, exist_ok=True)
     write_manifest(out, "running", **common)

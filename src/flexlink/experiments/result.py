@@ -15,6 +15,7 @@ from functools import cached_property
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from flexlink.errors import ConfigurationError, OutputError
 from flexlink.experiments.metrics import run_metrics
 from flexlink.simulation.closed_loop import ClosedLoopResult
 
@@ -25,6 +26,15 @@ if TYPE_CHECKING:
     from flexlink.experiments.runner import Experiment
 
 __all__ = ["RunResult"]
+
+
+def _path_argument(value: object, argument: str) -> Path:
+    """``value`` as a path, or an error naming the Python ``argument``."""
+    if not isinstance(value, (str, os.PathLike)) or not str(value):
+        raise ConfigurationError(
+            f"{argument} must be a file system path (a str or os.PathLike), got {value!r}"
+        )
+    return Path(value)
 
 
 @dataclass
@@ -81,13 +91,28 @@ class RunResult:
         exp = self.experiment
         return paper_figure(kind, self.record, exp.plant, exp.trajectory)
 
-    def report(self, path: str | os.PathLike[str]) -> Path:
-        """Write the self-contained HTML report of the run to ``path`` (atomically)."""
+    def report(self, path: str | os.PathLike[str], force: bool = False) -> Path:
+        """Write the self-contained HTML report of the run to ``path`` (atomically).
+
+        Raises
+        ------
+        ConfigurationError
+            If ``path`` is no path, or names an existing file and ``force`` is false.
+        OutputError
+            If it cannot be written.
+        """
         from flexlink.atomic import write_text_atomic
         from flexlink.results.report import report_html
 
+        target = _path_argument(path, "path")
+        try:
+            exists = target.exists()
+        except OSError as exc:  # a name too long
+            raise OutputError(f"path {str(target)[:80]!r}: {exc.strerror}") from None
+        if exists and not force:
+            raise ConfigurationError(f"{target} already exists; pass force=True to overwrite it")
         page = report_html(self.dataset, self.metrics, source=self.experiment.config.name)
-        return write_text_atomic(page, Path(path))
+        return write_text_atomic(page, target)
 
     def save(
         self, directory: str | os.PathLike[str], force: bool = False, report: bool = True
@@ -101,7 +126,7 @@ class RunResult:
         """
         from flexlink.experiments.output import save_run
 
-        return save_run(self, Path(directory), force=force, report=report)
+        return save_run(self, _path_argument(directory, "directory"), force=force, report=report)
 
     def summary(self) -> str:
         """The run's figures as a readable table, with units and targets (as ``flexlink run``)."""

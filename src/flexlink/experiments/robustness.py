@@ -37,6 +37,7 @@ __all__ = [
     "input_margins",
     "linearized_loop",
     "mismatch_grid",
+    "require_ekf",
     "require_mpc",
     "robustness_summary",
 ]
@@ -87,10 +88,28 @@ def require_mpc(config: ExperimentConfig) -> None:
         )
 
 
+def require_ekf(config: ExperimentConfig) -> None:
+    """Raise unless the experiment's estimator is the EKF, whose stationary Kalman filter these
+    analyses close the loop with (another estimator's would be a wrong answer, not its own)."""
+    if config.estimator.kind != "ekf":
+        raise ConfigurationError(
+            'the linear analysis knows the EKF (estimator.kind = "ekf") only, got '
+            f"{config.estimator.kind!r}"
+        )
+
+
 def linearized_loop(config: ExperimentConfig, at_s: float | None = 0.0) -> LinearizedLoop:
     """The experiment's controller and filter, linearised at rest at time ``at_s`` of the plan
-    (``None``: the middle of the plan)."""
+    (``None``: the middle of the plan).
+
+    Raises
+    ------
+    ConfigurationError
+        If the controller is not the MPC or the estimator not the EKF (:func:`require_mpc`,
+        :func:`require_ekf`).
+    """
     require_mpc(config)
+    require_ekf(config)
     exp = build_experiment(config)
     duration = exp.trajectory.duration_s
     at_s = 0.5 * duration if at_s is None else at_s
@@ -216,6 +235,8 @@ def robustness_summary(
         ``elements_per_link``: the grid's plants are meshed like the prediction model, since a
         finer plant cannot be compared with it state by state.
     """
+    require_mpc(config)  # before any model is built
+    require_ekf(config)
     mesh = config.prediction_model.elements_per_link
     if config.plant.elements_per_link != mesh:
         config = with_overrides(config, {"plant.elements_per_link": mesh}, "robustness summary")

@@ -17,13 +17,14 @@ import numpy as np
 
 from flexlink.control import Controller, MPCSettings
 from flexlink.dynamics import ERLSModel
-from flexlink.errors import ConfigurationError, FlexlinkError, ParameterError
+from flexlink.errors import ConfigurationError, FlexlinkError, ParameterError, UserCodeError
 from flexlink.estimation import Estimator, EstimatorSettings
 from flexlink.experiments.config import (
     ExperimentConfig,
     _experiment_path,
     _one_line,
     apply_overrides,
+    check_config,
     read_experiment,
 )
 from flexlink.experiments.kinds import CONTROLLERS, ESTIMATORS
@@ -31,6 +32,7 @@ from flexlink.experiments.models import build_model
 from flexlink.planning import Circle, PlannerSettings, Polyline, Segment, Trajectory, plan
 from flexlink.planning.residual_vibration import ResidualVibration
 from flexlink.simulation.closed_loop import (
+    MAX_SAMPLES,
     ClosedLoopResult,
     LoopSettings,
     check_run_size,
@@ -46,6 +48,7 @@ if TYPE_CHECKING:
 __all__ = [
     "Experiment",
     "build_experiment",
+    "check_duration",
     "compile_closed_loop",
     "load_experiment",
     "run_experiment",
@@ -81,9 +84,15 @@ class Experiment:
         """An experiment from a file, a shipped name or a configuration, with ``overrides``.
 
         ``overrides`` are dotted keys (``{"plant.mass_factor": 1.1}``), validated like a file.
+
+        Raises
+        ------
+        ConfigurationError
+            If ``source`` is none of those, ``overrides`` no mapping of dotted keys, or a key
+            or value is invalid (naming it).
         """
         config = source if isinstance(source, ExperimentConfig) else load_experiment(source)
-        if overrides:
+        if overrides is not None:
             config = with_overrides(config, overrides)
         return build_experiment(config)
 
@@ -112,6 +121,9 @@ class Experiment:
         from flexlink.experiments.result import RunResult
         from flexlink.progress import ProgressBar
 
+        check_duration(duration, self.mpc.Ts, "duration")
+        if not isinstance(progress, (bool, np.bool_)):
+            raise ConfigurationError(f"progress must be True or False, got {progress!r}")
         with ProgressBar(quiet=not progress) as bar:
             record = self.simulate(duration_s=duration, progress=bar, controller=controller,
                                    estimator=estimator)  # fmt: skip
@@ -149,20 +161,40 @@ class Experiment:
         controller that ran (``"controller"``: its ``kind``, the class's import path for one
         given here, and its ``horizon``).
         """
+        check_duration(duration_s, self.mpc.Ts, "duration_s")
         kind = self.config.controller.kind
         if controller is not None:
             kind = f"{type(controller).__module__}:{type(controller).__qualname__}"
-        controller = controller or self.make_controller()
+        else:
+            controller = self.make_controller()
         result = run_closed_loop(
             self.plant, self.prediction, self.trajectory, self.mpc, self.sensors,
             self.estimator, self.loop, duration_s=duration_s, progress=progress, stop=stop,
             conditions=self.conditions, controller=controller,
-            estimator=estimator or self.make_estimator(),
+            estimator=self.make_estimator() if estimator is None else estimator,
         )  # fmt: skip
-        horizon = self.mpc.Hp if controller is None else controller.horizon
+        horizon = result.metadata.get("controller", {}).get("horizon", self.mpc.Hp)
         result.metadata["experiment"] = self.config.model_dump(mode="json")
         result.metadata["controller"] = {"kind": kind, "horizon": int(horizon)}
         return result
+
+
+def check_duration(duration: object, Ts: float, argument: str) -> None:
+    """Raise unless ``duration`` (s) is ``None`` or a run of 1 to :data:`MAX_SAMPLES` samples
+    of ``Ts``; the error names the Python ``argument``."""
+    if duration is None:
+        return
+    valid = f"a time in s from {Ts:g} to {MAX_SAMPLES * Ts:g} (1 to {MAX_SAMPLES} samples)"
+    if isinstance(duration, (bool, np.bool_)) or not isinstance(
+        duration, (int, float, np.integer, np.floating)
+    ):
+        raise ConfigurationError(f"{argument} must be {valid} or None, got {duration!r}")
+    try:
+        seconds = float(duration)
+    except OverflowError:  # an integer beyond any float
+        seconds = float("inf")
+    if not (np.isfinite(seconds / Ts) and 1 <= round(seconds / Ts) <= MAX_SAMPLES):
+        raise ConfigurationError(f"{argument}={seconds!r}: must be {valid}")
 
 
 def _path(cfg: ExperimentConfig):
@@ -202,6 +234,7 @@ def build_experiment(config: ExperimentConfig) -> Experiment:
     Raises the project's errors for names or a trajectory that the models cannot accept. The
     experiment a validation of the same settings just built is handed over instead (once).
     """
+    check_config(config)
     if _VALIDATED:
         with _VALIDATED_LOCK:
             kept = _VALIDATED.pop(config.model_dump_json(), None)
@@ -284,7 +317,7 @@ def _check_buildable(config: ExperimentConfig, source: str) -> ExperimentConfig:
     try:
         validate_by_building(config)
     except FlexlinkError as exc:
-        if isinstance(exc, ConfigurationError):
+        if isinstance(exc, (ConfigurationError, UserCodeError)):
             raise
         raise ConfigurationError(_one_line(f"{source}: {exc}")) from None
     return config
@@ -353,5 +386,5 @@ def run_experiment(
 
     ``progress`` and ``stop`` are passed to :func:`~flexlink.simulation.run_closed_loop`.
     """
-    exp = build_experiment(config)
+    exp = build_experiment(check_config(config))
     return exp, exp.simulate(duration_s=duration_s, progress=progress, stop=stop)

@@ -2,13 +2,15 @@
 
 Three stacked panels against time, one colour per run:
 
-* the joint errors (reference minus true crank angle, deg), one line style per joint;
+* the joint errors against the plan (``joint_error`` of ``run.nc``: planned minus true crank
+  angle, deg), one line style per joint;
 * the norm of the end-effector error (planned ERLS end-effector minus the true one, mm);
 * the penalised elastic displacements on the true plant (mm), one line style per output.
 
 Given the worst values over sweeps (:meth:`flexlink.studies.compare.SweepColumn.rows`), a row of
-bars below compares each run's nominal joint error, end-effector error and residual vibration
-with the worst over its sweep (log scale).
+bars below compares each run's nominal joint error against the plan, joint tracking error
+against the crank reference, end-effector error and residual vibration with the worst over its
+sweep (log scale).
 
 The PNG is written atomically (temporary file in the same directory, then :func:`os.replace`).
 """
@@ -37,10 +39,23 @@ _STYLES = ("-", "--", ":", "-.")
 
 
 _BARS = (
-    ("joint error max [deg]", ("joint_error_max_deg[1]", "joint_error_max_deg[2]")),
-    ("end-effector error max [mm]", ("cartesian_error_max_mm",)),
+    ("joint error max vs plan [deg]", ("joint_error_max_deg[1]", "joint_error_max_deg[2]")),
+    (
+        "joint tracking error max vs crank reference [deg]",
+        ("joint_tracking_error_max_deg[1]", "joint_tracking_error_max_deg[2]"),
+    ),
+    ("end-effector error max vs plan [mm]", ("cartesian_error_max_mm",)),
     ("residual vibration [mm]", ("residual_vibration_mm",)),
 )
+"""The bar panels (title, metrics: the largest is drawn) of nominal against worst over a sweep."""
+
+
+def _largest(values: Sequence[Any]) -> float:
+    """The largest finite number among ``values`` (NaN when none is; text and flags are none)."""
+    numbers = [float(v) for v in values
+               if isinstance(v, (int, float)) and not isinstance(v, bool)]  # fmt: skip
+    finite = [v for v in numbers if np.isfinite(v)]
+    return max(finite, default=np.nan)
 
 
 def plot_comparison(
@@ -68,7 +83,9 @@ def plot_comparison(
     labels = list(labels) if labels is not None else run_labels(runs)
     bars = worst is not None and any(worst)
     fig = plt.figure(figsize=(8.0, 11.0 if bars else 8.0), layout="constrained")
-    rows = [["q"] * 3, ["c"] * 3, ["u"] * 3] + ([["b0", "b1", "b2"]] if bars else [])
+    n_bars = len(_BARS)
+    bar_row = [f"b{i}" for i in range(n_bars)]
+    rows = [["q"] * n_bars, ["c"] * n_bars, ["u"] * n_bars] + ([bar_row] if bars else [])
     axes = fig.subplot_mosaic(rows, height_ratios=[1, 1, 1, 1.1][: len(rows)])
     ax_q, ax_c, ax_u = axes["q"], axes["c"], axes["u"]
     ax_c.sharex(ax_q)
@@ -90,17 +107,17 @@ def plot_comparison(
         for j, name in enumerate(ds["penalised"].values):
             ax_u.plot(t, 1e3 * z[:, j], color=color, linestyle=_STYLES[j % len(_STYLES)],
                       label=f"{label}: {name}")  # fmt: skip
-    ax_q.set_ylabel("joint error [deg]")
+    ax_q.set_ylabel("joint error vs plan [deg]")
     ax_c.set_ylabel("end-effector error ‖e_C‖ [mm]")
     ax_u.set_ylabel("elastic displacement [mm]")
     ax_u.set_xlabel("time [s]")
-    ax_q.set_title("reference minus true, on the true plant")
+    ax_q.set_title("planned minus true crank angle, on the true plant")
     for ax in (ax_q, ax_c, ax_u):
         ax.grid(True, alpha=0.3)
         if ax.get_legend_handles_labels()[0]:
             ax.legend(loc="best", fontsize="small")
     if bars:
-        _draw_bars([axes[f"b{i}"] for i in range(3)], runs, labels, worst, colors)
+        _draw_bars([axes[f"b{i}"] for i in range(n_bars)], runs, labels, worst, colors)
     return fig
 
 
@@ -113,10 +130,8 @@ def _draw_bars(axes, runs, labels, worst, colors) -> None:
     for ax, (title, names) in zip(axes, _BARS, strict=True):
         for i, (run, extra) in enumerate(zip(runs, worst, strict=True)):
             flat = flatten_metrics(run.metrics)
-            nominal = [flat.get(n) for n in names]
-            bad = [extra.get(WORST_PREFIX + n) for n in names]
-            nominal = max((v for v in nominal if v is not None), default=np.nan)
-            bad = max((v for v in bad if v is not None), default=np.nan)
+            nominal = _largest([flat.get(n) for n in names])
+            bad = _largest([extra.get(WORST_PREFIX + n) for n in names])
             color = colors[i % len(colors)]
             ax.bar(x[i] - 0.2, nominal, 0.4, color=color)
             ax.bar(x[i] + 0.2, bad, 0.4, color=color, alpha=0.45, hatch="//")

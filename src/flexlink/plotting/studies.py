@@ -112,6 +112,8 @@ def plot_robustness_tradeoff(
     ylabel: str,
     target: str | os.PathLike[str],
     limit: float | None = None,
+    other: Sequence[float] | None = None,
+    labels: tuple[str, str] = ("", ""),
 ) -> Path:
     """One labelled point per tuning: its nominal accuracy against how much of a set it holds.
 
@@ -129,12 +131,24 @@ def plot_robustness_tradeoff(
         The PNG file.
     limit
         Draws a dashed vertical line at this nominal value (a bound), if given.
+    other
+        A second nominal figure per tuning (for example the joint error against the plan where
+        ``nominal`` is against the crank reference), drawn as open circles joined to the first
+        where the two differ.
+    labels
+        Legend entries of ``nominal`` and ``other`` (used with ``other``).
     """
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=(7.0, 4.2), layout="constrained")
     ax = fig.add_subplot()
-    ax.plot(nominal, held, "o", color="#1565c0")
+    ax.plot(nominal, held, "o", color="#1565c0", label=labels[0] if other is not None else None)
+    if other is not None:
+        ax.plot(other, held, "o", mfc="none", color="#c62828", label=labels[1])
+        for x, x_other, y in zip(nominal, other, held, strict=True):
+            if x_other != x:
+                ax.plot([x, x_other], [y, y], color="#c62828", lw=0.6, alpha=0.6)
+        ax.legend(loc="lower right", fontsize=8)
     placed: list[tuple[float, float]] = []
     span = (max(nominal) - min(nominal)) or 1.0
     for name, x, y in zip(names, nominal, held, strict=True):

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
+from flexlink.atomic import check_path, exists, is_directory
 from flexlink.dynamics import ERLSModel
 from flexlink.errors import ConfigurationError
 from flexlink.results.closed_loop_io import (
@@ -95,10 +96,10 @@ def check_result_dir(path: str | os.PathLike[str]) -> Path:
     ConfigurationError
         If it does not exist, is not a directory, or lacks ``run.nc`` or ``metrics.json``.
     """
-    p = Path(path)
-    if not p.exists():
+    p = check_path(path, "result directory")
+    if not exists(p, "result directory"):
         raise ConfigurationError(f"result directory {str(p)!r} does not exist")
-    if not p.is_dir():
+    if not is_directory(p, "result directory"):
         raise ConfigurationError(f"{str(p)!r} is not a directory")
     check_finished(p)
     missing = [name for name in (RUN_FILE, METRICS_FILE) if not (p / name).is_file()]
@@ -132,10 +133,20 @@ def load_run(path: str | os.PathLike[str]) -> ResultRun:
     try:
         ds = read_closed_loop(p)
         metrics = read_metrics(p)
+    except RecursionError:
+        raise ConfigurationError(f"{str(p / METRICS_FILE)!r} nests too deeply") from None
+    except UnicodeDecodeError:
+        raise ConfigurationError(f"{str(p / METRICS_FILE)!r} is not UTF-8 text") from None
     except (OSError, ValueError, RuntimeError) as exc:  # RuntimeError: the NetCDF library's
-        raise ConfigurationError(f"cannot read the results in {str(p)!r}: {exc}") from None
+        text = " ".join(str(exc).split())
+        raise ConfigurationError(f"cannot read the results in {str(p)!r}: {text}") from None
     if not isinstance(metrics, dict):
         raise ConfigurationError(f"{str(p / METRICS_FILE)!r} does not hold a JSON object")
+    if _depth(metrics) > MAX_METRICS_DEPTH:
+        raise ConfigurationError(
+            f"{str(p / METRICS_FILE)!r} nests lists or tables more than {MAX_METRICS_DEPTH} "
+            "levels deep: not a run's metrics"
+        )
     if "x_true" not in ds or "q_ref" not in ds:
         raise ConfigurationError(f"{str(p / RUN_FILE)!r} is not a closed-loop run (no x_true)")
     try:
@@ -143,6 +154,35 @@ def load_run(path: str | os.PathLike[str]) -> ResultRun:
     except json.JSONDecodeError:
         settings = {}
     return ResultRun(p, ds, metrics, settings if isinstance(settings, dict) else {})
+
+
+MAX_METRICS_DEPTH = 16
+"""Deepest nesting of lists and tables a run's ``metrics.json`` may have."""
+
+
+def _depth(value: Any) -> int:
+    """How deeply lists and tables nest in ``value`` (0 for a scalar), without recursion."""
+    deepest, stack = 0, [(value, 0)]
+    while stack:
+        item, depth = stack.pop()
+        children = (item.values() if isinstance(item, Mapping)
+                    else item if isinstance(item, (list, tuple)) else None)  # fmt: skip
+        if children is None:
+            continue
+        deepest = max(deepest, depth + 1)
+        if deepest > MAX_METRICS_DEPTH:
+            break
+        stack.extend((child, depth + 1) for child in children)
+    return deepest
+
+
+def _completed(dataset: xr.Dataset) -> bool:
+    """The ``completed`` attribute of a run's dataset (1 when absent or unreadable)."""
+    value = dataset.attrs.get("completed", 1)
+    try:
+        return bool(int(value))
+    except (TypeError, ValueError, OverflowError):
+        return str(value).strip().lower() in ("true", "yes")
 
 
 def load_runs(paths: Sequence[str | os.PathLike[str]]) -> list[ResultRun]:
@@ -252,13 +292,18 @@ def compare_metrics(
                 "label": label,
                 "path": str(r.path),
                 "name": r.name,
-                "completed": bool(int(r.dataset.attrs.get("completed", 1))),
-                "health": r.metrics.get("health"),
+                "completed": _completed(r.dataset),
+                "health": _health(r.metrics.get("health")),
             }
             for label, r in zip(labels, runs, strict=True)
         ],
         "metrics": {n: [flat.get(n) for flat in flats] for n in names},
     }
+
+
+def _health(value: Any) -> str | None:
+    """A run's verdict as text (``None``: not assessed, or not a verdict)."""
+    return value if isinstance(value, str) and value else None
 
 
 def add_rows(table: dict[str, Any], rows: Sequence[Mapping[str, Any]]) -> None:

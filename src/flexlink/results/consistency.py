@@ -42,9 +42,10 @@ __all__ = [
 
 MIN_NIS_SAMPLES = 50
 """Fewest tested samples: below this the autocorrelation itself cannot be estimated."""
-MIN_EFFECTIVE_SAMPLES = 10
+MIN_EFFECTIVE_SAMPLES = 4
 """Fewest effective samples: below this the standard error of the mean is itself too uncertain
-for a verdict (the paper's 1.2 s run has 15–40)."""
+for a verdict. The Student-t quantile widens the band as they fall (3.2 standard errors at 4,
+2.1 at the 15–40 of the paper's 1.2 s run), so a short run is judged only on what it shows."""
 
 
 def integrated_autocorrelation_time(x: np.ndarray) -> float:

@@ -35,8 +35,10 @@ the joint errors doubled. A stale exponential Euler step ``x + Γ f(x)`` was wor
 
 The prediction model, its linearisation and its process model are
 :class:`~flexlink.simulation.prediction.PredictionModel`; the reference over the horizon is
-:class:`~flexlink.simulation.reference.ReferenceLookahead`. This module holds the runner, its
-settings (:class:`LoopSettings`) and its record (:class:`ClosedLoopResult`).
+:class:`~flexlink.simulation.reference.ReferenceLookahead`; the calls into the controller and
+the estimator, and the checks of a user-supplied one's results, are
+:class:`~flexlink.simulation.user_code.Boundary`. This module holds the runner, its settings
+(:class:`LoopSettings`) and its record (:class:`ClosedLoopResult`).
 """
 
 from __future__ import annotations
@@ -60,7 +62,7 @@ from flexlink.control.predictive import PredictiveController
 from flexlink.control.protocol import Controller, ModelBasedController
 from flexlink.control.settings import check_model_latency
 from flexlink.dynamics import ERLSModel
-from flexlink.errors import FlexlinkError, ParameterError, SimulationError
+from flexlink.errors import FlexlinkError, ParameterError, SimulationError, UserCodeError
 from flexlink.estimation import EKFSettings, Estimator, EstimatorSettings, ExtendedKalmanFilter
 from flexlink.planning import Trajectory
 from flexlink.simulation import rosw
@@ -71,6 +73,7 @@ from flexlink.simulation.plant import DEFAULT_METHOD, DEFAULT_STEP_S, PlantSimul
 from flexlink.simulation.prediction import Linearization, PredictionModel
 from flexlink.simulation.reference import ReferenceLookahead
 from flexlink.simulation.sensors import Sensors, SensorSettings
+from flexlink.simulation.user_code import Boundary, EstimateRecord, StepRecord
 from flexlink.validation import non_negative, positive
 
 __all__ = [
@@ -278,44 +281,6 @@ class ClosedLoopResult:
         return self.q_ref if self.q_plan is None else self.q_plan
 
 
-@dataclass(frozen=True)
-class _EstimateRecord:
-    """What the runner records of an estimator's update (NaN for what it does not give)."""
-
-    x: np.ndarray
-    innovation: np.ndarray
-    nis: float = float("nan")
-    trace_P: float = float("nan")
-
-    @classmethod
-    def of(cls, update: object, n_y: int) -> _EstimateRecord | object:
-        if all(hasattr(update, f) for f in ("x", "innovation", "nis", "trace_P")):
-            return update  # the EKF's own record
-        x = getattr(update, "x", None)
-        if x is None:
-            raise SimulationError("the estimator's update returned no estimate x")
-        innovation = getattr(update, "innovation", np.full(n_y, np.nan))
-        return cls(np.array(x, dtype=float), np.array(innovation, dtype=float),  # copies
-                   float(getattr(update, "nis", np.nan)),
-                   float(getattr(update, "trace_P", np.nan)))  # fmt: skip
-
-
-@dataclass(frozen=True)
-class _StepRecord:
-    """What the runner records of a controller's info record (defaults when it has none)."""
-
-    status: str = "n/a"
-    iterations: int = 0
-    solve_time_s: float = 0.0
-    solver_time_s: float = float("nan")
-
-    @classmethod
-    def of(cls, info: object) -> _StepRecord | object:
-        if all(hasattr(info, f) for f in ("status", "iterations", "solve_time_s", "solver_time_s")):
-            return info  # the MPC's own record: nothing to copy
-        return cls(**{f: getattr(info, f) for f in cls.__dataclass_fields__ if hasattr(info, f)})
-
-
 def _wait_for_sample_instant() -> None:
     """Where a real-time controller sleeps until the next sample: give up the processor.
 
@@ -373,7 +338,7 @@ def _estimator(
     """``estimator`` checked against the protocol, or by default the EKF of ``settings`` on
     ``pred``, its measurement noise that of ``sensors``."""
     if estimator is not None:
-        if not isinstance(estimator, Estimator):
+        if not Boundary.of("estimator", estimator).follows(Estimator)(estimator):
             raise ParameterError(
                 "estimator must implement the Estimator protocol (reset(x0), update(y), "
                 f"predict(w)), got {type(estimator).__name__}"
@@ -404,7 +369,7 @@ def _controller(
     """``controller`` checked against the protocol, or by default the MPC of ``mpc_settings``
     on ``pred`` behind ``loop``'s input filter, if any."""
     if controller is not None:
-        if not isinstance(controller, Controller):
+        if not Boundary.of("controller", controller).follows(Controller)(controller):
             raise ParameterError(
                 "controller must implement the Controller protocol (horizon, reset(x0, w0), "
                 f"step(x_hat, reference)), got {type(controller).__name__}"
@@ -501,6 +466,11 @@ def run_closed_loop(
     ParameterError
         If the run would have no sample, more than :data:`MAX_SAMPLES` samples, or more than
         :data:`MAX_STEPS_PER_SAMPLE` integrator steps per sample.
+    UserCodeError
+        If a user-supplied ``controller`` or ``estimator`` raises, or returns what its protocol
+        does not allow (a torque that is not ``n_q`` finite numbers, an estimate that is not
+        finite, a horizon that is not an integer from 1 to
+        :data:`~flexlink.simulation.user_code.MAX_HORIZON`).
     """
     sensor_settings = sensor_settings or SensorSettings()
     estimator_settings = estimator_settings or EstimatorSettings()
@@ -534,11 +504,14 @@ def run_closed_loop(
     w = np.zeros(plant.n_q)
     pred.linearize(x0_hat, w)
     estimator = _estimator(estimator, pred, sensors, estimator_settings, x0_hat)
-    estimator.reset(x0_hat)
+    est = Boundary.of("estimator", estimator)
+    est.call("reset", estimator.reset, x0_hat.copy())
     n_y = len(sensors.names)
     controller = _controller(controller, mpc_settings, pred, loop)
-    controller.reset(x0_hat, w)
-    model_based = isinstance(controller, ModelBasedController)
+    ctrl = Boundary.of("controller", controller)
+    horizon = ctrl.horizon(controller)
+    ctrl.call("reset", controller.reset, x0_hat.copy(), w.copy())
+    model_based = ctrl.follows(ModelBasedController)(controller)
     signals = ("t", "x_true", "x_hat", "y", "innovation", "tau", "qp_status", "qp_iterations",
                "step_time_s", "nis", "trace_p")  # fmt: skip
     rec: dict[str, list] = {k: [] for k in signals}
@@ -560,10 +533,16 @@ def run_closed_loop(
     w_computed = w.reshape(1, -1).copy()
     w_model = w.copy()  # the model's mean torque over the last interval: x(t_k) its result
 
-    def relinearize(x_lin: np.ndarray, w_lin: np.ndarray) -> tuple[Linearization, object]:
+    def relinearize(
+        x_lin: np.ndarray, w_lin: np.ndarray, t_lin: float
+    ) -> tuple[Linearization, object]:
         try:
             lin = pred.compute(x_lin, w_lin)
-            return lin, controller.prepare_model(lin) if model_based else None
+            if not model_based:
+                return lin, None
+            return lin, ctrl.call("prepare_model", controller.prepare_model, lin, t=t_lin)
+        except UserCodeError:
+            raise
         except (FlexlinkError, ValueError, np.linalg.LinAlgError) as exc:
             # an estimate gone far off gives a model no controller can use: the loop is lost
             raise SimulationError(f"no usable prediction model at the estimate ({exc})") from None
@@ -577,7 +556,7 @@ def run_closed_loop(
     parts = np.zeros((n_steps, len(STEP_PARTS) + 1))
     sample_parts = np.zeros((n_steps, len(SAMPLE_PARTS)))
     n_whole = 0  # samples run to their end
-    lookahead = _lookahead(trajectory, pred, controller.horizon, Ts, compensation)
+    lookahead = _lookahead(trajectory, pred, horizon, Ts, compensation)
     lookahead.prefetch(0)  # the first chunk too is evaluated before a step needs it
     wall0 = time.perf_counter()
     with threadpool_limits(limits=1, user_api="blas"), executor or nullcontext():
@@ -593,17 +572,26 @@ def run_closed_loop(
             t_measure = time.perf_counter()
             y = sensors.measure(x_true, t)
             t0 = time.perf_counter()
-            upd = _EstimateRecord.of(estimator.update(y), n_y)
+            try:
+                upd = estimator.update(y)
+            except (Exception, SystemExit) as exc:
+                if not est.user:
+                    raise
+                raise est.failed("update", exc, t) from exc
+            if est.user:
+                upd = est.estimate(upd, t, prediction.n_x, n_y)
+            else:
+                upd = EstimateRecord.of(upd, n_y)
             x_hat = x_true.copy() if loop.perfect_state else upd.x
             t1 = time.perf_counter()
             try:
                 if loop.model_latency_steps == 0 and relinearize_due(k):  # on the path
-                    pending, pending_due = relinearize(x_hat, w_model), k
+                    pending, pending_due = relinearize(x_hat, w_model, t), k
                 if pending is not None and k == pending_due:  # the model linearised earlier
                     lin, prepared = pending.result() if background else pending
                     pred.apply(lin)
                     if model_based:
-                        controller.set_prepared(prepared)
+                        ctrl.call("set_prepared", controller.set_prepared, prepared, t=t)
                     pending = None
             except SimulationError as exc:
                 completed, message = False, f"stopped at t = {t:.4g} s: {exc}"
@@ -611,23 +599,36 @@ def run_closed_loop(
             t2 = time.perf_counter()
             ref = lookahead.at(k)
             t3 = time.perf_counter()
-            w, info = controller.step(x_hat, ref)
-            w = np.array(w, dtype=float)  # a copy: the controller may reuse it
-            rows = w.shape[0] if w.ndim == 2 else 1
-            if w.size != rows * plant.n_q or rows not in (1, n_sub) or not np.all(np.isfinite(w)):
-                completed = False
-                message = (
-                    f"stopped at t = {t:.4g} s: the controller returned {w.tolist()}, "
-                    f"not {plant.n_q} finite torques"
-                    + (f" (or {n_sub} rows of them, one per sub-interval)" if n_sub > 1 else "")
-                )
-                break
-            w = w.reshape(rows, plant.n_q)  # the torques of the sample's equal sub-intervals
-            info = _StepRecord.of(info)
+            try:
+                out = controller.step(x_hat, ref)
+            except (Exception, SystemExit) as exc:
+                if not ctrl.user:
+                    raise
+                raise ctrl.failed("step", exc, t) from exc
+            if ctrl.user:  # the torques of the sample's equal sub-intervals, a checked copy
+                w, info = ctrl.torque(out, t, plant.n_q, n_sub)
+            else:
+                w, info = out
+                w = np.array(w, dtype=float)  # a copy: the controller may reuse it
+                rows = w.shape[0] if w.ndim == 2 else 1
+                if (
+                    w.size != rows * plant.n_q
+                    or rows not in (1, n_sub)
+                    or not np.all(np.isfinite(w))
+                ):
+                    completed = False
+                    message = (
+                        f"stopped at t = {t:.4g} s: the controller returned {w.tolist()}, "
+                        f"not {plant.n_q} finite torques"
+                        + (f" (or {n_sub} rows of them, one per sub-interval)" if n_sub > 1 else "")
+                    )
+                    break
+                w = w.reshape(rows, plant.n_q)
+                info = StepRecord.of(info)
             t4 = time.perf_counter()
             job = None
             if loop.model_latency_steps > 0 and relinearize_due(k + 1):
-                job = (relinearize, x_hat.copy(), w_model.copy())
+                job = (relinearize, x_hat.copy(), w_model.copy(), t)
                 pending_due = k + loop.model_latency_steps
                 if not background:  # on the loop's thread, before the torque goes out
                     try:
@@ -672,6 +673,10 @@ def run_closed_loop(
             except SimulationError as exc:
                 completed, message = False, f"stopped at t = {t + Ts:.4g} s: {exc}"
                 break
+            except (Exception, SystemExit) as exc:
+                if not est.user:
+                    raise
+                raise est.failed("predict", exc, t) from exc
             t_done = time.perf_counter()
             timed = (t0 - t_measure, step_time, plant_s, t_done - t_predict)
             sample_parts[k] = (*timed, t_done - t_sample - sum(timed))
@@ -689,7 +694,7 @@ def run_closed_loop(
         q_plan=planned.q.reshape(-1, plant.n_q),
         y_names=sensors.names,
         z_names=tuple(f"q{j + 1}" for j in range(plant.n_q)) + tuple(loop.penalised_outputs),
-        qp_failures=int(getattr(controller, "failures", 0)),
+        qp_failures=ctrl.count(controller, "failures"),
         completed=completed,
         message=message,
         trajectory_duration_s=float(trajectory.duration_s),
@@ -699,4 +704,5 @@ def run_closed_loop(
         ),
         sample_parts_s=dict(zip(SAMPLE_PARTS, sample_parts[:n_whole].T.copy(), strict=True)),
         inertia_error=np.array(inertia_rec).reshape(len(inertia_rec), plant.n_q),
+        metadata={"controller": {"kind": ctrl.name, "horizon": horizon}},
     )

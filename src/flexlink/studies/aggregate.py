@@ -3,9 +3,12 @@
 ``sweep.nc`` holds every run of the sweep along one ``run`` dimension: ``run_id``, the swept keys
 (named as in the sweep file, e.g. ``plant.stiffness_factor``), ``seed``, ``replicate``,
 ``status`` and ``health`` are coordinates, every scalar metric is a variable (NaN where a run has
-no value). ``summary.json`` counts the runs per outcome (``completed``, ``diverged``,
-``unhealthy``, ``failed``, ``interrupted``, ``pending``) and gives min, median, p95 and max per
-metric over the completed runs (diverged runs stop early; their metrics would mix horizons). A
+no value). ``summary.json`` counts the runs per outcome (``completed``, ``healthy``,
+``unhealthy``, ``diverged``, ``failed`` and, per class, ``failed_user_code``, ``failed_bad_input``,
+``failed_bug``, then ``interrupted``, ``pending``), says why each run that is not healthy is
+not (``reasons``: its run id, outcome and the reasons of its verdict or its error, for the first
+:data:`MAX_REASONS` of them) and gives min, median, p95 and max per metric over the completed
+runs (diverged runs stop early; their metrics would mix horizons). A
 sweep with ``[[sweep.case]]`` groups also gets, per case, its outcome counts and the worst value
 of every metric over its completed runs (``cases``); with a case named ``nominal``, per metric
 the nominal value against the worst over all cases, and the cases that lost a run
@@ -23,16 +26,19 @@ from typing import Any
 import numpy as np
 
 from flexlink.atomic import write_text_atomic
-from flexlink.studies.index import STATUS_COLUMNS
+from flexlink.studies.index import FAILURE_CLASSES, STATUS_COLUMNS
 from flexlink.studies.spec import CASE_AXIS
 
 __all__ = [
+    "MAX_REASONS",
     "NOMINAL_CASE",
     "SUMMARY_FILE",
     "SWEEP_FILE",
     "metric_columns",
+    "outcome",
     "summarize",
     "sweep_dataset",
+    "why",
     "write_aggregates",
 ]
 
@@ -42,6 +48,8 @@ SUMMARY_FILE = "summary.json"
 """Name of the sweep's summary in its directory."""
 
 _IGNORED = {"task_s"}
+MAX_REASONS = 200
+"""Runs whose reasons ``summary.json`` lists (the index has every run's)."""
 NOMINAL_CASE = "nominal"
 """The case a sweep of cases compares every other case with."""
 
@@ -76,10 +84,11 @@ def summarize(rows: Sequence[Mapping[str, Any]], axes: Sequence[str]) -> dict[st
     Returns
     -------
     dict
-        ``n_runs``, ``counts`` and ``metrics`` (``name -> {n, min, median, p95, max}``).
+        ``n_runs``, ``counts``, ``reasons`` and ``metrics``
+        (``name -> {n, min, median, p95, max}``).
     """
     summary = {"n_runs": len(rows), "axes": list(axes), "counts": _counts(rows),
-               "metrics": _statistics(rows, axes)}  # fmt: skip
+               "reasons": _reasons(rows), "metrics": _statistics(rows, axes)}  # fmt: skip
     if CASE_AXIS in axes:
         summary["cases"] = _per_case(rows, axes)
         if NOMINAL_CASE in summary["cases"]:
@@ -87,8 +96,34 @@ def summarize(rows: Sequence[Mapping[str, Any]], axes: Sequence[str]) -> dict[st
     return summary
 
 
+def outcome(row: Mapping[str, Any]) -> str:
+    """A row's outcome: ``healthy``, ``unhealthy``, ``diverged``, ``failed``, ``interrupted``
+    or ``pending``."""
+    status = str(row.get("status"))
+    if status == "complete":
+        return "unhealthy" if row.get("health") == "unhealthy" else "healthy"
+    return "pending" if status == "running" else status
+
+
+def why(row: Mapping[str, Any]) -> str:
+    """Why a run is not healthy, in one line: its health reasons, or its error (``""``)."""
+    if outcome(row) == "unhealthy":
+        return str(row.get("health_reasons") or "") or "unhealthy (no reason recorded)"
+    return str(row.get("error") or "")
+
+
+def _reasons(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    chosen = [r for r in rows if outcome(r) in ("unhealthy", "diverged", "failed")]
+    return [{"run_id": r.get("run_id"), "outcome": outcome(r), "why": why(r),
+             **({"failure": r.get("failure")} if outcome(r) == "failed" else {})}
+            for r in chosen[:MAX_REASONS]]  # fmt: skip
+
+
 def _counts(rows: Sequence[Mapping[str, Any]]) -> dict[str, int]:
     status = [r.get("status") for r in rows]
+    failed = [r for r in rows if r.get("status") == "failed"]
+    by_class = {f"failed_{c}": sum(1 for r in failed if (r.get("failure") or "bug") == c)
+                for c in FAILURE_CLASSES}  # fmt: skip
     return {
         "completed": status.count("complete"),
         "healthy": sum(
@@ -99,6 +134,7 @@ def _counts(rows: Sequence[Mapping[str, Any]]) -> dict[str, int]:
         ),
         "diverged": status.count("diverged"),
         "failed": status.count("failed"),
+        **by_class,
         "interrupted": status.count("interrupted"),
         "pending": status.count("pending") + status.count("running"),
     }
@@ -167,7 +203,7 @@ def sweep_dataset(rows: Sequence[Mapping[str, Any]], axes: Sequence[str]) -> Any
     for key in (*axes, "seed", "replicate"):
         if key not in coords:
             coords[key] = ("run", _coordinate([r.get(key) for r in rows]))
-    for key in ("status", "health", "error"):
+    for key in ("status", "health", "health_reasons", "error", "failure"):
         coords[key] = ("run", np.array([str(r.get(key) or "") for r in rows], dtype=object))
     data = {name: ("run", _floats(rows, name)) for name in metric_columns(rows, axes)
             if name not in _IGNORED}  # fmt: skip

@@ -19,6 +19,7 @@ import logging
 import os
 import signal
 import socket
+import sys
 import threading
 import time
 import uuid
@@ -30,10 +31,27 @@ from typing import Any
 
 from distributed import WorkerPlugin
 
-from flexlink.errors import ConfigurationError, FlexlinkError
+from flexlink.errors import ConfigurationError, FlexlinkError, UserCodeError
 from flexlink.experiments.config import ExperimentConfig
+from flexlink.studies.index import FAILURE_CLASSES
 
-__all__ = ["RunTask", "WarmUp", "dask_client", "execute_run", "task_key", "warm_up"]
+__all__ = [
+    "FAILURE_CLASSES",
+    "SCHEDULER_SCHEMES",
+    "RunTask",
+    "WarmUp",
+    "check_scheduler_address",
+    "dask_client",
+    "execute_run",
+    "failure_class",
+    "task_key",
+    "warm_up",
+]
+
+SCHEDULER_SCHEMES = ("tcp", "tls", "ws", "wss")
+"""Address schemes of a Dask scheduler that workers on other machines can reach."""
+CONNECT_TIMEOUT_S = 5.0
+"""Seconds a first connection to a scheduler may take before it counts as unreachable."""
 
 
 @dataclass(frozen=True)
@@ -50,6 +68,15 @@ class RunTask:
 
 def _one_line(text: str) -> str:
     return " ".join(text.split())
+
+
+def failure_class(exc: BaseException) -> str:
+    """The class (one of :data:`FAILURE_CLASSES`) of the exception a run failed with."""
+    if isinstance(exc, UserCodeError):
+        return "user_code"
+    if isinstance(exc, (FlexlinkError, MemoryError)):
+        return "bad_input"
+    return "bug"
 
 
 _ONE_RUN_PER_PROCESS = threading.Lock()
@@ -70,17 +97,20 @@ def execute_run(task: RunTask) -> dict[str, Any]:
     -------
     dict
         ``run_id``, ``status`` (``complete``, ``diverged``, ``interrupted`` or ``failed``),
-        ``health``, ``error`` (why it is not complete, one line), ``metrics`` (its scalar
-        metrics), ``task_s`` (wall time of the task) and ``worker`` (host:pid).
+        ``health``, ``health_reasons`` (why it is unhealthy, ``"; "``-joined), ``error`` (why
+        it is not complete, one line), ``failure`` (a failed run's class, one of
+        :data:`FAILURE_CLASSES`), ``metrics`` (its scalar metrics), ``task_s`` (wall time of
+        the task) and ``worker`` (host:pid).
     """
     from flexlink.experiments import with_overrides
     from flexlink.experiments.output import run_into
     from flexlink.interrupts import InterruptGuard
-    from flexlink.studies.index import scalar_metrics
+    from flexlink.studies.index import health_reasons, scalar_metrics
 
     start = time.perf_counter()
     summary: dict[str, Any] = {"run_id": task.run_id, "worker": f"{socket.gethostname()}:"
-                               f"{os.getpid()}", "health": None, "metrics": {}}  # fmt: skip
+                               f"{os.getpid()}", "health": None, "health_reasons": "",
+                               "failure": "", "metrics": {}}  # fmt: skip
     try:
         with _ONE_RUN_PER_PROCESS:
             config = with_overrides(task.base, task.overrides, source=task.source)
@@ -90,10 +120,11 @@ def execute_run(task: RunTask) -> dict[str, Any]:
                                report=False, figures=False, one_thread=True)  # fmt: skip
     except Exception as exc:  # any failure of one run is that run's result, not the sweep's
         reason = str(exc) if isinstance(exc, FlexlinkError) else f"{type(exc).__name__}: {exc}"
-        summary.update(status="failed", error=_one_line(reason))
+        summary.update(status="failed", error=_one_line(reason), failure=failure_class(exc))
     else:
         status = {"incomplete": "diverged"}.get(outcome.status, outcome.status)
         summary.update(status=status, health=outcome.metrics.get("health"),
+                       health_reasons=health_reasons(outcome.metrics),
                        error=_one_line(outcome.reason) if status != "complete" else "",
                        metrics=scalar_metrics(outcome.metrics))  # fmt: skip
     summary["task_s"] = time.perf_counter() - start
@@ -110,6 +141,21 @@ def warm_up() -> float:
     return time.perf_counter() - start
 
 
+def _quiet_closed_loop(hook: Any) -> Any:
+    """``hook`` (a :data:`sys.unraisablehook`), silent for a client closed after its loop."""
+    if getattr(hook, "_flexlink_quiet", False):
+        return hook
+
+    def quiet(unraisable: Any) -> None:
+        exc = unraisable.exc_value
+        if isinstance(exc, RuntimeError) and "IOLoop is closed" in str(exc):
+            return
+        hook(unraisable)
+
+    quiet._flexlink_quiet = True  # type: ignore[attr-defined]
+    return quiet
+
+
 class WarmUp(WorkerPlugin):
     """Worker plugin: :func:`warm_up` once when a worker starts (before it takes tasks)."""
 
@@ -122,10 +168,72 @@ class WarmUp(WorkerPlugin):
         # closes the cluster in the middle of a write, its release fails and would log a
         # traceback, though the write itself is abandoned cleanly (atomic, redone next call)
         logging.getLogger("distributed.semaphore").setLevel(logging.CRITICAL)
+        # The same lock gives the worker a client of its own; when the cluster is closed while
+        # a run writes (Ctrl-C, SIGTERM), that client is collected after the worker's event
+        # loop, and Python would print its failed close as an "Exception ignored" traceback.
+        sys.unraisablehook = _quiet_closed_loop(sys.unraisablehook)
         warm_up()
 
     def teardown(self, worker: Any) -> None:
         """Nothing to release."""
+
+
+def check_scheduler_address(address: str, field: str = "scheduler") -> str:
+    """Check that ``address`` is a Dask scheduler's address and that something listens there.
+
+    The form is checked first (``SCHEME://HOST:PORT``, the scheme one of
+    :data:`SCHEDULER_SCHEMES`, ``tcp://`` when omitted); then the host is resolved and a TCP
+    connection opened, for at most :data:`CONNECT_TIMEOUT_S` s, so that a wrong address fails
+    at once instead of after the client's own timeout.
+
+    Parameters
+    ----------
+    address
+        The address given.
+    field
+        The option or argument that gave it, for the message.
+
+    Returns
+    -------
+    str
+        The address with its scheme.
+
+    Raises
+    ------
+    ConfigurationError
+        If the address is malformed, its host unknown, or nothing accepts a connection there.
+    """
+    valid = "give SCHEME://HOST:PORT, e.g. tcp://127.0.0.1:8786 (schemes: " \
+        f"{', '.join(SCHEDULER_SCHEMES)})"  # fmt: skip
+    text = address.strip() if isinstance(address, str) else ""
+    scheme, sep, rest = text.partition("://")
+    if not sep:
+        scheme, rest = "tcp", text
+    host, colon, port_text = rest.rpartition(":")
+    host = host.strip("[]")
+    if scheme not in SCHEDULER_SCHEMES or not colon or not host or "/" in rest:
+        raise ConfigurationError(_one_line(f"{field} {address!r} is not a scheduler address; "
+                                           f"{valid}"))  # fmt: skip
+    if not port_text.isdigit() or not 1 <= int(port_text) <= 65535:
+        raise ConfigurationError(_one_line(
+            f"{field} {address!r}: the port must be a number from 1 to 65535; {valid}"
+        ))  # fmt: skip
+    port = int(port_text)
+    try:
+        socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
+    except (OSError, UnicodeError) as exc:
+        raise ConfigurationError(_one_line(f"{field} {address!r}: unknown host {host!r} "
+                                           f"({exc})")) from None  # fmt: skip
+    try:
+        with socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S):
+            pass
+    except OSError as exc:
+        reason = exc.strerror or type(exc).__name__
+        raise ConfigurationError(_one_line(
+            f"{field} {address!r}: no scheduler answers there ({reason}); start one with "
+            "`dask scheduler`, or leave the option out for a local cluster"
+        )) from None  # fmt: skip
+    return f"{scheme}://{rest}"
 
 
 def task_key(run_id: str, attempt: int) -> str:
@@ -162,9 +270,10 @@ def dask_client(
     from distributed import Client
 
     if scheduler is not None:
+        address = check_scheduler_address(scheduler)
         try:
-            client = Client(scheduler, timeout="20s")
-        except (OSError, TimeoutError) as exc:
+            client = Client(address, timeout="20s")
+        except (OSError, TimeoutError, ValueError) as exc:
             raise ConfigurationError(
                 _one_line(f"--scheduler {scheduler}: cannot connect ({exc})")
             ) from None

@@ -22,11 +22,12 @@ from typing import Any
 from flexlink import __version__
 from flexlink.atomic import write_text_atomic
 from flexlink.errors import FlexlinkError
-from flexlink.studies.aggregate import metric_columns
+from flexlink.studies.aggregate import metric_columns, why
 from flexlink.studies.index import utc_now
 
 __all__ = [
     "HEADLINE_METRICS",
+    "METRIC_LABELS",
     "RANKING_METRIC",
     "SWEEP_REPORT_FILE",
     "WORST_REPORTS",
@@ -40,12 +41,40 @@ SWEEP_REPORT_FILE = "report.html"
 HEADLINE_METRICS = (
     "joint_error_max_deg_1",
     "joint_error_max_deg_2",
+    "joint_tracking_error_max_deg_1",
+    "joint_tracking_error_max_deg_2",
     "cartesian_error_max_mm",
     "residual_vibration_mm",
     "torque_max_Nm_1",
     "nis_mean",
 )
 """Metrics plotted (those with a value in some run); the table lists every metric."""
+
+METRIC_LABELS = {
+    "joint_error_max_deg": "joint error max vs plan [deg]",
+    "joint_error_rms_deg": "joint error RMS vs plan [deg]",
+    "joint_tracking_error_max_deg": "joint tracking error max vs crank reference [deg]",
+    "joint_tracking_error_rms_deg": "joint tracking error RMS vs crank reference [deg]",
+    "reference_offset_max_deg": "crank reference offset from plan max [deg]",
+    "cartesian_error_max_mm": "end-effector error max vs plan [mm]",
+    "cartesian_error_rms_mm": "end-effector error RMS vs plan [mm]",
+    "residual_vibration_mm": "residual vibration [mm]",
+    "torque_max_Nm": "torque max [Nm]",
+    "nis_mean": "NIS mean",
+}
+"""What a metric measures, and against what, by its name (per-joint entries add the joint)."""
+
+
+def metric_label(name: str) -> str:
+    """``name`` with what it measures: ``joint_error_max_deg_1 (joint error max vs plan [deg],
+    joint 1)``; a name without a label is itself."""
+    base, _, joint = name.rpartition("_")
+    if base in METRIC_LABELS and joint.isdigit():
+        return f"{name} ({METRIC_LABELS[base]}, joint {joint})"
+    if name in METRIC_LABELS:
+        return f"{name} ({METRIC_LABELS[name]})"
+    return name
+
 
 RANKING_METRIC = "cartesian_error_max_mm"
 """Metric that ranks the worst runs (after failed and diverged runs)."""
@@ -138,7 +167,8 @@ def _histograms(rows: Sequence[Mapping[str, Any]], metrics: list[str]) -> str:
     for name in metrics:
         values = [v for v in (_value(r, name) for r in completed) if math.isfinite(v)]
         fig = go.Figure(go.Histogram(x=values, name=name, marker_color=_COLOURS["complete"]))
-        fig.update_layout(title=name, height=320, template="plotly_white", bargap=0.05,
+        fig.update_layout(title=metric_label(name), height=320, template="plotly_white",
+                          bargap=0.05,
                           margin={"l": 50, "r": 10, "t": 40, "b": 40},
                           xaxis_title=name, yaxis_title="runs")  # fmt: skip
         parts.append(_div(fig, f"hist-{name}"))
@@ -162,7 +192,8 @@ def _against(rows: Sequence[Mapping[str, Any]], axes: Sequence[str], metrics: li
                     text=[str(r["run_id"]) for r in chosen],
                     hovertemplate="run %{text}<br>%{x}: %{y}<extra></extra>",
                 ))  # fmt: skip
-            fig.update_layout(title=f"{name} against {axis}", height=340, template="plotly_white",
+            fig.update_layout(title=f"{metric_label(name)} against {axis}", height=340,
+                              template="plotly_white",
                               margin={"l": 50, "r": 10, "t": 40, "b": 40},
                               xaxis_title=axis, yaxis_title=name)  # fmt: skip
             parts.append(_div(fig, f"vs-{a}-{name}"))
@@ -209,7 +240,7 @@ def sweep_report_html(
         link = f'<a href="runs/{rid}/report.html">{rid}</a>' if row["run_id"] in linked else rid
         worst_body.append([link, html.escape(_outcome(row)),
                            *[_fmt(row.get(a)) for a in axes], _fmt(row.get(RANKING_METRIC)),
-                           html.escape(str(row.get("error") or ""))[:160]])  # fmt: skip
+                           html.escape(why(row)[:300])])  # fmt: skip
     worst = _table(["run", "outcome", *axes, RANKING_METRIC, "why"], worst_body)
     stats = summary["metrics"]
     cases = ""
@@ -224,7 +255,7 @@ def sweep_report_html(
                   *[f"worst {m}" for m in metrics]]  # fmt: skip
         cases = f'<section id="cases"><h2>Cases</h2>{_table(header, body)}</section>'
     table = _table(["metric", "n", "min", "median", "p95", "max"],
-                   [[html.escape(m), str(s["n"]), *[_fmt(s[k]) for k in
+                   [[html.escape(metric_label(m)), str(s["n"]), *[_fmt(s[k]) for k in
                      ("min", "median", "p95", "max")]] for m, s in stats.items()])  # fmt: skip
     return _PAGE.substitute(
         title=f"Sweep of {summary['n_runs']} runs over {', '.join(axes) or 'seeds'}",

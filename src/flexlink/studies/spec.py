@@ -59,12 +59,14 @@ from pydantic import (
     model_validator,
 )
 
+from flexlink.atomic import check_path, is_file
 from flexlink.errors import ConfigurationError, FlexlinkError
 from flexlink.experiments.config import ExperimentConfig
 from flexlink.experiments.runner import load_experiment, with_overrides
 
 __all__ = [
     "CASE_AXIS",
+    "MAX_NESTING",
     "MAX_RUNS",
     "Case",
     "GridAxis",
@@ -76,6 +78,7 @@ __all__ = [
     "SweepSettings",
     "SweepSpec",
     "UniformAxis",
+    "check_nesting",
     "derive_seed",
     "expand_runs",
     "load_sweep",
@@ -91,6 +94,8 @@ MAX_RUNS = 100_000
 """Largest number of runs one sweep may expand to (a typo in ``samples`` fails fast)."""
 CASE_AXIS = "case"
 """The index column that names each run's ``[[sweep.case]]``."""
+MAX_NESTING = 32
+"""Deepest nesting of arrays and tables accepted in a study file or a ``--set`` value."""
 
 
 class _Table(BaseModel):
@@ -237,16 +242,66 @@ class SweepFile(_Table):
     sweep: SweepSettings
 
 
+def check_nesting(value: Any, source: str, limit: int = MAX_NESTING) -> Any:
+    """Return ``value`` if its arrays and tables nest at most ``limit`` levels deep.
+
+    Deeper values are no setting of an experiment; refusing them here keeps every later step
+    (validation, hashing, the experiment's own checks) away from Python's recursion limit.
+
+    Parameters
+    ----------
+    value
+        A parsed TOML value or document.
+    source
+        What holds it (a file, ``--set KEY``), for the message.
+    limit
+        The deepest nesting accepted.
+
+    Returns
+    -------
+    Any
+        ``value``.
+
+    Raises
+    ------
+    ConfigurationError
+        If the value nests deeper, naming the key path where it does.
+    """
+    stack: list[tuple[Any, int, str]] = [(value, 0, "")]
+    while stack:
+        item, depth, where = stack.pop()
+        if isinstance(item, dict):
+            children = [(v, f"{where}.{k}" if where else str(k)) for k, v in item.items()]
+        elif isinstance(item, (list, tuple)):
+            children = [(v, f"{where}[{i}]") for i, v in enumerate(item)]
+        else:
+            continue
+        if depth >= limit:
+            where = where if len(where) <= 60 else f"{where[:60]}..."
+            raise ConfigurationError(_one_line(
+                f"{source}: {where or '(top level)'}: arrays and tables nest more than {limit} "
+                f"levels deep; at most {limit} are valid"
+            ))  # fmt: skip
+        stack.extend((child, depth + 1, path) for child, path in children)
+    return value
+
+
 def read_toml(path: Path, what: str) -> dict:
     """The TOML document of ``path``; one-line :class:`ConfigurationError` otherwise."""
-    if not path.is_file():
+    if not is_file(path, what):
         raise ConfigurationError(f"{what} {path} does not exist")
     try:
-        return tomllib.loads(path.read_text(encoding="utf-8"))
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ConfigurationError(_one_line(f"{path}: not valid TOML ({exc})")) from None
+    except RecursionError:
+        raise ConfigurationError(_one_line(
+            f"{path}: arrays or tables nest too deeply to read; at most {MAX_NESTING} levels "
+            "are valid"
+        )) from None  # fmt: skip
     except OSError as exc:
         raise ConfigurationError(_one_line(f"cannot read {path}: {exc.strerror}")) from None
+    return check_nesting(data, str(path))
 
 
 def _one_line(text: str) -> str:
@@ -365,16 +420,17 @@ def expand_runs(settings: SweepSettings, base: ExperimentConfig) -> tuple[RunSpe
 
 
 def _check_axes(settings: SweepSettings, base: ExperimentConfig, source: str,
-                runs: tuple[RunSpec, ...]) -> None:  # fmt: skip
-    """Apply each grid value, and the extremes of each random axis, to the base experiment."""
+                runs: tuple[RunSpec, ...], table: str = "sweep") -> None:  # fmt: skip
+    """Apply each grid value, and the extremes of each random axis, to the base experiment
+    (errors name ``table``: ``sweep``, or ``tune`` for a tuning's scenarios)."""
     from flexlink.simulation.closed_loop import check_run_size
 
     checks: list[tuple[str, str, Any]] = []
     for i, axis in enumerate(settings.grid):
-        checks += [(f"sweep.grid[{i}]", axis.key, v) for v in axis.values]
+        checks += [(f"{table}.grid[{i}]", axis.key, v) for v in axis.values]
     for i, axis in enumerate(settings.random):
         drawn = [r.overrides[axis.key] for r in runs]
-        checks += [(f"sweep.random[{i}]", axis.key, v) for v in {min(drawn), max(drawn)}]
+        checks += [(f"{table}.random[{i}]", axis.key, v) for v in {min(drawn), max(drawn)}]
     for where, key, value in checks:
         with_overrides(base, {key: value}, source=f"{source}: {where}")
     for i, case in enumerate(settings.case):
@@ -384,15 +440,17 @@ def _check_axes(settings: SweepSettings, base: ExperimentConfig, source: str,
             check_run_size(settings.duration_s, base.controller.Ts_s,
                            base.simulation.integrator_step_s)  # fmt: skip
         except FlexlinkError as exc:
-            raise ConfigurationError(_one_line(f"{source}: sweep.duration_s: {exc}")) from None
+            raise ConfigurationError(_one_line(f"{source}: {table}.duration_s: {exc}")) from None
 
 
 def resolve_base(name: str, folder: Path, source: str) -> tuple[ExperimentConfig, str]:
     """The base experiment named in a study file (a path relative to ``folder``, or shipped)."""
     from flexlink.experiments.config import _experiment_path
 
+    check_path(name, f"{source}: base")
+    check_path(folder / name, f"{source}: base")
     path = _experiment_path(name, folder)
-    if not path.is_file():
+    if not is_file(path, f"{source}: base"):
         path = _experiment_path(name)
     try:
         return load_experiment(path), str(path)
@@ -409,8 +467,8 @@ def shipped_sweeps() -> list[str]:
 
 def sweep_path(name: str | Path) -> Path:
     """The file of a study given by path or by the name of a shipped one."""
-    path = Path(name)
-    if not path.is_file() and str(name) in shipped_sweeps():
+    path = check_path(name, "sweep file")
+    if not is_file(path, "sweep file") and str(name) in shipped_sweeps():
         path = Path(str(resources.files("flexlink.studies") / "data" / f"{name}.toml"))
     return path
 

@@ -21,6 +21,12 @@ One coordinator process owns ``DIR`` during a call. Order of work (:func:`run_sw
    to ``retries`` times in this call;
 4. the aggregates are written from the index.
 
+Before any of it, ``DIR`` is checked (:func:`check_sweep_out`): a folder that holds a single run
+(``flexlink run``) or a tuning is refused, and so is a sweep whose runs are not this sweep's (its
+file changed) unless ``force``: the index, summary and report then list this sweep's runs only
+(the run directories already done stay in ``runs/``, and are reused when a run is the same).
+A sweep's outputs are never mixed with another's, and nothing the sweep did not write is removed.
+
 A run is therefore never run twice once done; a SIGKILL loses at most the runs in flight, which
 the next call redoes. Ctrl-C (SIGINT) or SIGTERM stops the submission, cancels the runs in flight
 (their rows say ``interrupted``), writes the aggregates of what is done and returns.
@@ -36,14 +42,30 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-from flexlink.atomic import check_writable_directory
-from flexlink.errors import ConfigurationError
+from flexlink.atomic import check_writable_directory, exists, is_directory
+from flexlink.errors import (
+    EXIT_BAD_INPUT,
+    EXIT_BUG,
+    EXIT_DIVERGED,
+    EXIT_OK,
+    EXIT_USER_CODE,
+    ConfigurationError,
+    OutputError,
+)
 from flexlink.interrupts import Interrupted, InterruptGuard
-from flexlink.results.closed_loop_io import METRICS_FILE, read_metrics
-from flexlink.results.manifest import read_manifest
-from flexlink.studies.engine import RunTask, dask_client, execute_run, task_key
+from flexlink.results.closed_loop_io import METRICS_FILE, RUN_FILE, read_metrics
+from flexlink.results.manifest import MANIFEST_FILE, read_manifest
+from flexlink.studies.engine import (
+    FAILURE_CLASSES,
+    RunTask,
+    check_scheduler_address,
+    dask_client,
+    execute_run,
+    task_key,
+)
 from flexlink.studies.index import (
     INDEX_FILE,
+    health_reasons,
     read_index,
     scalar_metrics,
     utc_now,
@@ -51,15 +73,65 @@ from flexlink.studies.index import (
 )
 from flexlink.studies.spec import RunSpec, SweepSpec
 
-__all__ = ["RUNS_DIR", "SweepOutcome", "run_sweep", "sweep_rows"]
+__all__ = [
+    "FAILURE_EXIT_CODES",
+    "RUNS_DIR",
+    "SweepOutcome",
+    "check_sweep_out",
+    "run_sweep",
+    "study_exit_code",
+    "sweep_rows",
+]
 
 RUNS_DIR = "runs"
 """Folder of the run directories in a sweep directory."""
 
+FAILURE_EXIT_CODES = {"bug": EXIT_BUG, "user_code": EXIT_USER_CODE, "bad_input": EXIT_BAD_INPUT}
+"""Exit code of a study with failed runs, by the runs' failure class, in order of precedence."""
+
+_FOREIGN = {
+    MANIFEST_FILE: "a run of `flexlink run`",
+    RUN_FILE: "a run of `flexlink run`",
+    METRICS_FILE: "a run of `flexlink run`",
+    "study.db": "a tuning of `flexlink tune`",
+}
+"""Files that make a folder something else than a sweep: it is never written into."""
+
+
+def study_exit_code(failed: dict[str, int], n_complete: int, n_diverged: int) -> int:
+    """The exit code of a study from its runs' outcomes (:mod:`flexlink.errors`).
+
+    Parameters
+    ----------
+    failed
+        Failed runs by class (:data:`~flexlink.studies.index.FAILURE_CLASSES`).
+    n_complete
+        Runs that completed (healthy or unhealthy).
+    n_diverged
+        Runs that stopped early.
+
+    Returns
+    -------
+    int
+        :data:`~flexlink.errors.EXIT_OK` when a run completed and none failed; with failed runs
+        the code of their class (a bug first, then a user's controller or estimator, then bad
+        input); with no failed and no completed run, :data:`~flexlink.errors.EXIT_DIVERGED`.
+    """
+    for name, code in FAILURE_EXIT_CODES.items():
+        if failed.get(name):
+            return code
+    if n_complete == 0 and (n_diverged or sum(failed.values()) == 0):
+        return EXIT_DIVERGED
+    return EXIT_OK
+
 
 @dataclass
 class SweepOutcome:
-    """What a call of :func:`run_sweep` did."""
+    """What a call of :func:`run_sweep` did.
+
+    ``n_failed_by_class`` counts the failed runs per class (``user_code``, ``bad_input``,
+    ``bug``); ``n_healthy + n_unhealthy`` runs completed.
+    """
 
     n_runs: int
     n_done: int
@@ -72,13 +144,104 @@ class SweepOutcome:
     wall_time_s: float
     out: str
     interrupted: Interrupted | None = None
+    n_healthy: int = 0
+    n_failed_by_class: dict[str, int] | None = None
+    n_pending: int = 0
+
+    @property
+    def n_complete(self) -> int:
+        """Runs of the sweep that completed (healthy or unhealthy)."""
+        return self.n_runs - self.n_failed - self.n_diverged - self.n_interrupted - self.n_pending
+
+    @property
+    def exit_code(self) -> int:
+        """The exit code of the sweep (:func:`study_exit_code`; not for an interrupted call)."""
+        return study_exit_code(self.n_failed_by_class or {}, self.n_complete, self.n_diverged)
+
+    def verdict(self) -> str:
+        """Why the sweep is no success, in one line (``""`` when its exit code is 0)."""
+        code = self.exit_code
+        if code == EXIT_OK:
+            return ""
+        by_class = self.n_failed_by_class or {}
+        if self.n_failed:
+            parts = [f"{n} {name.replace('_', ' ')}" for name, n in by_class.items() if n]
+            return f"{self.n_failed} of {self.n_runs} run(s) failed ({', '.join(parts)})"
+        return f"no run completed: {self.n_diverged} of {self.n_runs} run(s) diverged"
 
     def payload(self) -> dict[str, Any]:
         """The JSON summary printed by ``flexlink sweep --json``."""
         data = asdict(self)
         data.pop("interrupted")
         data["interrupted"] = self.interrupted is not None
+        data["n_failed_by_class"] = {c: (self.n_failed_by_class or {}).get(c, 0)
+                                     for c in FAILURE_CLASSES}  # fmt: skip
+        data["exit_code"] = self.exit_code
         return data
+
+
+def _listing(out: Path) -> list[str]:
+    try:
+        return sorted(p.name for p in out.iterdir())
+    except OSError as exc:
+        raise OutputError(f"--out {str(out)!r}: cannot be read ({exc.strerror})") from None
+
+
+def check_sweep_out(spec: SweepSpec, out: Path, force: bool = False, cli: bool = False) -> None:
+    """Fail unless ``out`` is new, empty, or this very sweep's directory (``force``: any sweep's).
+
+    Parameters
+    ----------
+    spec
+        The sweep to run there.
+    out
+        The sweep directory.
+    force
+        Accept a sweep directory of another definition (the sweep is redefined: its index,
+        summary and report list this sweep's runs only; nothing is removed).
+    cli
+        Name the command's options (``--out``, ``--force``) in the messages instead of the
+        Python arguments (``out``, ``force=True``).
+
+    Raises
+    ------
+    OutputError
+        If ``out`` holds a single run or a tuning (never written into, ``force`` or not).
+    ConfigurationError
+        If ``out`` holds a sweep whose runs differ from ``spec``'s and ``force`` is false, or the
+        outputs of a sweep without its index.
+    """
+    option, flag = ("--out", "--force") if cli else ("out", "force=True")
+    check_writable_directory(out, option)
+    if not is_directory(out, option):
+        return
+    names = _listing(out)
+    for name, what in _FOREIGN.items():
+        if name in names:
+            raise OutputError(
+                f"{option} {str(out)!r} holds {what} ({name}); a sweep is written into a folder of "
+                f"its own: give another {option}"
+            )
+    index = out / INDEX_FILE
+    if not exists(index, option):
+        mine = [n for n in ("sweep.nc", "summary.json", "report.html") if n in names]
+        if mine and not force:
+            raise ConfigurationError(
+                f"{option} {str(out)!r} holds {', '.join(mine)} but no {INDEX_FILE}: not a sweep "
+                f"this command can resume; give another {option}, or pass {flag} to overwrite"
+            )
+        return
+    old = {str(r.get("run_id")) for r in read_index(index)}
+    new = {r.run_id for r in spec.runs}
+    if old == new or force:
+        return
+    gone, added = len(old - new), len(new - old)
+    raise ConfigurationError(
+        f"{option} {str(out)!r} holds another sweep ({len(old)} runs, {gone} not in this one; "
+        f"this one has {len(new)}, {added} new): its file changed. Give another {option}, or "
+        f"pass {flag} to redefine the sweep there (its index, summary and report then list this "
+        f"sweep's runs only; the runs already done stay in {RUNS_DIR}/)"
+    )
 
 
 def _done_row(run_dir: Path) -> dict[str, Any] | None:
@@ -95,9 +258,12 @@ def _done_row(run_dir: Path) -> dict[str, Any] | None:
         metrics = read_metrics(run_dir)
     except (ConfigurationError, OSError, ValueError):
         return None
+    if not isinstance(metrics, dict):
+        return None
     status = "complete" if manifest["status"] == "complete" else "diverged"
     error = "" if status == "complete" else str(manifest.get("reason", ""))
-    return {"status": status, "health": metrics.get("health"), "error": error,
+    return {"status": status, "health": metrics.get("health"),
+            "health_reasons": health_reasons(metrics), "error": error, "failure": "",
             **scalar_metrics(metrics)}  # fmt: skip
 
 
@@ -128,7 +294,8 @@ def sweep_rows(spec: SweepSpec, out: Path) -> tuple[list[dict[str, Any]], list[i
             row.update(done)
             row["updated_utc"] = old.get("updated_utc")
         else:
-            row.update(status="pending", health=None, error=old.get("error") or "",
+            row.update(status="pending", health=None, health_reasons="",
+                       error=old.get("error") or "", failure=old.get("failure") or "",
                        updated_utc=old.get("updated_utc"))  # fmt: skip
             todo.append(run.index)
         rows.append(row)
@@ -145,6 +312,7 @@ def run_sweep(
     client: Any = None,
     progress: Callable[[int, int], None] | None = None,
     report: bool = True,
+    force: bool = False,
 ) -> SweepOutcome:
     """Run every run of ``spec`` that is not done into ``out`` (order of work in the module doc).
 
@@ -168,6 +336,8 @@ def run_sweep(
         ``progress(n_finished, n_runs)``, called as runs finish.
     report
         Write ``report.html`` with the other aggregates.
+    force
+        Redefine a sweep of ``out`` whose runs are not these (see :func:`check_sweep_out`).
 
     Returns
     -------
@@ -177,9 +347,11 @@ def run_sweep(
     from flexlink.studies.aggregate import write_aggregates
 
     start = time.perf_counter()
-    check_writable_directory(out, "--out")
     if retries < 0:
-        raise ConfigurationError(f"--retries must be >= 0, got {retries}")
+        raise ConfigurationError(f"retries must be >= 0, got {retries}")
+    check_sweep_out(spec, out, force)
+    if client is None and scheduler is not None:
+        check_scheduler_address(scheduler)  # before anything is written
     rows, todo = sweep_rows(spec, out)
     n_redone = sum(1 for i in todo if rows[i]["attempts"])
     index_path = out / INDEX_FILE
@@ -196,6 +368,8 @@ def run_sweep(
         write_aggregates(out, rows, spec.axes, report=report)
     counts = {s: sum(1 for r in rows if r["status"] == s) for s in
               ("complete", "diverged", "failed", "interrupted")}  # fmt: skip
+    by_class = {c: sum(1 for r in rows if r["status"] == "failed" and _class(r) == c)
+                for c in FAILURE_CLASSES}  # fmt: skip
     return SweepOutcome(
         n_runs=len(rows),
         n_done=counts["complete"] + counts["diverged"] - n_skipped,
@@ -210,7 +384,18 @@ def run_sweep(
         wall_time_s=time.perf_counter() - start,
         out=str(out),
         interrupted=stopped,
+        n_healthy=sum(
+            1 for r in rows if r["status"] == "complete" and r.get("health") == "healthy"
+        ),
+        n_failed_by_class=by_class,
+        n_pending=sum(1 for r in rows if r["status"] in ("pending", "running")),
     )
+
+
+def _class(row: dict[str, Any]) -> str:
+    """A failed row's class (``bug`` when it says none: a worker died, or an older index)."""
+    value = row.get("failure")
+    return value if value in FAILURE_CLASSES else "bug"
 
 
 def _run_todo(
@@ -294,12 +479,16 @@ def _summary(future: Any) -> dict[str, Any]:
     except Exception as err:  # cancelled or lost
         exc = err
     text = " ".join(f"{type(exc).__name__}: {exc}".split())
-    return {"status": "failed", "error": text, "health": None, "metrics": {}, "worker": None,
-            "task_s": None}  # fmt: skip
+    return {"status": "failed", "error": f"its worker failed: {text}", "failure": "bug",
+            "health": None, "metrics": {}, "worker": None, "task_s": None}  # fmt: skip
 
 
 def _record(row: dict[str, Any], summary: dict[str, Any]) -> None:
+    failed = summary["status"] == "failed"
+    failure = summary.get("failure") if summary.get("failure") in FAILURE_CLASSES else "bug"
     row.update(status=summary["status"], health=summary.get("health"),
-               error=summary.get("error") or "", worker=summary.get("worker"),
-               task_s=summary.get("task_s"), updated_utc=utc_now())  # fmt: skip
+               health_reasons=summary.get("health_reasons") or "",
+               error=summary.get("error") or "", failure=failure if failed else "",
+               worker=summary.get("worker"), task_s=summary.get("task_s"),
+               updated_utc=utc_now())  # fmt: skip
     row.update(summary.get("metrics") or {})

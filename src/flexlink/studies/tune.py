@@ -22,14 +22,24 @@ A tuning file names a base experiment, the keys to search and the objective::
     values = [0.95, 1.05]
 
 The sampler is TPE. The study is stored in ``DIR/study.db`` (SQLite), so rerunning the same
-command resumes it. Each trial is a sweep of the scenarios with the trial's values applied to the
-base experiment, run by :func:`flexlink.studies.sweep.run_sweep` on the same Dask client into
-``DIR/trials/<hash of the values>/`` (so a trial interrupted by a kill is resumed with the same
-values and its finished runs are kept). A trial fails when one of its runs diverges or fails, when
-its values are invalid for the experiment, or when the objective is not finite. Several trials run
-at once when the scenarios are fewer than the workers. At the end ``DIR/best.toml`` (an
-experiment file: the base with the best values, for ``flexlink run``), ``DIR/history.json`` and
-``DIR/history.png`` are written.
+command resumes it. The study records its definition (everything in the file but ``trials``):
+a rerun whose definition changed (another direction, objective, searched key or bound, scenario,
+duration or base experiment) is refused, unless ``force``, which starts a new study in the same
+``study.db`` (the old one is kept there, never mixed with the new one; its trial folders stay).
+A folder that holds a single run or a sweep is never used.
+
+Each trial is a sweep of the scenarios with the trial's values applied to the base experiment, run
+by :func:`flexlink.studies.sweep.run_sweep` on the same Dask client into
+``DIR/trials/<hash of the definition and the values>/`` (so a trial interrupted by a kill is
+resumed with the same values and its finished runs are kept). A trial fails when one of its runs
+diverges (class ``diverged``) or fails (``user_code``, ``bad_input`` or ``bug``, as the run's
+failure), when its values are invalid for the experiment (``bad_input``), or when the objective
+is not finite (``objective``: a division by zero, an overflow, a metric without a value); its
+reason and class are kept with it. Several trials run at once when the scenarios are fewer than
+the workers. At the end ``DIR/best.toml`` (an experiment file: the base with the best values, for
+``flexlink run``), ``DIR/history.json`` and ``DIR/history.png`` are written.
+
+A tuning in which no trial completed is no success: :func:`tuning_exit_code` gives its exit code.
 """
 
 from __future__ import annotations
@@ -46,19 +56,29 @@ from typing import Any, Literal
 
 from pydantic import Field, field_validator, model_validator
 
-from flexlink.atomic import check_writable_directory, write_text_atomic
-from flexlink.errors import ConfigurationError, FlexlinkError
+from flexlink.atomic import check_writable_directory, exists, is_directory, write_text_atomic
+from flexlink.errors import (
+    EXIT_BAD_INPUT,
+    EXIT_BUG,
+    EXIT_DIVERGED,
+    EXIT_OK,
+    EXIT_USER_CODE,
+    ConfigurationError,
+    FlexlinkError,
+    OutputError,
+)
 from flexlink.experiments.config import ExperimentConfig
 from flexlink.experiments.runner import with_overrides
 from flexlink.interrupts import InterruptGuard
-from flexlink.studies.engine import dask_client
-from flexlink.studies.index import INDEX_FILE, read_index
+from flexlink.studies.engine import check_scheduler_address, dask_client
+from flexlink.studies.index import FAILURE_CLASSES, INDEX_FILE, read_index
 from flexlink.studies.objective import Objective
 from flexlink.studies.spec import (
     GridAxis,
     RandomAxis,
     SweepSettings,
     SweepSpec,
+    _check_axes,
     _Key,
     _Table,
     expand_runs,
@@ -68,9 +88,28 @@ from flexlink.studies.spec import (
 )
 from flexlink.studies.sweep import run_sweep
 
-__all__ = ["SearchParam", "TuneFile", "TuneSettings", "TuneSpec", "load_tuning", "run_tuning"]
+__all__ = [
+    "TRIAL_FAILURES",
+    "SearchParam",
+    "TuneFile",
+    "TuneSettings",
+    "TuneSpec",
+    "check_tune_out",
+    "load_tuning",
+    "run_tuning",
+    "tuning_exit_code",
+]
 
 STUDY_NAME = "flexlink-tune"
+"""Name of the first study in ``study.db``; a study started with ``force`` adds ``-2``, ``-3``…"""
+STUDY_FILE = "study.db"
+TRIAL_FAILURES = ("diverged", *FAILURE_CLASSES, "objective")
+"""Classes of a failed trial: a run diverged, a run failed (by its class), no objective value."""
+_TRIAL_EXIT_CODES = {"bug": EXIT_BUG, "user_code": EXIT_USER_CODE, "bad_input": EXIT_BAD_INPUT,
+                     "objective": EXIT_BAD_INPUT, "diverged": EXIT_DIVERGED}  # fmt: skip
+_FOREIGN = {"manifest.json": "a run of `flexlink run`", "run.nc": "a run of `flexlink run`",
+            "metrics.json": "a run of `flexlink run`",
+            INDEX_FILE: "a sweep of `flexlink sweep`"}  # fmt: skip
 
 
 class SearchParam(_Table):
@@ -149,6 +188,73 @@ class TuneSpec:
         """The parsed objective."""
         return Objective(self.settings.objective)
 
+    def definition(self) -> dict[str, Any]:
+        """Everything that defines the study (the file but ``trials``), JSON-ready."""
+        settings = self.settings.model_dump(mode="json")
+        settings.pop("trials")
+        return {"base": self.base.model_dump(mode="json"), "tune": settings}
+
+    @property
+    def fingerprint(self) -> str:
+        """12 hex digits of a hash of :meth:`definition`."""
+        text = json.dumps(self.definition(), sort_keys=True, default=str)
+        return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+
+def tuning_exit_code(failed: dict[str, int], n_complete: int) -> int:
+    """The exit code of a tuning from its trials (:mod:`flexlink.errors`).
+
+    Parameters
+    ----------
+    failed
+        Failed trials by class (:data:`TRIAL_FAILURES`).
+    n_complete
+        Trials with an objective value.
+
+    Returns
+    -------
+    int
+        A bug in a trial: 1; a user's controller or estimator that failed: 5. Otherwise 0 when a
+        trial completed; when none did, the code of the failures' worst class (bad input or no
+        objective value 2, diverged 4).
+    """
+    for name in ("bug", "user_code"):
+        if failed.get(name):
+            return _TRIAL_EXIT_CODES[name]
+    if n_complete:
+        return EXIT_OK
+    for name in ("bad_input", "objective", "diverged"):
+        if failed.get(name):
+            return _TRIAL_EXIT_CODES[name]
+    return EXIT_BAD_INPUT  # no trial at all: nothing was tuned
+
+
+def check_tune_out(out: Path, cli: bool = False) -> None:
+    """Fail if ``out`` cannot hold a tuning: not writable, or a single run's or a sweep's folder.
+
+    Parameters
+    ----------
+    out
+        The tuning directory.
+    cli
+        Name the command's option (``--out``) instead of the Python argument (``out``).
+
+    Raises
+    ------
+    OutputError
+        If ``out`` cannot be written, or holds a run or a sweep (never written into).
+    """
+    option = "--out" if cli else "out"
+    check_writable_directory(out, option)
+    if not is_directory(out, option):
+        return
+    for name, what in _FOREIGN.items():
+        if exists(out / name, option):
+            raise OutputError(
+                f"{option} {str(out)!r} holds {what} ({name}); a tuning is written into a folder "
+                f"of its own: give another {option}"
+            )
+
 
 def load_tuning(path: str | Path) -> TuneSpec:
     """Load and validate a tuning file (one-line errors naming the file and the key path).
@@ -166,11 +272,13 @@ def load_tuning(path: str | Path) -> TuneSpec:
         for bound in (p.low, p.high):
             value = int(bound) if p.integer else bound
             with_overrides(base, {p.key: value}, source=f"{path}: tune.param[{i}]")
+    scenarios = spec.tune.scenarios()  # every scenario value and the duration, checked once
+    _check_axes(scenarios, base, str(path), expand_runs(scenarios, base), table="tune")
     return TuneSpec(path, spec.tune, base, base_name)
 
 
-def _values_dir(values: dict[str, Any]) -> str:
-    text = json.dumps(values, sort_keys=True, default=str)
+def _values_dir(values: dict[str, Any], fingerprint: str = "") -> str:
+    text = json.dumps([fingerprint, values], sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:12]
 
 
@@ -184,31 +292,131 @@ def _suggest(trial: Any, params: list[SearchParam]) -> dict[str, Any]:
     return values
 
 
+@dataclass(frozen=True)
+class _TrialResult:
+    """What one trial gave: its value, or why it has none (reason and class)."""
+
+    value: float | None
+    reason: str
+    failure: str
+    folder: str
+
+
 def _run_trial(spec: TuneSpec, values: dict[str, Any], out: Path, guard: InterruptGuard,
-               client: Any) -> tuple[float | None, str, str]:  # fmt: skip
-    """Run one trial's scenarios; return (value or None, reason of a failure, its directory)."""
-    folder = out / "trials" / _values_dir(values)
+               client: Any) -> _TrialResult:  # fmt: skip
+    """Run one trial's scenarios; return its value, or the reason and class of its failure."""
+    folder = out / "trials" / _values_dir(values, spec.fingerprint)
     try:
         base = with_overrides(spec.base, values, source=f"{spec.path}: trial values {values}")
     except FlexlinkError as exc:
-        return None, str(exc), str(folder)
+        return _TrialResult(None, str(exc), "bad_input", str(folder))
     settings = spec.settings.scenarios()
     sweep = SweepSpec(spec.path, settings, base, spec.base_name, expand_runs(settings, base))
     outcome = run_sweep(sweep, folder, guard, client=client, report=False)
     if outcome.interrupted is not None:
-        return None, "interrupted", str(folder)
+        return _TrialResult(None, "interrupted", "", str(folder))
     rows = read_index(folder / INDEX_FILE)
     bad = [r for r in rows if r["status"] != "complete"]
     if bad:
-        why = f"{len(bad)} of {len(rows)} run(s) {bad[0]['status']}: {bad[0].get('error') or ''}"
-        return None, why.strip(), str(folder)
+        failed = [r for r in bad if r["status"] == "failed"]
+        first = failed[0] if failed else bad[0]
+        why = f"{len(bad)} of {len(rows)} run(s) {first['status']}: {first.get('error') or ''}"
+        failure = "diverged"
+        if failed:
+            classes = {r.get("failure") for r in failed}
+            failure = next((c for c in ("bug", "user_code", "bad_input") if c in classes), "bug")
+        return _TrialResult(None, why.strip(), failure, str(folder))
     try:
         value = spec.objective.evaluate(rows)
     except ValueError as exc:
         raise ConfigurationError(f"{spec.path}: tune.objective: {exc}") from None
     if not math.isfinite(value):
-        return None, f"objective is {value}", str(folder)
-    return value, "", str(folder)
+        return _TrialResult(None, spec.objective.explain(value), "objective", str(folder))
+    return _TrialResult(value, "", "", str(folder))
+
+
+def _study_names(storage: Any) -> list[str]:
+    """The tuning's studies in ``storage``, oldest first."""
+    import optuna
+
+    names = [n for n in optuna.get_all_study_names(storage)
+             if n == STUDY_NAME or n.startswith(f"{STUDY_NAME}-")]  # fmt: skip
+
+    def number(name: str) -> int:
+        tail = name.removeprefix(STUDY_NAME).lstrip("-")
+        return int(tail) if tail.isdigit() else 1
+
+    return sorted(names, key=number)
+
+
+def _changes(old: dict[str, Any], new: dict[str, Any]) -> str:
+    """What differs between two study definitions, in a few words."""
+    parts = []
+    old_t, new_t = old.get("tune", {}), new.get("tune", {})
+    for key in ("direction", "objective"):
+        if old_t.get(key) != new_t.get(key):
+            parts.append(f"{key} {old_t.get(key)!r} -> {new_t.get(key)!r}")
+    old_keys = [p.get("key") for p in old_t.get("param", [])]
+    new_keys = [p.get("key") for p in new_t.get("param", [])]
+    if old_keys != new_keys:
+        parts.append(f"searched keys {old_keys} -> {new_keys}")
+    elif old_t.get("param") != new_t.get("param"):
+        parts.append("the searched keys' bounds or scale")
+    rest = {k for k in {*old_t, *new_t} if k not in ("direction", "objective", "param")}
+    if any(old_t.get(k) != new_t.get(k) for k in rest):
+        parts.append("the scenarios, seed or duration")
+    if old.get("base") != new.get("base"):
+        parts.append("the base experiment")
+    return "; ".join(parts) or "its settings"
+
+
+def _open_study(spec: TuneSpec, out: Path, force: bool, cli: bool) -> Any:
+    """The study of ``out/study.db`` for ``spec``: resumed, new, or refused (see module doc)."""
+    import optuna
+
+    path = out / STUDY_FILE
+    flag, option = ("--force", "--out") if cli else ("force=True", "out")
+    storage_url = f"sqlite:///{path}"
+    definition = spec.definition()
+    try:
+        storage = optuna.storages.RDBStorage(storage_url)
+        names = _study_names(storage)
+        name = names[-1] if names else STUDY_NAME
+        study = optuna.create_study(study_name=name, storage=storage, load_if_exists=True,
+                                    direction=spec.settings.direction)  # fmt: skip
+        stored = study.user_attrs.get("definition")
+        if stored is None and study.trials:  # a study of an older flexlink: what it shows
+            stored = {"tune": {"direction": study.direction.name.lower(),
+                               "param": [{"key": k} for k in study.trials[0].params]}}  # fmt: skip
+            known = {"tune": {"direction": definition["tune"]["direction"],
+                              "param": [{"key": p["key"]} for p in
+                                        definition["tune"]["param"]]}}  # fmt: skip
+            stored = definition if stored == known else stored
+        if stored is not None and stored != definition:
+            if not force:
+                raise ConfigurationError(
+                    f"{option} {str(out)!r} holds another tuning ({_changes(stored, definition)}"
+                    f"); give another {option}, or pass {flag} to start a new study there (the "
+                    "old one is kept in study.db, not mixed with the new one)"
+                )
+            name = f"{STUDY_NAME}-{len(names) + 1 if names else 2}"
+            study = optuna.create_study(study_name=name, storage=storage,
+                                        direction=spec.settings.direction)  # fmt: skip
+        study.set_user_attr("definition", definition)
+    except FlexlinkError:
+        raise
+    except Exception as exc:  # the database's own errors (sqlalchemy, sqlite3)
+        text = " ".join(str(exc).split("\n")[0].split()) or type(exc).__name__
+        raise ConfigurationError(
+            f"{str(path)!r} is not a readable Optuna study ({text}); move it away or give "
+            f"another {option}"
+        ) from None
+    return name, storage
+
+
+def _trial_failure(trial: Any) -> str:
+    value = trial.user_attrs.get("failure")
+    return value if value in TRIAL_FAILURES else "bug"
 
 
 def run_tuning(
@@ -219,6 +427,8 @@ def run_tuning(
     scheduler: str | None = None,
     client: Any = None,
     progress: Any = None,
+    force: bool = False,
+    cli: bool = False,
 ) -> dict[str, Any]:
     """Run (or resume) the tuning into ``out``; return the outcome as a JSON-ready dict.
 
@@ -234,20 +444,33 @@ def run_tuning(
         The Dask engine, as for :func:`flexlink.studies.sweep.run_sweep`.
     progress
         ``progress(n_finished, n_trials)``, called as trials finish.
+    force
+        Start a new study when ``out`` holds one of another definition (see the module doc).
+    cli
+        Name the command's options (``--out``, ``--force``) in the messages.
+
+    Returns
+    -------
+    dict
+        Counts of the trials (``n_complete``, ``n_failed``, ``n_failed_by_class``), the best
+        value, parameters and file, ``interrupted`` (and ``interrupted_by``: the signal's name),
+        ``exit_code`` (:func:`tuning_exit_code`) and ``verdict`` (why it is no success, or
+        ``""``).
     """
     import optuna
     from optuna.trial import TrialState
 
     start = time.perf_counter()
-    check_writable_directory(out, "--out")
+    check_tune_out(out, cli)
+    if client is None and scheduler is not None:
+        check_scheduler_address(scheduler, "--scheduler" if cli else "scheduler")
     out.mkdir(parents=True, exist_ok=True)
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    storage = f"sqlite:///{out / 'study.db'}"
-    study = optuna.create_study(study_name=STUDY_NAME, storage=storage, load_if_exists=True,
-                                direction=spec.settings.direction)  # fmt: skip
+    name, storage = _open_study(spec, out, force, cli)
+    study = optuna.load_study(study_name=name, storage=storage)
     # A resumed call must not draw the first call's values again: seed by the trials so far.
     sampler = optuna.samplers.TPESampler(seed=spec.settings.seed + len(study.trials))
-    study = optuna.load_study(study_name=STUDY_NAME, storage=storage, sampler=sampler)
+    study = optuna.load_study(study_name=name, storage=storage, sampler=sampler)
     for stale in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
         # left by a killed call: failed, and its values tried again (their runs are kept)
         study.tell(stale.number, state=TrialState.FAIL)
@@ -262,7 +485,7 @@ def run_tuning(
 
     n_scenarios = len(expand_runs(spec.settings.scenarios(), spec.base))
     if finished() >= spec.settings.trials:  # nothing to do: no engine to start
-        return _write_outputs(spec, out, study, finished(), time.perf_counter() - start, False)
+        return _write_outputs(spec, out, study, finished(), time.perf_counter() - start, None)
     context = nullcontext(client) if client is not None else dask_client(workers, scheduler)
     with context as active, ThreadPoolExecutor(max_workers=8) as pool, guard.deferred():
         threads = sum(active.nthreads().values()) or 1
@@ -282,19 +505,21 @@ def run_tuning(
             ready, _ = wait(list(running), timeout=0.5, return_when=FIRST_COMPLETED)
             for future in ready:
                 trial = running.pop(future)
-                value, reason, folder = future.result()
-                trial.set_user_attr("dir", folder)
-                if reason == "interrupted":
+                result = future.result()
+                trial.set_user_attr("dir", result.folder)
+                if result.reason == "interrupted":
                     continue  # left RUNNING: the next call tries these values again
-                if value is None:
-                    trial.set_user_attr("reason", reason)
+                if result.value is None:
+                    trial.set_user_attr("reason", result.reason)
+                    trial.set_user_attr("failure", result.failure)
                     study.tell(trial, state=TrialState.FAIL)
                 else:
-                    study.tell(trial, value)
+                    study.tell(trial, result.value)
         for future in running:
             future.result()
+    stopped = guard.interrupted() if guard.requested else None
     return _write_outputs(spec, out, study, finished(), time.perf_counter() - start,
-                          guard.requested)  # fmt: skip
+                          stopped)  # fmt: skip
 
 
 def _toml_value(value: Any) -> str:
@@ -334,7 +559,7 @@ def best_experiment_toml(spec: TuneSpec, values: dict[str, Any], objective: floa
 
 
 def _write_outputs(spec: TuneSpec, out: Path, study: Any, n_finished: int, wall: float,
-                   interrupted: bool) -> dict[str, Any]:  # fmt: skip
+                   interrupted: Any) -> dict[str, Any]:  # fmt: skip
     from optuna.trial import TrialState
 
     from flexlink.plotting.studies import plot_tuning_history
@@ -343,8 +568,9 @@ def _write_outputs(spec: TuneSpec, out: Path, study: Any, n_finished: int, wall:
     trials = [t for t in study.get_trials(deepcopy=False)
               if f"stale_{t.number}" not in stale and t.state != TrialState.RUNNING]  # fmt: skip
     history = [{"number": t.number, "state": t.state.name, "value": t.value, "params": t.params,
-                "reason": t.user_attrs.get("reason", ""), "dir": t.user_attrs.get("dir")}
-               for t in trials]  # fmt: skip
+                "reason": t.user_attrs.get("reason", ""),
+                "failure": _trial_failure(t) if t.state == TrialState.FAIL else "",
+                "dir": t.user_attrs.get("dir")} for t in trials]  # fmt: skip
     write_text_atomic(json.dumps(history, indent=2) + "\n", out / "history.json")
     complete = [t for t in trials if t.state == TrialState.COMPLETE]
     best_file = None
@@ -357,15 +583,31 @@ def _write_outputs(spec: TuneSpec, out: Path, study: Any, n_finished: int, wall:
     plot_tuning_history([h["number"] for h in history], [h["value"] for h in history],
                         spec.settings.direction, spec.settings.objective,
                         out / "history.png")  # fmt: skip
+    failed = [t for t in trials if t.state == TrialState.FAIL]
+    by_class = {c: sum(1 for t in failed if _trial_failure(t) == c) for c in TRIAL_FAILURES}
+    code = tuning_exit_code(by_class, len(complete))
+    verdict = ""
+    if code != EXIT_OK:
+        parts = ", ".join(f"{n} {c.replace('_', ' ')}" for c, n in by_class.items() if n)
+        reasons = [t.user_attrs.get("reason", "") for t in failed]
+        first = next((r for r in reasons if r), "")
+        head = "no trial completed" if not complete else "some trials failed"
+        verdict = f"{head}: {len(failed)} of {len(trials)} failed ({parts})"
+        verdict += f"; first reason: {first}" if first else ""
     return {
         "n_trials": len(trials),
         "n_complete": len(complete),
-        "n_failed": sum(1 for t in trials if t.state == TrialState.FAIL),
+        "n_failed": len(failed),
+        "n_failed_by_class": by_class,
+        "exit_code": code,
+        "verdict": verdict,
         "best_value": best_value,
         "best_params": best_params,
         "best_file": str(best_file) if best_file else None,
         "history_file": str(out / "history.png"),
         "wall_time_s": wall,
-        "interrupted": interrupted,
+        "interrupted": interrupted is not None,
+        "interrupted_by": interrupted.signal_name if interrupted is not None else None,
+        "interrupted_exit_code": interrupted.exit_code if interrupted is not None else None,
         "n_finished": n_finished,
     }
