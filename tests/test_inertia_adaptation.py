@@ -110,7 +110,8 @@ def test_the_adaptation_finds_a_heavier_rig_and_tracks_it_better(robust) -> None
     )
     theta = adapted.record.inertia_error[-1]
     assert np.all((theta > 0.75 * truth) & (theta < 1.1 * truth)), (theta, truth)
-    assert max(adapted.metrics["joint_error_max_deg"]) < 0.7 * max(
-        plain.metrics["joint_error_max_deg"]
+    # against the reference the cranks are given (robust shifts the plan by half the bending)
+    assert max(adapted.metrics["joint_tracking_error_max_deg"]) < 0.7 * max(
+        plain.metrics["joint_tracking_error_max_deg"]
     )
     assert "inertia_error" in adapted.dataset
