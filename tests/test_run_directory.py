@@ -382,3 +382,18 @@ def test_any_command_interrupted_ends_in_one_line(tmp_path: Path) -> None:
         with xr.open_dataset(out / "simulation.nc") as ds:
             assert ds.attrs["status"] == "incomplete" and "interrupted" in ds.attrs["message"]
         assert _hidden(out) == []
+
+
+def test_a_run_is_never_saved_into_a_sweeps_directory(tmp_path: Path) -> None:
+    """With force=True too: the sweep's report.html is the sweep's, not a run's to replace."""
+    from flexlink import run as run_experiment
+
+    sweep_dir = tmp_path / "sweep"
+    sweep_dir.mkdir()
+    (sweep_dir / "index.parquet").write_bytes(b"PAR1")
+    (sweep_dir / "report.html").write_text("the sweep's report")
+    result = run_experiment("paper", duration=0.01)
+    with pytest.raises(ConfigurationError, match="holds a sweep"):
+        result.save(sweep_dir, force=True)
+    assert (sweep_dir / "report.html").read_text() == "the sweep's report"
+    assert sorted(p.name for p in sweep_dir.iterdir()) == ["index.parquet", "report.html"]

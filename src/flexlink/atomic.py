@@ -142,48 +142,12 @@ def is_file(path: str | os.PathLike[str], field: str) -> bool:
 
 
 def exists(path: str | os.PathLike[str], field: str) -> bool:
-    """Whether anything is at ``path``, with the path checked first (:func:`check_path`).
-
-    Parameters
-    ----------
-    path
-        The path to test.
-    field
-        The option or key that named it, for the error message.
-
-    Returns
-    -------
-    bool
-        ``True`` when a file, directory or anything else is there.
-
-    Raises
-    ------
-    OutputError
-        If the path cannot be used, or the operating system refuses to look (no permission).
-    """
+    """Whether anything is at ``path`` (checked and raising as :func:`is_file`)."""
     return _stat_test(Path(path), field, "any")
 
 
 def is_directory(path: str | os.PathLike[str], field: str) -> bool:
-    """Whether ``path`` is a directory, with the path checked first (:func:`check_path`).
-
-    Parameters
-    ----------
-    path
-        The path to test.
-    field
-        The option or key that named it, for the error message.
-
-    Returns
-    -------
-    bool
-        ``True`` for a directory (or a link to one); ``False`` when nothing is there.
-
-    Raises
-    ------
-    OutputError
-        If the path cannot be used, or the operating system refuses to look (no permission).
-    """
+    """Whether ``path`` is a directory (checked and raising as :func:`is_file`)."""
     return _stat_test(Path(path), field, "dir")
 
 

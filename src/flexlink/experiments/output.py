@@ -65,6 +65,8 @@ __all__ = [
 ]
 
 REPORT_FILE = "report.html"
+_STUDY_OUTPUTS = {"index.parquet": "a sweep", "study.db": "a tuning"}
+"""Files that mark a study's directory, which a run never writes into, even with ``force``."""
 
 
 def _figure_files() -> tuple[str, ...]:
@@ -94,6 +96,11 @@ def check_output_dir(
         If it holds an earlier run's files and ``force`` is false.
     """
     check_writable_directory(out, option)
+    for name, what in _STUDY_OUTPUTS.items():
+        if (out / name).exists():  # its report.html is the study's: never replaced by a run's
+            raise ConfigurationError(
+                f"{option} {str(out)!r} holds {what} ({name}); write the run to another directory"
+            )
     existing = [str(out / name) for name in _outputs() if (out / name).exists()]
     if existing and not force:
         raise ConfigurationError(
