@@ -3,10 +3,16 @@
 from __future__ import annotations
 
 import os
+import shutil
+from pathlib import Path
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 from flexlink import __version__
+
+# autosummary writes one page per module here at every build; pages of modules that were since
+# moved or removed would otherwise stay behind and fail the build (not in any toctree)
+shutil.rmtree(Path(__file__).parent / "_generated", ignore_errors=True)
 
 project = "flexlink"
 author = "the flexlink developers"
@@ -28,4 +34,4 @@ numpydoc_class_members_toctree = False
 myst_heading_anchors = 3
 html_theme = "alabaster"
 html_static_path: list[str] = []
-suppress_warnings = ["myst.xref_missing", "myst.header"]
+suppress_warnings: list[str] = []
