@@ -17,9 +17,10 @@ from flexlink.results.consistency import (
 
 CONSISTENT_FACTOR = 4.0
 """The measurement-noise factor that makes the paper's EKF consistent on its nominal rig: its
-tested NIS mean was 3.57–4.27 over 19 of 20 seeds (5.43 on one); with the shipped 2.5 it is
-5.2–6.7 (the 2-element model's numerical prediction error and the quantisation are not in the
-filter's noise), and 7.5 gives 2.0–2.3."""
+tested NIS mean was 3.57–4.27 over 19 of 20 seeds (5.43 on one, outside its band); with the
+shipped 2.5 it is 5.2–6.7 (the 2-element model's numerical prediction error and the
+quantisation are not in the filter's noise), inside the band in 1 of 8 seeds, and 7.5 gives
+2.0–2.3."""
 
 
 def _ar1(phi: float, n: int, rng: np.random.Generator, columns: int = 1) -> np.ndarray:
@@ -67,6 +68,16 @@ def test_a_filter_wrong_by_three_in_its_innovation_covariance_is_rejected(scale:
         for seed in range(50)
     )
     assert rejected == 50
+
+
+def test_a_diverging_filter_cannot_widen_its_own_band() -> None:
+    """Innovations growing without bound spread as much as they grow: the band comes from the
+    variance a consistent filter has, so the run is rejected however correlated it is."""
+    t = np.arange(1200) * 1e-3
+    nis = _correlated_nis(0.95, 1200, 4, 0) * np.exp(t / 0.1)
+    verdict = nis_consistency(t, nis, 4, from_s=0.0)
+    assert verdict["estimator_consistent"] is False
+    assert verdict["nis_test_band"][1] < 12.0  # no wider than one χ²(4) sample's 95 % interval
 
 
 def test_too_short_a_run_is_not_tested_and_says_why() -> None:

@@ -8,22 +8,28 @@ high modes and the slowly varying operating point make them correlated over tens
 (an integrated autocorrelation time of 30–90 samples on the paper's run), so that test rejects
 every real filter.
 
-This test asks the same question, whether ``E[NIS] = m``, with the uncertainty of the mean
-measured on the run itself:
+This test asks the same question, whether ``E[NIS] = m``, with the number of independent
+samples the run really holds:
 
 1. the samples before ``from_s`` (the filter's start-up transient) and non-finite ones are left
    out; ``N`` remain;
 2. the integrated autocorrelation time ``τ`` of the NIS sequence is estimated with Geyer's
    initial positive sequence (the sum of the autocorrelations, taken in adjacent pairs while a
-   pair is positive), and ``N_eff = N / τ`` is its effective sample size;
-3. the standard error of the mean is ``s / √N_eff`` (``s`` the sample standard deviation: no
-   χ² shape is assumed), and the filter is consistent when ``|mean − m|`` is at most the
-   two-sided Student-t quantile of probability ``probability`` with ``N_eff − 1`` degrees of
-   freedom times that error. The band ``m ± t·se`` is reported as ``nis_test_band``.
+   pair is positive), and ``N_eff = N / τ``, kept within ``[1, N]``, is its effective sample
+   size;
+3. the filter is consistent when the mean lies in the two-sided χ² band of probability
+   ``probability`` for the mean of ``N_eff`` independent χ²(m) samples,
+   ``χ²(N_eff m) / N_eff``: the textbook band with the effective sample size. It is reported
+   as ``nis_test_band``.
 
-A run with fewer than :data:`MIN_NIS_SAMPLES` tested samples or fewer than
-:data:`MIN_EFFECTIVE_SAMPLES` effective ones is not tested (``estimator_consistent`` is
-``None``, and ``nis_test_note`` says why). An estimator without a NIS is not tested either.
+The band's width comes from the χ² variance a consistent filter has (``2m``), not from the run's
+own spread: a diverging or badly mismatched filter, whose NIS spreads as much as it grows,
+cannot widen its own band. With ``N_eff = 1`` (innovations correlated over the whole run) the
+band is that of one sample's χ²(m), the most a correlated run can be allowed.
+
+A run with fewer than :data:`MIN_NIS_SAMPLES` tested samples is not tested
+(``estimator_consistent`` is ``None``, and ``nis_test_note`` says why). An estimator without a
+NIS is not tested either.
 """
 
 from __future__ import annotations
@@ -31,10 +37,9 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from scipy.stats import t as student_t
+from scipy.stats import chi2
 
 __all__ = [
-    "MIN_EFFECTIVE_SAMPLES",
     "MIN_NIS_SAMPLES",
     "integrated_autocorrelation_time",
     "nis_consistency",
@@ -42,10 +47,6 @@ __all__ = [
 
 MIN_NIS_SAMPLES = 50
 """Fewest tested samples: below this the autocorrelation itself cannot be estimated."""
-MIN_EFFECTIVE_SAMPLES = 4
-"""Fewest effective samples: below this the standard error of the mean is itself too uncertain
-for a verdict. The Student-t quantile widens the band as they fall (3.2 standard errors at 4,
-2.1 at the 15–40 of the paper's 1.2 s run), so a short run is judged only on what it shows."""
 
 
 def integrated_autocorrelation_time(x: np.ndarray) -> float:
@@ -132,19 +133,12 @@ def nis_consistency(
         )
         return verdict
     tau = integrated_autocorrelation_time(x)
-    n_eff = x.size / tau
+    n_eff = float(min(x.size, max(1.0, x.size / tau)))
     verdict["nis_autocorrelation_time"] = tau if np.isfinite(tau) else None
-    verdict["nis_effective_samples"] = float(n_eff)
-    if n_eff < MIN_EFFECTIVE_SAMPLES:
-        verdict["nis_test_note"] = (
-            f"not tested: {n_eff:.3g} effective samples (autocorrelation time {tau:.3g} "
-            f"samples), the test needs {MIN_EFFECTIVE_SAMPLES}; run longer"
-        )
-        return verdict
-    half = float(student_t.ppf(0.5 * (1.0 + probability), n_eff - 1.0)) * float(
-        np.std(x, ddof=1) / np.sqrt(n_eff)
-    )
-    m = float(n_measurements)
-    verdict["nis_test_band"] = [max(0.0, m - half), m + half]
-    verdict["estimator_consistent"] = bool(abs(float(np.mean(x)) - m) <= half)
+    verdict["nis_effective_samples"] = n_eff
+    tail = 0.5 * (1.0 - probability)
+    dof = n_eff * n_measurements
+    low, high = (float(chi2.ppf(p, dof)) / n_eff for p in (tail, 1.0 - tail))
+    verdict["nis_test_band"] = [low, high]
+    verdict["estimator_consistent"] = bool(low <= float(np.mean(x)) <= high)
     return verdict
