@@ -46,15 +46,14 @@ from flexlink.cli.limits import (
 from flexlink.cli.outputs import check_output_files, staged_outputs
 from flexlink.dynamics import ERLSModel, compiled, linearize_model, modal_analysis
 from flexlink.dynamics.dofs import KIND_ROT
+from flexlink.dynamics.factory import DEFAULT_PARAMETER_SETS, default_model
 from flexlink.errors import FlexlinkError
 from flexlink.interrupts import InterruptGuard
 from flexlink.mechanisms import (
     DEFAULT_WORKING_MODE,
     MECHANISMS,
-    build_mechanism,
     inverse_kinematics,
 )
-from flexlink.params import load_parameter_set
 from flexlink.results.timeseries import erls_end_effector
 from flexlink.simulation import (
     DEFAULT_STEP_S,
@@ -78,13 +77,6 @@ __all__ = [
     "modes",
     "simulate_command",
 ]
-
-DEFAULT_PARAMETER_SETS: dict[str, str] = {
-    "five-bar": "paper-5r",
-    "four-bar": "steel-four-bar",
-    "single-link": "steel-single-link",
-}
-"""Parameter set each mechanism is built from."""
 
 DEFAULT_POINT_M: dict[str, tuple[float, float]] = {"five-bar": (0.15, 0.51)}
 """Default end-effector position (m) of mechanisms placed by inverse kinematics."""
@@ -162,10 +154,7 @@ def _elements(text: str | None) -> int | None:
 def _model(mechanism: str, elements: int | None, damping: bool = True) -> ERLSModel:
     if mechanism not in MECHANISMS:
         fail(f"unknown mechanism {mechanism!r}; valid: {', '.join(MECHANISMS)}")
-    params = load_parameter_set(DEFAULT_PARAMETER_SETS[mechanism])
-    if not damping:
-        params = params.without_damping()
-    return ERLSModel(build_mechanism(mechanism, params, elements))
+    return default_model(mechanism, elements, damped=damping)
 
 
 def _configuration(model: ERLSModel, q_text: str | None, at_text: str | None) -> np.ndarray:

@@ -2,12 +2,12 @@
 closed-loop controller around it), ZOH discretisation, closed-loop poles."""
 
 from flexlink.control.analysis import ClosedLoopPoles, closed_loop_matrix, closed_loop_poles
-from flexlink.control.discretize import zoh_discretize
 from flexlink.control.mpc import MPC, MPCStepInfo, augment_velocity_form, prediction_matrices
 from flexlink.control.predictive import PredictiveController
 from flexlink.control.protocol import Controller, ModelBasedController
 from flexlink.control.qp import QP_SOLVERS, DenseQP, QPResult
 from flexlink.control.settings import PAPER_OUTPUT_WEIGHTS, TERMINAL_OPTIONS, MPCSettings
+from flexlink.dynamics.discretize import zoh_discretize
 
 __all__ = [
     "MPC",

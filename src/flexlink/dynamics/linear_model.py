@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from flexlink.atomic import atomic_path
+from flexlink.dynamics.discretize import zoh_discretize
 from flexlink.dynamics.dofs import KIND_ROT
 from flexlink.dynamics.model import ERLSModel
 from flexlink.errors import ConfigurationError, ParameterError
@@ -174,11 +175,9 @@ class LinearModel:
     def discretize(self, Ts: float) -> LinearModel:
         """The zero-order-hold discretisation of this continuous model with sample time ``Ts`` (s).
 
-        ``A_d, B_d`` are those of :func:`flexlink.control.zoh_discretize`; the offset is
+        ``A_d, B_d`` are those of :func:`flexlink.dynamics.discretize.zoh_discretize`; the offset is
         integrated over the sample in the same way.
         """
-        from flexlink.control import zoh_discretize  # deferred: avoids an import cycle
-
         if self.Ts is not None:
             raise ParameterError(f"the model is already discrete (Ts = {self.Ts:g} s)")
         A_d, B_d = zoh_discretize(self.A, self.B, Ts)

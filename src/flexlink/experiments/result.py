@@ -17,13 +17,12 @@ from typing import TYPE_CHECKING, Any
 
 from flexlink.errors import ConfigurationError, OutputError
 from flexlink.experiments.metrics import run_metrics
+from flexlink.experiments.protocol import RanExperiment
 from flexlink.simulation.closed_loop import ClosedLoopResult
 
 if TYPE_CHECKING:
     import xarray as xr
     from matplotlib.figure import Figure
-
-    from flexlink.experiments.runner import Experiment
 
 __all__ = ["RunResult"]
 
@@ -44,19 +43,20 @@ class RunResult:
     Attributes
     ----------
     experiment : Experiment
-        The built experiment that ran (settings, models, trajectory).
+        The built experiment that ran (settings, models, trajectory):
+        a :class:`flexlink.experiments.runner.Experiment`.
     record : ClosedLoopResult
         Every recorded signal, one row per sample.
     metrics : dict
         The performance figures on the true plant and the health verdict (JSON-ready).
     """
 
-    experiment: Experiment
+    experiment: RanExperiment
     record: ClosedLoopResult
     metrics: dict[str, Any] = field(default_factory=dict)
 
     @classmethod
-    def from_record(cls, experiment: Experiment, record: ClosedLoopResult) -> RunResult:
+    def from_record(cls, experiment: RanExperiment, record: ClosedLoopResult) -> RunResult:
         """The result of ``record``, its metrics computed."""
         return cls(experiment, record, run_metrics(experiment, record))
 
@@ -119,14 +119,18 @@ class RunResult:
     ) -> Path:
         """Write the run's directory as ``flexlink run --out`` does (manifest, files, metrics).
 
+        The report's robustness summary is computed when ``flexlink run`` writes a run (or by
+        :func:`flexlink.experiments.output.save_run`); this report says it is not stored.
+
         Raises
         ------
         OutputError, ConfigurationError
             If the directory cannot be written, or holds an earlier run and ``force`` is false.
         """
-        from flexlink.experiments.output import save_run
+        from flexlink.experiments.writer import save_record
 
-        return save_run(self, _path_argument(directory, "directory"), force=force, report=report)
+        target = _path_argument(directory, "directory")
+        return save_record(target, self.record, self.experiment, self.metrics, force, report)
 
     def summary(self) -> str:
         """The run's figures as a readable table, with units and targets (as ``flexlink run``)."""

@@ -31,7 +31,14 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from flexlink.plotting._save import save_png
-from flexlink.results.compare import ResultRun, plant_model, reference_end_effector, run_labels
+from flexlink.results.compare import (
+    WORST_PREFIX,
+    ResultRun,
+    flatten_metrics,
+    plant_model,
+    reference_end_effector,
+    run_labels,
+)
 
 __all__ = ["plot_comparison", "save_comparison"]
 
@@ -123,9 +130,6 @@ def plot_comparison(
 
 def _draw_bars(axes, runs, labels, worst, colors) -> None:
     """Nominal (solid) against worst over the sweep (hatched) per run, one panel per metric."""
-    from flexlink.results.compare import flatten_metrics
-    from flexlink.studies.compare import WORST_PREFIX
-
     x = np.arange(len(runs))
     for ax, (title, names) in zip(axes, _BARS, strict=True):
         for i, (run, extra) in enumerate(zip(runs, worst, strict=True)):

@@ -23,6 +23,7 @@ import xarray as xr
 
 from flexlink.atomic import check_path, exists, is_directory
 from flexlink.dynamics import ERLSModel
+from flexlink.dynamics.factory import model_from_settings
 from flexlink.errors import ConfigurationError
 from flexlink.results.closed_loop_io import (
     METRICS_FILE,
@@ -35,6 +36,7 @@ from flexlink.results.manifest import check_finished
 from flexlink.results.timeseries import erls_end_effector
 
 __all__ = [
+    "WORST_PREFIX",
     "ResultRun",
     "add_rows",
     "compare_metrics",
@@ -46,6 +48,9 @@ __all__ = [
     "reference_end_effector",
     "run_labels",
 ]
+
+WORST_PREFIX = "worst over the sweep: "
+"""Prefix of the rows a sweep adds to a comparison (the worst value of a metric over it)."""
 
 
 @dataclass(frozen=True)
@@ -194,7 +199,8 @@ def plant_model(run: ResultRun) -> ERLSModel:
     """Rebuild the plant model a run was simulated with from its stored settings.
 
     Uses the settings' ``plant`` table with every model key (mesh, parameter changes, payload),
-    through the experiments' one model factory, and checks that the rebuilt model has the
+    through the package's one model factory (:func:`flexlink.dynamics.factory.model_from_settings`),
+    and checks that the rebuilt model has the
     recorded state names.
 
     Raises
@@ -202,8 +208,6 @@ def plant_model(run: ResultRun) -> ERLSModel:
     ConfigurationError
         If the settings lack a plant description or it does not match the recorded states.
     """
-    from flexlink.experiments.models import model_from_settings
-
     model = model_from_settings(run.settings, "plant")
     recorded = [str(s) for s in run.dataset["state"].values]
     if recorded != list(model.state_names):

@@ -108,10 +108,9 @@ class _Inputs:
     """A five-bar model at rest and everything the kernels take, for compiling them."""
 
     def __init__(self) -> None:
-        from flexlink.dynamics.model import ERLSModel
-        from flexlink.mechanisms import five_bar
+        from flexlink.dynamics.factory import default_model
 
-        model = ERLSModel(five_bar())
+        model = default_model("five-bar")
         q = np.radians([161.35, 18.65])
         self.n_x = model.n_x
         self.x = model.state(q)

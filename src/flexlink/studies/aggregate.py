@@ -214,9 +214,10 @@ def sweep_dataset(rows: Sequence[Mapping[str, Any]], axes: Sequence[str]) -> Any
 
 
 def write_aggregates(
-    out: Path, rows: Sequence[Mapping[str, Any]], axes: Sequence[str], report: bool = True
+    out: Path, rows: Sequence[Mapping[str, Any]], axes: Sequence[str]
 ) -> dict[str, Any]:
-    """Write ``sweep.nc``, ``summary.json`` and (``report``) the HTML sweep report into ``out``.
+    """Write ``sweep.nc`` and ``summary.json`` into ``out`` (the HTML sweep report of
+    :func:`flexlink.studies.report.write_sweep_report` reads the summary returned).
 
     Returns
     -------
@@ -228,8 +229,4 @@ def write_aggregates(
     summary = summarize(rows, axes)
     write_dataset(sweep_dataset(rows, axes), out / SWEEP_FILE)
     write_text_atomic(json.dumps(summary, indent=2) + "\n", out / SUMMARY_FILE)
-    if report:
-        from flexlink.studies.report import write_sweep_report
-
-        write_sweep_report(out, rows, axes, summary)
     return summary

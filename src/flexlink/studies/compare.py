@@ -17,13 +17,12 @@ from typing import Any
 
 from flexlink.atomic import check_path, is_file
 from flexlink.errors import ConfigurationError
+from flexlink.results.compare import WORST_PREFIX
 from flexlink.studies.aggregate import NOMINAL_CASE, SUMMARY_FILE
 from flexlink.studies.index import INDEX_FILE, read_index
 
 __all__ = ["WORST_METRICS", "WORST_PREFIX", "SweepColumn", "is_sweep_dir", "sweep_column"]
 
-WORST_PREFIX = "worst over the sweep: "
-"""Prefix of the rows a sweep adds to a comparison."""
 WORST_METRICS = (
     "joint_error_max_deg", "joint_error_rms_deg", "joint_tracking_error_max_deg",
     "joint_tracking_error_rms_deg", "reference_offset_max_deg", "cartesian_error_max_mm",

@@ -13,6 +13,7 @@ The plots are plotly figures; ``plotly.js`` is inlined once, so the page opens o
 from __future__ import annotations
 
 import html
+import json
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -273,13 +274,30 @@ def sweep_report_html(
     )
 
 
+def _robustness(run_dir: Path) -> dict[str, Any] | None:
+    """The robustness summary of the run in ``run_dir``, from its stored settings (``None``
+    when it has none to read: the report then says why)."""
+    from flexlink.experiments.output import robustness_of_settings
+    from flexlink.results.closed_loop_io import read_closed_loop
+
+    try:
+        settings = json.loads(str(read_closed_loop(run_dir).attrs.get("settings", "")))
+    except (OSError, ValueError, RuntimeError):
+        return None
+    return robustness_of_settings(settings) if isinstance(settings, dict) and settings else None
+
+
 def write_sweep_report(
     out: Path,
     rows: Sequence[Mapping[str, Any]],
     axes: Sequence[str],
     summary: Mapping[str, Any],
 ) -> Path:
-    """Write the worst runs' own reports (when missing) and ``out/report.html``, atomically."""
+    """Write the worst runs' own reports (when missing) and ``out/report.html``, atomically.
+
+    A sweep's runs are written without their reports; the robustness summary a run's report
+    shows is computed here, for the runs whose report is written.
+    """
     from flexlink.results.report import REPORT_FILE, build_report
 
     linked = set()
@@ -287,7 +305,7 @@ def write_sweep_report(
         run_dir = out / "runs" / str(row["run_id"])
         if not (run_dir / REPORT_FILE).is_file():
             try:
-                build_report(run_dir)
+                build_report(run_dir, robustness=_robustness(run_dir))
             except FlexlinkError:
                 continue  # a failed run may have no run.nc: listed, not linked
         linked.add(str(row["run_id"]))

@@ -345,6 +345,7 @@ def run_sweep(
         Counts of this call and of the whole sweep.
     """
     from flexlink.studies.aggregate import write_aggregates
+    from flexlink.studies.report import write_sweep_report
 
     start = time.perf_counter()
     if retries < 0:
@@ -365,7 +366,9 @@ def run_sweep(
         with context as active:
             stopped = _run_todo(spec, out, guard, active, rows, todo, retries, progress, n_skipped)
     with guard.deferred():
-        write_aggregates(out, rows, spec.axes, report=report)
+        summary = write_aggregates(out, rows, spec.axes)
+        if report:
+            write_sweep_report(out, rows, spec.axes, summary)
     counts = {s: sum(1 for r in rows if r["status"] == s) for s in
               ("complete", "diverged", "failed", "interrupted")}  # fmt: skip
     by_class = {c: sum(1 for r in rows if r["status"] == "failed" and _class(r) == c)
