@@ -33,12 +33,21 @@ def riccati_iteration(
     P: np.ndarray,
     iterations: int,
     tolerance: float = RICCATI_TOLERANCE,
+    *,
+    require_settled: bool = False,
 ) -> np.ndarray:
     """The discrete Riccati recursion from ``P`` until it settles or ``iterations`` are done.
 
     ``P ← Q + AᵀPA − AᵀPB (R + BᵀPB)⁻¹ BᵀPA``; it stops when the relative change of ``P``
     falls below ``tolerance``. Its fixed point solves the discrete algebraic Riccati equation.
+    With ``(Aᵀ, Cᵀ)`` for ``(A_d, B_d)`` it is the prior covariance of a Kalman filter.
+
+    Raises
+    ------
+    ParameterError
+        With ``require_settled``, if ``P`` has not settled after ``iterations``.
     """
+    settled = False
     for _ in range(iterations):
         BtP = Bd.T @ P
         gain = np.linalg.solve(R + BtP @ Bd, BtP @ Ad)
@@ -46,6 +55,8 @@ def riccati_iteration(
         P, settled = P_next, _settled(P_next, P, tolerance)
         if settled:
             break
+    if require_settled and not settled:
+        raise ParameterError(f"the Riccati recursion has not settled after {iterations} steps")
     return P
 
 
