@@ -22,6 +22,7 @@ from flexlink import __version__
 from flexlink.errors import EXIT_BAD_INPUT, EXIT_USER_CODE, FlexlinkError, UserCodeError
 
 __all__ = [
+    "EXTRAS",
     "TRACEBACK_ENV",
     "FlagHelpGroup",
     "app",
@@ -31,6 +32,7 @@ __all__ = [
     "fail",
     "main",
     "parse_floats",
+    "require_extra",
 ]
 
 
@@ -246,6 +248,50 @@ def emit(payload: dict[str, Any], as_json: bool, human: Callable[[dict[str, Any]
         human(payload)
 
 
+EXTRAS: dict[str, tuple[str, ...]] = {"studies": ("dask", "distributed", "pyarrow", "optuna")}
+"""The optional extras of flexlink and the modules each installs (``pip install flexlink[X]``)."""
+
+
+def _extra_message(extra: str, what: str, missing: list[str]) -> str:
+    return (
+        f"{what} needs the {extra} extra ({', '.join(EXTRAS[extra])}); not installed here: "
+        f"{', '.join(missing)}. Install it with: pip install 'flexlink[{extra}]'"
+    )
+
+
+def require_extra(extra: str, what: str) -> None:
+    """Fail in one line (exit code 2) unless the modules of ``extra`` can be imported.
+
+    Parameters
+    ----------
+    extra
+        A key of :data:`EXTRAS`.
+    what
+        What needs them, for the message (``"flexlink sweep"``).
+    """
+    import importlib.util
+
+    missing = []
+    for module in EXTRAS[extra]:
+        try:
+            found = importlib.util.find_spec(module) is not None
+        except (ImportError, ValueError):
+            found = False
+        if not found:
+            missing.append(module)
+    if missing:
+        fail(_extra_message(extra, what, missing))
+
+
+def _missing_extra(exc: ModuleNotFoundError) -> str | None:
+    """The one-line message for a module of an extra that is not installed, else ``None``."""
+    top = (exc.name or "").partition(".")[0]
+    for extra, modules in EXTRAS.items():
+        if top in modules:
+            return _extra_message(extra, "this command", [top])
+    return None
+
+
 TRACEBACK_ENV = "FLEXLINK_TRACEBACK"
 """Environment variable: when set (to anything but empty), an internal error shows its traceback."""
 
@@ -256,7 +302,8 @@ def main() -> None:
     Bad input (any :class:`~flexlink.errors.FlexlinkError`) and running out of memory are one
     ``error:`` line with exit code 2, a failing user-supplied controller or estimator
     (:class:`~flexlink.errors.UserCodeError`) one line with exit code 5; SIGINT or SIGTERM one
-    line with exit code 130 or 143 (the codes: :mod:`flexlink.errors`).
+    line with exit code 130 or 143 (the codes: :mod:`flexlink.errors`). A module of an extra
+    that is not installed (:data:`EXTRAS`) is one line naming the extra, exit code 2.
     Any other exception is a bug in flexlink: one line naming it, exit code 1, and its traceback
     only when ``FLEXLINK_TRACEBACK`` is set.
     """
@@ -275,6 +322,12 @@ def main() -> None:
     except FlexlinkError as exc:
         typer.echo(f"error: {exc}", err=True)
         sys.exit(EXIT_BAD_INPUT)
+    except ModuleNotFoundError as exc:
+        message = _missing_extra(exc)
+        if message is None or os.environ.get(TRACEBACK_ENV):
+            _internal_error(exc)
+        typer.echo(f"error: {message}", err=True)
+        sys.exit(EXIT_BAD_INPUT)
     except MemoryError:
         typer.echo(
             "error: out of memory; choose a smaller mesh (--elements), a shorter duration or a "
@@ -283,12 +336,18 @@ def main() -> None:
         )
         sys.exit(2)
     except Exception as exc:
-        if os.environ.get(TRACEBACK_ENV):
-            raise
-        text = " ".join(str(exc).split()) or "(no message)"
-        typer.echo(
-            f"error: internal error {type(exc).__name__}: {text} (a bug in flexlink; set "
-            f"{TRACEBACK_ENV}=1 to see the traceback)",
-            err=True,
-        )
-        sys.exit(1)
+        _internal_error(exc)
+
+
+def _internal_error(exc: Exception) -> NoReturn:
+    """A bug in flexlink: one line naming ``exc``, exit code 1; its traceback with
+    ``FLEXLINK_TRACEBACK`` set."""
+    if os.environ.get(TRACEBACK_ENV):
+        raise exc
+    text = " ".join(str(exc).split()) or "(no message)"
+    typer.echo(
+        f"error: internal error {type(exc).__name__}: {text} (a bug in flexlink; set "
+        f"{TRACEBACK_ENV}=1 to see the traceback)",
+        err=True,
+    )
+    sys.exit(1)

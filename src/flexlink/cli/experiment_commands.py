@@ -11,17 +11,24 @@ import numpy as np
 import typer
 
 from flexlink.cli import app, bench_app, emit, fail, parse_floats
-from flexlink.cli.catalog_commands import SetOption, load_with_sets
+from flexlink.cli.catalog_commands import SetOption, load_with_sets, read_with_sets
 from flexlink.cli.completion import complete_experiment
 from flexlink.errors import EXIT_USER_CODE, FlexlinkError, UserCodeError
 from flexlink.experiments import load_experiment, paper_experiment_path
 from flexlink.interrupts import Interrupted, InterruptGuard
-from flexlink.progress import ProgressBar
+from flexlink.progress import ProgressBar, Working
 
 __all__ = ["bench_control", "paper", "poles", "robustness", "run"]
 
 CLOSED_LOOP_KERNELS = "flexlink.experiments.runner:compile_closed_loop"
 """Compiled by the warm-up's helper process after the model's kernels, before a run."""
+
+
+def _after_the_loop(out: Path | None, report: bool) -> str:
+    """What a run does once its loop has ended, for the progress bar."""
+    if out is None:
+        return "computing the metrics ..."
+    return f"writing run.nc, the figures{', report.html' if report else ''} and metrics.json ..."
 
 
 def _run(
@@ -34,26 +41,37 @@ def _run(
     quiet: bool = False,
     sets: list[str] | None = None,
 ) -> None:
-    """Validate, run into ``out`` and report; exit codes as :mod:`flexlink.experiments.output`."""
+    """Validate, run into ``out`` and report; exit codes as :mod:`flexlink.experiments.output`.
+
+    On a cold cache the input is first checked as data (bad input is then one line, before any
+    word on compiling); then the experiment is built, whose planning compiles the kinematics,
+    while the warm-up's helper compiles the model: both under one line with the elapsed time.
+    """
     from flexlink.experiments.output import check_output_dir, run_into
     from flexlink.simulation import COMPILING_MESSAGE, start_warm_up
     from flexlink.simulation.closed_loop import check_run_size
+
+    def check(config) -> None:
+        if duration is not None:
+            check_run_size(duration, config.controller.Ts_s,
+                           config.simulation.integrator_step_s)  # fmt: skip
+        if out is not None:
+            check_output_dir(out, force)
 
     with InterruptGuard() as guard:
         try:
             # on a cold cache, the helper process compiles while the input is checked here
             with start_warm_up(energy=False, extra=CLOSED_LOOP_KERNELS) as warming:
-                config = load_with_sets(file, sets)
-                if duration is not None:
-                    check_run_size(duration, config.controller.Ts_s,
-                                   config.simulation.integrator_step_s)  # fmt: skip
-                if out is not None:
-                    check_output_dir(out, force)
                 if warming.compiling:  # say why the first run pauses; its wall time excludes it
-                    typer.echo(f"{COMPILING_MESSAGE} ...", err=True)
-                    done = warming.finish()
+                    check(read_with_sets(file, sets))
+                    with Working(COMPILING_MESSAGE):
+                        config = load_with_sets(file, sets)
+                        done = warming.finish()
                     typer.echo(f"compiled in {done.seconds:.1f} s", err=True)
-            with ProgressBar(quiet) as bar:
+                else:
+                    config = load_with_sets(file, sets)
+                    check(config)
+            with ProgressBar(quiet, then=_after_the_loop(out, report)) as bar:
                 outcome = run_into(config, out, guard, duration, report=report, progress=bar)
         except UserCodeError as exc:
             typer.echo(f"error: {exc}", err=True)

@@ -10,7 +10,7 @@ from typing import Annotated, Any
 
 import typer
 
-from flexlink.cli import app, bench_app, emit, fail
+from flexlink.cli import app, bench_app, emit, fail, require_extra
 from flexlink.cli.completion import complete_sweep
 from flexlink.errors import EXIT_OK, FlexlinkError
 from flexlink.interrupts import Interrupted, InterruptGuard
@@ -78,6 +78,7 @@ def sweep(
     controller or estimator failed, 2 bad input; 4 no run completed (every run diverged);
     2 bad input of the command; 130 / 143 interrupted (rerun to resume).
     """
+    require_extra("studies", "flexlink sweep")
     from flexlink.studies import load_sweep, run_sweep
     from flexlink.studies.sweep import check_sweep_out
 
@@ -147,6 +148,7 @@ def tune(
     value) or 4 (every trial diverged); 2 bad input of the command; 130 / 143 interrupted
     (rerun to resume).
     """
+    require_extra("studies", "flexlink tune")
     from flexlink.studies.tune import check_tune_out, load_tuning, run_tuning
 
     _check_engine(workers, scheduler)
@@ -204,6 +206,7 @@ def bench_sweep(
     depend on the load; the engine's own overhead is also given as the worker time spent
     outside tasks per run (workers × wall − Σ task times) / runs.
     """
+    require_extra("studies", "flexlink bench sweep")
     from flexlink.experiments import load_experiment
     from flexlink.studies.engine import RunTask, dask_client, execute_run, warm_up
     from flexlink.studies.spec import SweepSettings, SweepSpec, expand_runs
