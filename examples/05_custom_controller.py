@@ -30,9 +30,9 @@ class CrankPD:
 
     def __init__(self, experiment: Experiment, kp: float = 1.0, kd: float = 0.005) -> None:
         model = experiment.prediction
-        self.n_u, self.n_q, self.Ts = model.n_u, model.n_q, experiment.mpc.Ts
+        self.n_u, self.n_q, self.Ts = model.n_u, model.n_q, experiment.loop.Ts_s
         self.kp, self.kd = kp, kd
-        self.bounds = (experiment.mpc.w_min, experiment.mpc.w_max)
+        self.bounds = experiment.loop.torque_bounds
 
     def reset(self, x0: np.ndarray, w0: np.ndarray) -> None:
         """Nothing to forget: the law has no memory."""

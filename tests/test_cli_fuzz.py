@@ -49,6 +49,7 @@ from flexlink.cli.limits import (
     MAX_VIA_POINTS,
     MIN_TS_S,
 )
+from flexlink.errors import EXIT_BAD_INPUT, EXIT_DIVERGED
 from flexlink.simulation import warm_up
 
 runner = CliRunner()
@@ -329,8 +330,8 @@ def test_values_within_the_bounds_run_or_are_refused_in_one_line(data, tmp_path:
     if result.exit_code == 0:
         json.loads(result.stdout)
         assert result.stderr == ""
-    else:  # refused (2), or a simulation that diverged and says so (1)
-        assert result.exit_code in (1, 2)
+    else:  # refused (2), or a simulation that diverged and says so (4)
+        assert result.exit_code in (EXIT_BAD_INPUT, EXIT_DIVERGED)
         assert_one_line_error(result, result.exit_code)
 
 

@@ -19,6 +19,27 @@ from flexlink.simulation.closed_loop import LoopSettings, run_closed_loop
 from flexlink.simulation.sensors import SensorSettings
 
 
+def _mpc_and_ekf(model, trajectory, settings, loop, sensors=None):
+    """The MPC of ``settings`` and the EKF with the default tuning, on ``model``, as the
+    experiment's registry builds them."""
+    from flexlink.control import PredictiveController
+    from flexlink.estimation import EKFTuning, ModelEKF
+    from flexlink.simulation.prediction import PredictionModel
+    from flexlink.simulation.sensors import Sensors, SensorSettings
+
+    sensors = sensors or SensorSettings()
+    x0 = model.state(trajectory.sample(0.0).q)
+
+    def linearized():
+        pred = PredictionModel(model, loop.Ts_s, tuple(sensors.gauges), loop.penalised_outputs)
+        pred.linearize(x0, np.zeros(model.n_q))
+        return pred
+
+    variances = Sensors(model, sensors).noise_variances()
+    return (PredictiveController(settings, linearized(), loop.input_filter(model.n_q)),
+            ModelEKF(linearized(), EKFTuning(), variances, x0))  # fmt: skip
+
+
 class _Step:
     """A joint-space step of 0.5° on both cranks at t = 0.02 s (a duck-typed trajectory)."""
 
@@ -48,9 +69,10 @@ def test_short_closed_loop_run_tracks_a_joint_step(five_bar_model: ERLSModel) ->
     q0 = np.radians([161.35, 18.65])
     settings = MPCSettings(Ts=1e-3, output_weights=(4e4, 4e4, 2e3, 2e3), w_min=-5, w_max=5,
                            w_rate_max=2000)  # fmt: skip
+    loop = LoopSettings(relinearize_every=5, settle_s=0.1)
     result = run_closed_loop(
-        five_bar_model, five_bar_model, _Step(q0), settings, SensorSettings(),
-        loop=LoopSettings(relinearize_every=5, settle_s=0.1),
+        five_bar_model, five_bar_model, _Step(q0),
+        *_mpc_and_ekf(five_bar_model, _Step(q0), settings, loop), SensorSettings(), loop=loop,
     )  # fmt: skip
     assert result.completed and result.qp_failures == 0
     q = five_bar_model.split(result.x_true)[1]  # crank angles, whatever the mesh
@@ -207,18 +229,12 @@ def test_background_relinearisation_gives_the_same_run(five_bar_model: ERLSModel
     traj = plan_paper_circle()
     settings = MPCSettings(Ts=1e-3, output_weights=(4e4, 4e4, 2e3, 2e3), w_min=-5, w_max=5,
                            w_rate_max=2000)  # fmt: skip
-    runs = [
-        run_closed_loop(
-            five_bar_model,
-            five_bar_model,
-            traj,
-            settings,
-            SensorSettings(),
-            loop=LoopSettings(relinearize_every=5, background=background),
-            duration_s=0.06,
-        )
-        for background in (True, False)
-    ]
+    runs = []
+    for background in (True, False):
+        loop = LoopSettings(relinearize_every=5, background=background)
+        parts = _mpc_and_ekf(five_bar_model, traj, settings, loop)
+        runs.append(run_closed_loop(five_bar_model, five_bar_model, traj, *parts,
+                                    SensorSettings(), loop, duration_s=0.06))  # fmt: skip
     np.testing.assert_array_equal(runs[0].tau, runs[1].tau)
     np.testing.assert_array_equal(runs[0].x_true, runs[1].x_true)
 
@@ -236,8 +252,9 @@ def test_other_paths_are_tracked_as_well(tmp_path: Path) -> None:
         file = tmp_path / f"{name}.toml"
         file.write_text(f'base = "paper"\nname = "{name}"\n[trajectory]\n{path}\n')
         exp, result = run_experiment(load_experiment(file))
-        metrics = compute_metrics(result, exp.plant, exp.trajectory, exp.mpc.Ts, exp.mpc.Hp,
-                                  exp.mpc.Hc)  # fmt: skip
+        c = exp.config.controller
+        metrics = compute_metrics(result, exp.plant, exp.trajectory, exp.loop.Ts_s, c.Hp,
+                                  c.Hc)  # fmt: skip
         assert result.completed, name
         assert max(metrics["joint_error_max_deg"]) < 0.12, name
         assert metrics["qp_failures"] == 0, name
@@ -254,10 +271,10 @@ def test_long_horizon_with_a_delayed_model_tracks_the_circle(five_bar_model: ERL
     traj = plan_paper_circle()
     settings = MPCSettings(Ts=1e-3, Hp=30, Hc=5, output_weights=(4e4, 4e4, 2e3, 2e3), w_min=-5,
                            w_max=5, w_rate_max=2000)  # fmt: skip
+    loop = LoopSettings(relinearize_every=5, model_latency_steps=2, perfect_state=True)
     result = run_closed_loop(
-        five_bar_model, five_bar_model, traj, settings, SensorSettings(),
-        loop=LoopSettings(relinearize_every=5, model_latency_steps=2, perfect_state=True),
-        duration_s=0.35,
+        five_bar_model, five_bar_model, traj, *_mpc_and_ekf(five_bar_model, traj, settings, loop),
+        SensorSettings(), loop, duration_s=0.35,
     )  # fmt: skip
     assert result.completed and result.qp_failures == 0
     error = np.degrees(result.q_ref - five_bar_model.split(result.x_true)[1])
@@ -331,7 +348,7 @@ def test_both_joint_errors_are_measured_with_the_compensated_reference() -> None
     ``q_plan`` and the true cranks as ``q_true``; the joint error is measured against the plan
     and the joint tracking error against the reference."""
     from flexlink import Experiment
-    from flexlink.control.bending_compensation import BendingCompensation
+    from flexlink.planning.bending_compensation import BendingCompensation
 
     exp = Experiment.load("robust")
     run = exp.run(duration=0.3)
@@ -339,7 +356,7 @@ def test_both_joint_errors_are_measured_with_the_compensated_reference() -> None
     t = ds["time"].values
     loop = exp.loop
     compensation = BendingCompensation(
-        exp.prediction, exp.trajectory, exp.mpc.Ts, loop.penalised_outputs,
+        exp.prediction, exp.trajectory, loop.Ts_s, loop.penalised_outputs,
         loop.elastic_output_unit_m, loop.bending_compensation, True,
     )  # fmt: skip
     np.testing.assert_allclose(ds["q_ref"].values, compensation.cranks(t)[0], atol=1e-14)

@@ -623,9 +623,20 @@ def test_closed_loop_records_the_parts_of_the_controller_step(five_bar_model) ->
 
     settings = MPCSettings(Ts=1e-3, Hp=10, output_weights=(4e4, 4e4, 2e3, 2e3), w_min=-5,
                            w_max=5, w_rate_max=2000)  # fmt: skip
+    from flexlink.estimation import EKFTuning, ModelEKF
+    from flexlink.simulation.prediction import PredictionModel
+    from flexlink.simulation.sensors import Sensors
+
+    loop, traj, sensors = LoopSettings(relinearize_every=5), plan_paper_circle(), SensorSettings()
+    x0 = five_bar_model.state(traj.sample(0.0).q)
+    preds = [PredictionModel(five_bar_model, loop.Ts_s, tuple(sensors.gauges),
+                             loop.penalised_outputs) for _ in range(2)]  # fmt: skip
+    for pred in preds:
+        pred.linearize(x0, np.zeros(2))
+    ekf = ModelEKF(preds[1], EKFTuning(), Sensors(five_bar_model, sensors).noise_variances(), x0)
     result = run_closed_loop(
-        five_bar_model, five_bar_model, plan_paper_circle(), settings, SensorSettings(),
-        loop=LoopSettings(relinearize_every=5), duration_s=0.02,
+        five_bar_model, five_bar_model, traj, PredictiveController(settings, preds[0]), ekf,
+        sensors, loop, duration_s=0.02,
     )  # fmt: skip
     parts = result.step_parts_s
     assert tuple(parts) == (*STEP_PARTS, "qp_solver")

@@ -18,8 +18,8 @@ from flexlink.control.robustness import (
     disk_margins,
     estimator_loop_matrix,
     input_loop,
-    steady_state_kalman_gain,
 )
+from flexlink.estimation.stationary import steady_state_kalman_gain
 
 
 def _system(seed: int) -> tuple:

@@ -15,6 +15,7 @@ import flexlink.cli.commands  # noqa: F401  (registers the commands)
 from flexlink import Experiment
 from flexlink.cli import app
 from flexlink.control import Controller, ModelBasedController, PredictiveController
+from flexlink.estimation import ModelBasedEstimator
 from flexlink.experiments.config import experiment_document
 
 PD_SOURCE = '''
@@ -28,7 +29,7 @@ class PD:
 
     def __init__(self, experiment, kp=1.0, kd=0.005):
         model = experiment.prediction
-        self.n_u, self.n_q, self.Ts = model.n_u, model.n_q, experiment.mpc.Ts
+        self.n_u, self.n_q, self.Ts = model.n_u, model.n_q, experiment.loop.Ts_s
         self.kp, self.kd = kp, kd
         self.steps = 0
 
@@ -53,7 +54,7 @@ class EncoderEstimator:
 
     def __init__(self, experiment):
         model = experiment.prediction
-        self.n_u, self.n_q, self.Ts = model.n_u, model.n_q, experiment.mpc.Ts
+        self.n_u, self.n_q, self.Ts = model.n_u, model.n_q, experiment.loop.Ts_s
         self.x = None
 
     def reset(self, x0):
@@ -90,23 +91,21 @@ def test_the_runner_drives_a_controller_given_from_python(pd_module) -> None:
     rec, n_u = run.record, exp.prediction.n_u
     assert run.metrics["status"] == "complete" and pd.steps == rec.t.size
     # every torque applied is the PD law on the estimate and the plan the runner handed it
-    q_next = exp.trajectory.sample(rec.t + exp.mpc.Ts).q
-    qd_ref = (exp.trajectory.sample(rec.t + 2 * exp.mpc.Ts).q - q_next) / exp.mpc.Ts
+    q_next = exp.trajectory.sample(rec.t + exp.loop.Ts_s).q
+    qd_ref = (exp.trajectory.sample(rec.t + 2 * exp.loop.Ts_s).q - q_next) / exp.loop.Ts_s
     law = 1.0 * (q_next - rec.x_hat[:, n_u : n_u + 2]) + 0.005 * (qd_ref - rec.x_hat[:, -2:])
     np.testing.assert_allclose(rec.tau, law, rtol=1e-9, atol=1e-12)
     assert set(rec.qp_status) == {"n/a"} and run.metrics["qp_failures"] == 0
 
 
-def test_the_mpc_is_one_implementation_of_the_protocol() -> None:
+def test_the_mpc_and_the_ekf_are_built_by_the_registry_as_any_kind() -> None:
     exp = Experiment.load("paper")
-    assert exp.make_controller() is None  # the runner builds its MPC
-    from flexlink.simulation.prediction import PredictionModel
-
-    pred = PredictionModel(
-        exp.prediction, exp.mpc.Ts, exp.sensors.gauges, exp.loop.penalised_outputs
-    )
-    pred.linearize(exp.prediction.state(exp.trajectory.sample(0.0).q), np.zeros(2))
-    assert isinstance(PredictiveController(exp.mpc, pred), ModelBasedController)
+    controller, estimator = exp.make_controller(), exp.make_estimator()
+    assert isinstance(controller, PredictiveController)
+    assert isinstance(controller, ModelBasedController)
+    assert isinstance(estimator, ModelBasedEstimator)
+    assert controller.settings.Ts == exp.loop.Ts_s  # the loop's sample time and limits
+    assert (controller.settings.w_min, controller.settings.w_max) == ((-5.0,), (5.0,))
 
 
 def _experiment_file(tmp_path: Path, controller: str) -> Path:
@@ -161,7 +160,7 @@ def test_the_linear_analyses_refuse_a_controller_they_do_not_know(pd_module, tmp
     path = _experiment_file(tmp_path, 'kind = "my_controllers:PD"')
     for command in (["robustness", str(path)], ["poles", str(path)]):
         result = CliRunner().invoke(app, command)
-        assert result.exit_code == 2 and "knows the MPC" in result.stderr, result.output
+        assert result.exit_code == 2 and "has no linear form" in result.stderr, result.output
 
 
 def test_the_runner_hands_the_controller_what_the_estimator_estimates(pd_module) -> None:

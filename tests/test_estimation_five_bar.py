@@ -18,7 +18,7 @@ def test_ekf_estimate_converges_from_a_wrong_initial_state(five_bar_model) -> No
     tau = np.array([0.05, -0.05])
     x_true = model.state(q0)
     pred = PredictionModel(model, Ts, DEFAULT_GAUGES, DEFAULT_GAUGES)
-    sensors = Sensors(model, SensorSettings(seed=1))
+    sensors = Sensors(model, SensorSettings(), seed=1)
     est = EstimatorSettings(initial_std_q_rad=1e-2, initial_std_q_dot_rad_s=0.1)
     x0 = model.state(q0 + np.radians([0.3, -0.2]), qd=[0.05, -0.05])  # wrong angles and speeds
     pred.linearize(x0, tau)

@@ -11,9 +11,9 @@ import pytest
 from pydantic import TypeAdapter, ValidationError
 
 from flexlink import Experiment
-from flexlink.control import MPCSettings
+from flexlink.control import MPCSettings, PredictiveController
 from flexlink.errors import ConfigurationError, ParameterError
-from flexlink.estimation import EstimatorSettings
+from flexlink.estimation import EKFTuning, EstimatorSettings
 from flexlink.experiments import load_experiment, with_overrides
 from flexlink.experiments.config import apply_overrides, experiment_document
 from flexlink.experiments.kinds import (
@@ -108,8 +108,9 @@ def test_the_keys_every_controller_kind_has_act_with_an_imported_class() -> None
     overrides = {f"controller.{k}": v for k, v in common.items()}
     overrides.update({"controller.kind": HOLD, "controller.options": {"torque": 0.5}})
     exp = Experiment.load(with_overrides(_paper(), overrides))
-    limits = (exp.mpc.Ts, exp.mpc.w_min, exp.mpc.w_max, exp.mpc.w_rate_max)
-    assert limits == (2e-3, (-4.0,), (4.0,), (100.0,))
+    loop = exp.loop  # the loop owns the sample time and the motor limits
+    limits = (loop.Ts_s, loop.torque_min_Nm, loop.torque_max_Nm, loop.torque_rate_max_Nm_s)
+    assert limits == (2e-3, -4.0, 4.0, 100.0)
     loop = exp.loop
     assert (loop.relinearize_every, loop.model_latency_steps, loop.delay_steps) == (4, 1, 1)
     assert loop.penalised_outputs == ("L2_mid_transverse",) and loop.input_filter_Hz is None
@@ -135,10 +136,11 @@ def test_the_estimator_table_builds_the_ekf_tuning_of_the_file() -> None:
     expected = EstimatorSettings(process_std_u_m=1e-7, process_std_q_rad=1e-7,
                                  process_std_u_dot_m_s=1e-4, process_std_q_dot_rad_s=3e-5,
                                  measurement_noise_factor=2.5)  # fmt: skip
-    assert type(exp.estimator) is EstimatorSettings and exp.estimator == expected
-    assert exp.loop.ekf_substeps == 4
+    tuning = exp.config.estimator  # the table is the EKF's tuning
+    assert isinstance(tuning, EKFTuning) and tuning.estimator_settings() == expected
+    assert tuning.substeps == 4
     n_u, n_q = exp.prediction.n_u, exp.prediction.n_q
-    process = exp.estimator.block_vector("process", n_u, n_q)
+    process = tuning.block_vector("process", n_u, n_q)
     np.testing.assert_array_equal(
         process, np.repeat(np.array([1e-7, 1e-7, 1e-4, 3e-5]) ** 2, [n_u, n_q, n_u, n_q])
     )
@@ -192,7 +194,7 @@ def test_a_kind_is_one_member_and_one_registry_entry() -> None:
         made.torque = made.torque + section.gain
         return made
 
-    kinds = Kinds("controller", {"mpc": Kind(MPCController), "gain": Kind(_Gain, make)},
+    kinds = Kinds("controller", {"mpc": CONTROLLERS.builtin["mpc"], "gain": Kind(_Gain, make)},
                   ImportedController, CONTROLLERS.protocol, CONTROLLERS.methods)  # fmt: skip
     table = TypeAdapter(kinds.union())
     section = table.validate_python({"kind": "gain", "gain": 2.0, "Ts_s": 2e-3})
@@ -206,6 +208,7 @@ def test_a_kind_is_one_member_and_one_registry_entry() -> None:
     ]
     assert (kinds.owners("Hp"), kinds.owners("gain")) == ('kind = "mpc"', 'kind = "gain"')
     assert '"mpc", "gain"' in kinds.rule
-    made = kinds.make(section, Experiment.load(_paper()))
+    exp = Experiment.load(_paper())
+    made = kinds.make(section, exp)
     assert isinstance(made, Hold) and made.torque.tolist() == [2.0, 2.0]
-    assert kinds.make(MPCController(), None) is None  # the runner's own MPC
+    assert isinstance(kinds.make(MPCController(), exp), PredictiveController)  # built alike

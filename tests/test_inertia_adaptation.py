@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from flexlink import Experiment
-from flexlink.control.bending_compensation import BendingCompensation
-from flexlink.control.planned_motion import PlannedMotion
+from flexlink.control.inertia_adaptation import DEAD_ZONE, PRIOR_WEIGHT, InertiaAdaptation
 from flexlink.errors import ParameterError
-from flexlink.simulation.inertia_adaptation import DEAD_ZONE, PRIOR_WEIGHT, InertiaAdaptation
+from flexlink.planning.bending_compensation import BendingCompensation
+from flexlink.planning.planned_motion import PlannedMotion
 
 TS = 1e-3
 

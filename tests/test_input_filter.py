@@ -122,8 +122,9 @@ def test_smoothing_in_the_drive_holds_the_undamped_rig() -> None:
     smoothed = load_experiment("robust")
     assert smoothed.controller.input_smoothing_Hz == 2000.0
     held = with_overrides(smoothed, {"controller.input_smoothing_Hz": False})
-    assert mismatch_grid(held, undamped)["spectral_radius"][0][0] > 1.002
-    assert mismatch_grid(smoothed, undamped)["spectral_radius"][0][0] < 1.0002
+    built = [build_experiment(c) for c in (held, smoothed)]
+    assert mismatch_grid(built[0], undamped)["spectral_radius"][0][0] > 1.002
+    assert mismatch_grid(built[1], undamped)["spectral_radius"][0][0] < 1.0002
 
 
 @pytest.mark.parametrize(
@@ -153,7 +154,7 @@ def test_an_order_without_a_filter_is_rejected() -> None:
 def test_the_robustness_summary_closes_the_loop_through_the_filter() -> None:
     paper = load_experiment("paper")
     filtered = with_overrides(paper, {"controller.input_filter_Hz": 50.0})
-    plain, through = robustness_summary(paper), robustness_summary(filtered)
+    plain, through = (robustness_summary(build_experiment(c)) for c in (paper, filtered))
     nominal = (2, 2)  # E × 1, mass × 1
     assert through["spectral_radius"][nominal[0]][nominal[1]] < 1.0
     assert through["margins"]["stable"]

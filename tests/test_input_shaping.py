@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from flexlink.control.input_shaping import Shaper
 from flexlink.errors import ParameterError
+from flexlink.planning.input_shaping import Shaper
 
 
 def _residual(shaper: Shaper, f_hz: float, zeta: float) -> float:

@@ -109,13 +109,13 @@ def test_sensor_bias_drift_and_dropouts(five_bar_model: ERLSModel) -> None:
     biased = Sensors(five_bar_model, SensorSettings(gauge_noise_m=0.0, gauge_bias_m=2e-6,
                                                     gauge_drift_m_s=1e-5))  # fmt: skip
     np.testing.assert_allclose(biased.measure(x, 0.5)[2:] - clean.measure(x, 0.5)[2:], 7e-6)
-    lossy = Sensors(five_bar_model, SensorSettings(dropout_probability=0.3, seed=1))
+    lossy = Sensors(five_bar_model, SensorSettings(dropout_probability=0.3), seed=1)
     readings = np.array([lossy.measure(x, 0.0) for _ in range(2000)])
     held = np.mean(readings[1:, 2:] == readings[:-1, 2:])  # noisy gauges never repeat otherwise
     assert held == pytest.approx(0.3, abs=0.03)
-    plain = Sensors(five_bar_model, SensorSettings(seed=1))
+    plain = Sensors(five_bar_model, SensorSettings(), seed=1)
     noise_only = np.array([plain.measure(x, 0.0) for _ in range(5)])
-    again = Sensors(five_bar_model, SensorSettings(seed=1, dropout_probability=0.0))
+    again = Sensors(five_bar_model, SensorSettings(dropout_probability=0.0), seed=1)
     np.testing.assert_array_equal(noise_only, [again.measure(x, 0.0) for _ in range(5)])
 
 

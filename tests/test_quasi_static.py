@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from flexlink.control.bending_compensation import BendingCompensation
 from flexlink.dynamics import ERLSModel
 from flexlink.dynamics.quasi_static import quasi_static_motion
 from flexlink.errors import ConfigurationError
 from flexlink.experiments import build_experiment, load_experiment, with_overrides
 from flexlink.mechanisms import five_bar
 from flexlink.params import Gravity, load_parameter_set
+from flexlink.planning.bending_compensation import BendingCompensation
 from test_model_simulation import _rigid_five_bar_rhs
 
 
@@ -85,7 +85,7 @@ def test_bad_motions_are_refused(five_bar_model) -> None:
 def test_the_compensated_reference_puts_the_bent_end_effector_on_the_path() -> None:
     """``C(q*) + u_C`` is the planned end-effector, to second order in the bending."""
     exp = build_experiment(load_experiment("paper"))
-    model, traj, Ts = exp.prediction, exp.trajectory, exp.mpc.Ts
+    model, traj, Ts = exp.prediction, exp.trajectory, exp.loop.Ts_s
     comp = BendingCompensation(model, traj, Ts, ("L2_mid_transverse",))
     t = comp.times[::50]
     s = traj.sample(t)
@@ -107,7 +107,7 @@ def test_the_compensated_reference_puts_the_bent_end_effector_on_the_path() -> N
 def test_a_fraction_of_the_compensation_shifts_the_cranks_part_way() -> None:
     """``crank_fraction`` scales the crank shift linearly; the elastic rows follow their switch."""
     exp = build_experiment(load_experiment("paper"))
-    model, traj, Ts = exp.prediction, exp.trajectory, exp.mpc.Ts
+    model, traj, Ts = exp.prediction, exp.trajectory, exp.loop.Ts_s
     penalised = ("L2_mid_transverse",)
     full = BendingCompensation(model, traj, Ts, penalised)
     none = BendingCompensation(model, traj, Ts, penalised, crank_fraction=0.0)
@@ -131,7 +131,7 @@ def test_the_crank_reference_and_its_rate() -> None:
     own angles and velocities, with one a rate whose integral is the change of the shifted
     angles."""
     exp = build_experiment(load_experiment("paper"))
-    model, traj, Ts = exp.prediction, exp.trajectory, exp.mpc.Ts
+    model, traj, Ts = exp.prediction, exp.trajectory, exp.loop.Ts_s
     penalised = ("L2_mid_transverse",)
     t = np.arange(0.0, traj.duration_s + 0.1, Ts)
     none = BendingCompensation(model, traj, Ts, penalised, crank_fraction=0.0)

@@ -179,15 +179,11 @@ def poles(
     """
     from flexlink.control import closed_loop_poles
     from flexlink.experiments import build_experiment
-    from flexlink.experiments.robustness import require_mpc
+    from flexlink.experiments.robustness import controller_linear_form
 
     if count < 1:
         fail(f"--count must be >= 1, got {count}")
     config = load_experiment(file)
-    try:
-        require_mpc(config)
-    except FlexlinkError as exc:
-        fail(str(exc))
     exp = build_experiment(config)
     duration = exp.trajectory.duration_s
     if not 0.0 <= at <= duration:
@@ -196,13 +192,17 @@ def poles(
     q = exp.trajectory.sample(at).q
     pred = exp.prediction_model()
     lin = pred.compute(model.state(q), np.zeros(model.n_q))
-    result = closed_loop_poles(exp.mpc, lin.Ad, lin.Bd, lin.C_z)
+    try:
+        form = controller_linear_form(exp, lin)
+    except FlexlinkError as exc:
+        fail(str(exc))
+    result = closed_loop_poles(form.settings, lin.Ad, lin.Bd, lin.C_z)
     payload = {
         "experiment": exp.config.name,
         "at_s": at,
         "q_deg": np.degrees(q).tolist(),
-        "Hp": exp.mpc.Hp,
-        "Hc": exp.mpc.Hc,
+        "Hp": form.settings.Hp,
+        "Hc": form.settings.Hc,
         "spectral_radius": result.spectral_radius,
         "stable": result.spectral_radius < 1.0,
         "poles": result.pairs(count),
@@ -246,13 +246,15 @@ def robustness(
     configuration at --at; the unconstrained MPC and the stationary Kalman filter of the
     experiment close the loop. A spectral radius >= 1 marks a plant the loop cannot hold.
     """
-    from flexlink.experiments.robustness import robustness_summary
+    from flexlink.experiments import build_experiment
+    from flexlink.experiments.robustness import require_ekf, robustness_summary
 
     try:
         config = load_with_sets(file, sets)
         axes = {"plant.stiffness_factor": _factors(stiffness, "--stiffness"),
                 "plant.mass_factor": _factors(mass, "--mass")}  # fmt: skip
-        summary = robustness_summary(config, at, axes)
+        require_ekf(config)  # before anything is built
+        summary = robustness_summary(build_experiment(config), at, axes)
     except FlexlinkError as exc:
         fail(str(exc))
     payload = {"experiment": config.name, **summary}
@@ -321,8 +323,8 @@ def bench_control(
 
     def run(seconds: float):
         return run_closed_loop(
-            exp.plant, exp.prediction, exp.trajectory, exp.mpc, exp.sensors, exp.estimator,
-            loop, duration_s=seconds,
+            exp.plant, exp.prediction, exp.trajectory, exp.make_controller(),
+            exp.make_estimator(), exp.sensors, loop, duration_s=seconds, seed=exp.config.seed,
         )  # fmt: skip
 
     run(0.02)  # warm up (compilation)
@@ -334,7 +336,7 @@ def bench_control(
         result = run(duration)
         for k in SAMPLE_PARTS:
             sample_us[k].append(float(np.mean(result.sample_parts_s[k])) * 1e6)
-        simulated.append(len(result.t) * exp.mpc.Ts)
+        simulated.append(len(result.t) * exp.loop.Ts_s)
         series = {"step": result.step_time_s, **result.step_parts_s}
         for k in names:
             v = np.asarray(series[k], dtype=float) * 1e6
@@ -353,9 +355,9 @@ def bench_control(
         "parts_us": {k: us[k] for k in STEP_PARTS},
         "qp_solver_us": us["qp_solver"],
         "background": background,
-        "Ts_ms": exp.mpc.Ts * 1e3,
-        "Hp": exp.mpc.Hp,
-        "Hc": exp.mpc.Hc,
+        "Ts_ms": exp.loop.Ts_s * 1e3,
+        "Hp": exp.config.controller.Hp,
+        "Hc": exp.config.controller.Hc,
         "sample_mean_us": {k: statistics.median(v) for k, v in sample_us.items()},
         "run_wall_time_s": statistics.median(walls),
         "simulated_s": statistics.median(simulated),

@@ -47,7 +47,7 @@ from flexlink.cli.outputs import check_output_files, staged_outputs
 from flexlink.dynamics import ERLSModel, compiled, linearize_model, modal_analysis
 from flexlink.dynamics.dofs import KIND_ROT
 from flexlink.dynamics.factory import DEFAULT_PARAMETER_SETS, default_model
-from flexlink.errors import FlexlinkError
+from flexlink.errors import EXIT_DIVERGED, FlexlinkError
 from flexlink.interrupts import InterruptGuard
 from flexlink.mechanisms import (
     DEFAULT_WORKING_MODE,
@@ -441,7 +441,7 @@ def simulate_command(
     if not result.completed:
         where = f"; recorded samples written to {out}" if out is not None else ""
         typer.echo(f"error: simulation did not complete: {result.message}{where}", err=True)
-        raise typer.Exit(code=1)
+        raise typer.Exit(code=EXIT_DIVERGED)
 
 
 def _check_simulation_size(n_states: int, t_end: float, sample_s: float, step_s: float) -> None:

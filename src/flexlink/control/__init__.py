@@ -4,7 +4,13 @@ closed-loop controller around it), ZOH discretisation, closed-loop poles."""
 from flexlink.control.analysis import ClosedLoopPoles, closed_loop_matrix, closed_loop_poles
 from flexlink.control.mpc import MPC, MPCStepInfo, augment_velocity_form, prediction_matrices
 from flexlink.control.predictive import PredictiveController
-from flexlink.control.protocol import Controller, ModelBasedController
+from flexlink.control.protocol import (
+    Controller,
+    LinearController,
+    LinearForm,
+    ModelBasedController,
+    linear_form,
+)
 from flexlink.control.qp import QP_SOLVERS, DenseQP, QPResult
 from flexlink.control.settings import PAPER_OUTPUT_WEIGHTS, TERMINAL_OPTIONS, MPCSettings
 from flexlink.dynamics.discretize import zoh_discretize
@@ -17,6 +23,8 @@ __all__ = [
     "ClosedLoopPoles",
     "Controller",
     "DenseQP",
+    "LinearController",
+    "LinearForm",
     "MPCSettings",
     "MPCStepInfo",
     "ModelBasedController",
@@ -25,6 +33,7 @@ __all__ = [
     "augment_velocity_form",
     "closed_loop_matrix",
     "closed_loop_poles",
+    "linear_form",
     "prediction_matrices",
     "zoh_discretize",
 ]

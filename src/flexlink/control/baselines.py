@@ -2,7 +2,7 @@
 
 * :class:`PDFeedforward`: decentralised PD on the crank angles with the rigid-body computed
   torque of the plan as feedforward (the industrial standard); with a
-  :class:`~flexlink.control.input_shaping.Shaper` it tracks the shaped plan instead (input
+  :class:`~flexlink.planning.input_shaping.Shaper` it tracks the shaped plan instead (input
   shaping with PD).
 * :class:`LinearQuadratic`: LQR from the discrete Riccati equation on the runner's linearised,
   discretised model, around the planned state (the plan with its quasi-static bending) with the
@@ -21,12 +21,12 @@ from typing import Any
 import numpy as np
 import scipy.linalg
 
-from flexlink.control.input_shaping import Shaper
-from flexlink.control.planned_motion import PlannedMotion
 from flexlink.control.riccati import riccati_iteration
 from flexlink.dynamics import ERLSModel
 from flexlink.errors import ParameterError
 from flexlink.planning import Trajectory
+from flexlink.planning.input_shaping import Shaper
+from flexlink.planning.planned_motion import PlannedMotion
 from flexlink.validation import non_negative, positive
 
 __all__ = [

@@ -17,6 +17,7 @@ import numpy as np
 
 from flexlink.control.input_filter import InputFilter
 from flexlink.control.mpc import MPC, MPCStepInfo, PreparedModel, planned_increment_map
+from flexlink.control.protocol import LinearForm
 from flexlink.control.settings import MPCSettings
 from flexlink.errors import ConfigurationError
 
@@ -50,6 +51,11 @@ class PredictiveController:
     def horizon(self) -> int:
         """The prediction horizon ``Hp``: rows of the reference preview."""
         return self.settings.Hp
+
+    @property
+    def horizons(self) -> dict[str, int]:
+        """The prediction and control horizons, ``{"Hp": …, "Hc": …}``."""
+        return {"Hp": self.settings.Hp, "Hc": self.settings.Hc}
 
     @property
     def failures(self) -> int:
@@ -107,3 +113,10 @@ class PredictiveController:
     def set_prepared(self, prepared: PreparedModel) -> None:
         """Swap in a model from :meth:`prepare_model`."""
         self.mpc.set_prepared(prepared)
+
+    def linear_form(self, linearization: Any) -> LinearForm:
+        """The unconstrained MPC on ``linearization``, through the input filter if any
+        (:class:`~flexlink.control.protocol.LinearForm`); nothing here changes."""
+        law = MPC(self.settings)
+        law.set_model(*self._model(linearization), self._terminal_reference)
+        return LinearForm(law, self.settings, self.settings.Ts, self.input_filter)

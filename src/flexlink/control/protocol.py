@@ -18,15 +18,20 @@ The info record may be ``None``; otherwise the runner records its ``status``, ``
 ``solve_time_s`` and ``solver_time_s`` when it has them. A ``failures`` attribute, if any, is
 reported as the run's QP failures. Controllers keep only the state they need between samples;
 the runner records the history.
+
+The linear analyses (closed-loop poles, mismatch grids, disk margins) ask a controller for its
+linear form: :func:`linear_form` returns what ``linear_form(linearization)`` of a
+:class:`LinearController` gives, a :class:`LinearForm`, or ``None`` for a controller without one.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["Controller", "ModelBasedController"]
+__all__ = ["Controller", "LinearController", "LinearForm", "ModelBasedController", "linear_form"]
 
 
 @runtime_checkable
@@ -68,3 +73,44 @@ class ModelBasedController(Controller, Protocol):
     def set_prepared(self, prepared: Any) -> None:
         """Make a prepared model the current one."""
         ...
+
+
+@dataclass(frozen=True)
+class LinearForm:
+    """A controller away from its bounds, as the linear analyses need it.
+
+    Attributes
+    ----------
+    law : object
+        The unconstrained velocity-form law on the linearisation it was asked at:
+        ``Δw(k) = −K_x [x(k) − x(k−1); C x(k)]`` (``first_move_gains``, ``output_matrix``,
+        ``nx``, ``nu``: :class:`~flexlink.control.mpc.MPC`), with the input filter's states in
+        ``x`` when there is one.
+    settings : object
+        The settings the law was built from (:class:`~flexlink.control.settings.MPCSettings`).
+    Ts : float
+        Sample time, s.
+    input_filter : object or None
+        The low-pass between the law and the motors
+        (:class:`~flexlink.control.input_filter.InputFilter`), or ``None``.
+    """
+
+    law: Any
+    settings: Any
+    Ts: float
+    input_filter: Any = None
+
+
+@runtime_checkable
+class LinearController(Controller, Protocol):
+    """A controller with a linear form (module docstring)."""
+
+    def linear_form(self, linearization: Any) -> LinearForm | None:
+        """The controller's unconstrained law on ``linearization`` (``Ad``, ``Bd``, ``C_z``)."""
+        ...
+
+
+def linear_form(controller: object, linearization: Any) -> LinearForm | None:
+    """``controller.linear_form(linearization)``, or ``None`` for a controller without one."""
+    method = getattr(controller, "linear_form", None)
+    return method(linearization) if callable(method) else None

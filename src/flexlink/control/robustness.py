@@ -34,52 +34,7 @@ __all__ = [
     "disk_margins",
     "estimator_loop_matrix",
     "input_loop",
-    "steady_state_kalman_gain",
 ]
-
-
-def steady_state_kalman_gain(
-    A: np.ndarray, C_y: np.ndarray, process_noise: np.ndarray, measurement_noise: np.ndarray
-) -> np.ndarray:
-    """The stationary gain ``L = P Cᵀ (C P Cᵀ + R)⁻¹`` of the Kalman filter's update.
-
-    Parameters
-    ----------
-    A, C_y
-        Discrete model and measurement matrix.
-    process_noise, measurement_noise
-        Covariances ``Q`` (n_x × n_x, or its diagonal) and ``R`` (n_y × n_y, or its diagonal).
-
-    Returns
-    -------
-    numpy.ndarray
-        ``L`` (n_x × n_y), from the prior covariance ``P`` of the discrete Riccati equation.
-    """
-    Q = np.diag(process_noise) if np.ndim(process_noise) == 1 else np.asarray(process_noise)
-    R = np.diag(measurement_noise) if np.ndim(measurement_noise) == 1 else measurement_noise
-    try:
-        P = scipy.linalg.solve_discrete_are(A.T, C_y.T, Q, R)
-    except (ValueError, np.linalg.LinAlgError):  # ill-conditioned: iterate the filter instead
-        P = _riccati_by_recursion(A, C_y, Q, R)
-    return P @ C_y.T @ np.linalg.inv(C_y @ P @ C_y.T + R)
-
-
-def _riccati_by_recursion(
-    A: np.ndarray, C: np.ndarray, Q: np.ndarray, R: np.ndarray, max_steps: int = 200_000
-) -> np.ndarray:
-    """The prior covariance of the Kalman filter run until it stops changing."""
-    P = Q.copy()
-    for _ in range(max_steps):
-        K = P @ C.T @ np.linalg.inv(C @ P @ C.T + R)
-        nxt = A @ (P - K @ C @ P) @ A.T + Q
-        nxt = 0.5 * (nxt + nxt.T)
-        if np.linalg.norm(nxt - P) <= 1e-12 * max(np.linalg.norm(nxt), 1e-300):
-            return nxt
-        P = nxt
-    raise ParameterError(
-        "the Kalman filter's covariance does not settle (no stationary gain): the model may be "
-        "unobservable from the sensors or the noise settings degenerate"
-    )
 
 
 def _gains(mpc: MPC) -> tuple[np.ndarray, np.ndarray]:
@@ -152,7 +107,8 @@ def estimator_loop_matrix(
     A, B, C_y
         The controller's and filter's model and measurement matrix.
     L
-        The filter's update gain (:func:`steady_state_kalman_gain`).
+        The filter's update gain
+        (:func:`~flexlink.estimation.stationary.steady_state_kalman_gain`).
     plant
         ``(A_p, B_p, C_yp)`` of a mismatched plant in the same coordinates (default: the model).
     """

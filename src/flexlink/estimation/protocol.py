@@ -10,6 +10,10 @@ The record of ``update`` must have ``x``; the runner also records its ``innovati
 per measurement), ``nis`` and ``trace_P`` when it has them (NaN otherwise). An estimator that
 cannot go on raises :class:`~flexlink.errors.SimulationError` from ``predict``: the run stops
 there, with the reason.
+
+An estimator that propagates with the runner's linearised prediction model
+(:class:`ModelBasedEstimator`, the EKF's covariance) gets each relinearised model through
+``set_model(linearization)`` when it comes into force, after that sample's ``update``.
 """
 
 from __future__ import annotations
@@ -18,7 +22,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["Estimator"]
+__all__ = ["Estimator", "ModelBasedEstimator"]
 
 
 @runtime_checkable
@@ -35,4 +39,14 @@ class Estimator(Protocol):
 
     def predict(self, w: np.ndarray) -> Any:
         """Advance one sample with the torque ``w`` held over it."""
+        ...
+
+
+@runtime_checkable
+class ModelBasedEstimator(Estimator, Protocol):
+    """An estimator propagating with the linearised model, refreshed by the runner."""
+
+    def set_model(self, linearization: Any) -> None:
+        """Make a :class:`~flexlink.simulation.prediction.Linearization` (``Ad``, ``Bd``,
+        ``C_z``, ``C_y``) the model in force."""
         ...

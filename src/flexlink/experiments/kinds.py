@@ -17,10 +17,12 @@ file (``base = "paper"`` and another ``kind``), it is dropped.
 Adding a built-in kind (say a controller ``"lqg"`` with its own keys) takes two things:
 
 1. its member class, deriving from the table's base, with ``kind: Literal["lqg"] = "lqg"`` and
-   its keys (and overriding :meth:`ControllerBase.mpc_settings` or ``loop_keys`` only if it
-   sets what the runner reads from them);
+   its keys (and overriding ``loop_keys`` only if it sets what the loop reads);
 2. one entry in the registry, ``"lqg": Kind(LQGController, make_lqg)``, where
-   ``make_lqg(section, experiment)`` returns a new controller for one run.
+   ``make_lqg(section, experiment)`` returns a new controller for one run (``experiment``: a
+   :class:`BuiltExperiment`).
+
+Every kind is built so, the defaults (``"mpc"``, ``"ekf"``) included.
 
 The union, its discriminator, the messages listing the built-in kinds and the dropping of
 inherited keys follow from the registry.
@@ -33,14 +35,14 @@ import inspect
 import re
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Annotated, Any, ClassVar, Literal, Union
+from typing import Annotated, Any, ClassVar, Literal, Union
 
 import numpy as np
 from pydantic import Discriminator, Field, Tag, field_validator, model_validator
 
 from flexlink.control.baselines import LinearQuadratic, PDFeedforward
 from flexlink.control.input_filter import MIN_CUTOFF_HZ
-from flexlink.control.input_shaping import Shaper
+from flexlink.control.predictive import PredictiveController
 from flexlink.control.protocol import Controller
 from flexlink.control.settings import (
     MAX_TERMINAL_FACTOR,
@@ -50,17 +52,18 @@ from flexlink.control.settings import (
 )
 from flexlink.dynamics import modal_analysis
 from flexlink.errors import ConfigurationError, UserCodeError
-from flexlink.estimation import EKFTuning, Estimator, EstimatorSettings
+from flexlink.estimation import EKFTuning, Estimator, ModelEKF
+from flexlink.experiments.protocol import BuiltExperiment
 from flexlink.experiments.tables import Condition, Table
-from flexlink.simulation.sensors import DEFAULT_GAUGES
-
-if TYPE_CHECKING:
-    from flexlink.experiments.runner import Experiment
+from flexlink.planning.input_shaping import Shaper
+from flexlink.simulation.prediction import PredictionModel
+from flexlink.simulation.sensors import DEFAULT_GAUGES, Sensors
 
 __all__ = [
     "CONTROLLERS",
     "ESTIMATORS",
     "IMPORTED",
+    "BuiltExperiment",
     "ControllerBase",
     "ControllerTable",
     "EKFEstimator",
@@ -96,8 +99,8 @@ _TORQUE_NM = 1e4  # 2000 × the rig's 5 N m motors: larger torques are another m
 class ControllerBase(Table):
     """The keys of ``[controller]`` that every kind has.
 
-    ``Ts_s`` is the loop's sample time; the torque bounds and rate bound are the motors' limits,
-    handed to every kind (``experiment.mpc``: ``w_min``, ``w_max``, ``w_rate_max``); the
+    ``Ts_s`` is the loop's sample time; the torque bounds and rate bound are the motors' limits
+    (the loop's: ``experiment.loop``, handed to every kind when it is built); the
     relinearisation period and latency time the refresh of the linearised prediction model of a
     model-based controller; ``delay_steps`` is a one-sample computation delay; the penalised
     outputs are the elastic rows of the reference preview, after the crank angles.
@@ -131,27 +134,14 @@ class ControllerBase(Table):
             )
         return self
 
-    def mpc_settings(self, n_q: int) -> MPCSettings:
-        """What the runner takes as ``mpc_settings``: here the loop's sample time and the torque
-        limits (the MPC's own keys have no effect with this kind).
-
-        Parameters
-        ----------
-        n_q
-            Number of crank angles of the prediction model (controlled outputs before the
-            penalised elastic ones).
-        """
-        return MPCSettings(
-            Ts=self.Ts_s,
-            w_min=self.torque_min_Nm,
-            w_max=self.torque_max_Nm,
-            w_rate_max=self.torque_rate_max_Nm_s,
-        )
-
     def loop_keys(self) -> dict[str, Any]:
         """The keyword arguments of :class:`~flexlink.simulation.closed_loop.LoopSettings`
         this table sets."""
         return {
+            "Ts_s": self.Ts_s,
+            "torque_min_Nm": self.torque_min_Nm,
+            "torque_max_Nm": self.torque_max_Nm,
+            "torque_rate_max_Nm_s": self.torque_rate_max_Nm_s,
             "relinearize_every": self.relinearize_every,
             "model_latency_steps": self.model_latency_steps,
             "delay_steps": self.delay_steps,
@@ -160,8 +150,8 @@ class ControllerBase(Table):
 
 
 class MPCController(ControllerBase):
-    """The paper's MPC (eq. 1; :class:`~flexlink.control.settings.MPCSettings`), the runner's
-    own controller, with an optional Butterworth low-pass to the motors it predicts through."""
+    """The paper's MPC (eq. 1; :class:`~flexlink.control.predictive.PredictiveController`), the
+    default kind, with an optional Butterworth low-pass to the motors it predicts through."""
 
     kind: Literal["mpc"] = "mpc"
     Hp: int = Field(5, ge=1, le=500)  # prediction matrices grow as Hp²; 500 samples ~ 0.5 s
@@ -216,24 +206,6 @@ class MPCController(ControllerBase):
         check_horizons(self.Hp, self.Hc)
         return self
 
-    def mpc_settings(self, n_q: int) -> MPCSettings:
-        """The MPC's settings: weights ``weight_q`` on the ``n_q`` crank angles and
-        ``weight_elastic`` on each penalised output."""
-        n_el = len(self.penalised_outputs)
-        return MPCSettings(
-            Ts=self.Ts_s,
-            Hp=self.Hp,
-            Hc=self.Hc,
-            output_weights=(self.weight_q,) * n_q + (self.weight_elastic,) * n_el,
-            input_weights=self.input_weight,
-            w_min=self.torque_min_Nm,
-            w_max=self.torque_max_Nm,
-            w_rate_max=self.torque_rate_max_Nm_s,
-            terminal=self.terminal,
-            terminal_factor=self.terminal_factor,
-            solver=self.solver,
-        )
-
     def loop_keys(self) -> dict[str, Any]:
         """As :meth:`ControllerBase.loop_keys`, and the input filter."""
         return {
@@ -263,7 +235,7 @@ class PDController(ControllerBase):
 class ShapingController(PDController):
     """PD with computed-torque feedforward on the plan shaped by a ZV or ZVD shaper on the
     prediction model's first modes, motors locked, at the start of the plan
-    (:class:`~flexlink.control.input_shaping.Shaper`; advanced by its centroid)."""
+    (:class:`~flexlink.planning.input_shaping.Shaper`; advanced by its centroid)."""
 
     kind: Literal["input-shaping"] = "input-shaping"  # type: ignore[assignment]
     shaper: Literal["zv", "zvd"] = "zv"
@@ -298,11 +270,6 @@ class EstimatorBase(Table):
     kind: str
     perfect_state: bool = False
 
-    def estimator_settings(self) -> EstimatorSettings:
-        """The runner's EKF tuning: the defaults with this kind, whose object replaces the EKF
-        (the linear analyses, which know the EKF only, read them)."""
-        return EstimatorSettings()
-
     def loop_keys(self) -> dict[str, Any]:
         """The keyword arguments of :class:`~flexlink.simulation.closed_loop.LoopSettings`
         this table sets."""
@@ -310,16 +277,13 @@ class EstimatorBase(Table):
 
 
 class EKFEstimator(EKFTuning, EstimatorBase):
-    """The extended Kalman filter, the runner's own estimator: its tuning
+    """The extended Kalman filter (:class:`~flexlink.estimation.model_ekf.ModelEKF`), the
+    default kind: its tuning
     (:class:`~flexlink.estimation.settings.EKFTuning`: standard deviations per sample) and the
     ROS2 sub-steps of its nonlinear prediction over ``Ts``."""
 
     kind: Literal["ekf"] = "ekf"
     substeps: int = Field(4, ge=1, le=1000)
-
-    def loop_keys(self) -> dict[str, Any]:
-        """As :meth:`EstimatorBase.loop_keys`, and the sub-steps."""
-        return {**super().loop_keys(), "ekf_substeps": self.substeps}
 
 
 class ImportedEstimator(EstimatorBase):
@@ -330,7 +294,7 @@ class ImportedEstimator(EstimatorBase):
 
 
 # ---------------------------------------------------------------------------------- registry
-Make = Callable[[Any, "Experiment"], Any]
+Make = Callable[[Any, BuiltExperiment], Any]
 """``make(section, experiment)``: a new controller (estimator) of the kind for one run."""
 
 
@@ -342,14 +306,12 @@ class Kind:
     ----------
     section : type
         The member class: the shared base's keys and the kind's own.
-    make : callable or None
-        ``make(section, experiment)``, a new object following the step protocol for one run;
-        ``None`` for the runner's own (the MPC of ``experiment.mpc``, the EKF of
-        ``experiment.estimator``).
+    make : callable
+        ``make(section, experiment)``, a new object following the step protocol for one run.
     """
 
     section: type[Table]
-    make: Make | None = None
+    make: Make
 
 
 @dataclass(frozen=True)
@@ -426,8 +388,8 @@ class Kinds:
         if isinstance(section, self.imported):
             import_class(section.kind, f"{self.table}.kind")
 
-    def make(self, section: Any, experiment: Experiment) -> Any:
-        """A new object of ``section``'s kind for one run, or ``None`` for the runner's own.
+    def make(self, section: Any, experiment: BuiltExperiment) -> Any:
+        """A new object of ``section``'s kind for one run.
 
         Raises
         ------
@@ -450,10 +412,7 @@ class Kinds:
             follows = _user_call(f"{self.table} {section.kind}", "an attribute lookup",
                                  isinstance, made, self.protocol)  # fmt: skip
         else:
-            make = self.builtin[section.kind].make
-            if make is None:
-                return None
-            made = make(section, experiment)
+            made = self.builtin[section.kind].make(section, experiment)
             follows = isinstance(made, self.protocol)
         if not follows:
             raise ConfigurationError(
@@ -512,11 +471,46 @@ def import_class(path: str, key: str) -> type:
     return cls
 
 
-def _torque_bounds(section: ControllerBase) -> tuple[float, float]:
-    return section.torque_min_Nm, section.torque_max_Nm
+def _linearized(experiment: BuiltExperiment) -> PredictionModel:
+    """The experiment's prediction model, linearised where a run starts (as the runner does)."""
+    pred = experiment.prediction_model()
+    pred.linearize(experiment.initial_estimate(), np.zeros(experiment.prediction.n_q))
+    return pred
 
 
-def _make_pd(section: PDController, experiment: Experiment) -> PDFeedforward:
+def _make_mpc(section: MPCController, experiment: BuiltExperiment) -> PredictiveController:
+    """The MPC: weights ``weight_q`` on the crank angles and ``weight_elastic`` on each
+    penalised output; the loop's sample time and motor limits; the loop's input filter."""
+    loop = experiment.loop
+    n_q = experiment.prediction.n_q
+    settings = MPCSettings(
+        Ts=loop.Ts_s,
+        Hp=section.Hp,
+        Hc=section.Hc,
+        output_weights=(section.weight_q,) * n_q
+        + (section.weight_elastic,) * len(loop.penalised_outputs),
+        input_weights=section.input_weight,
+        w_min=loop.torque_min_Nm,
+        w_max=loop.torque_max_Nm,
+        w_rate_max=loop.torque_rate_max_Nm_s,
+        terminal=section.terminal,
+        terminal_factor=section.terminal_factor,
+        solver=section.solver,
+    )
+    return PredictiveController(settings, _linearized(experiment), loop.input_filter(n_q))
+
+
+def _make_ekf(section: EKFEstimator, experiment: BuiltExperiment) -> ModelEKF:
+    """The EKF on the prediction model integrated by ``substeps`` steps per sample, its
+    measurement noise the sensors' own."""
+    pred = experiment.prediction_model(substeps=section.substeps)
+    x0 = experiment.initial_estimate()
+    pred.linearize(x0, np.zeros(experiment.prediction.n_q))
+    variances = Sensors(experiment.plant, experiment.sensors).noise_variances()
+    return ModelEKF(pred, section, variances, x0)
+
+
+def _make_pd(section: PDController, experiment: BuiltExperiment) -> PDFeedforward:
     shaper = None
     if isinstance(section, ShapingController):
         model = experiment.prediction
@@ -526,20 +520,20 @@ def _make_pd(section: PDController, experiment: Experiment) -> PDFeedforward:
         w = 2 * np.pi * np.asarray(f)
         shaper = Shaper.design(section.shaper, f, alpha / (2 * w) + beta * w / 2)
     return PDFeedforward(
-        experiment.prediction, experiment.trajectory, section.Ts_s, section.kp_Nm_rad,
-        section.kd_Nms_rad, _torque_bounds(section), section.feedforward, shaper,
+        experiment.prediction, experiment.trajectory, experiment.loop.Ts_s, section.kp_Nm_rad,
+        section.kd_Nms_rad, experiment.loop.torque_bounds, section.feedforward, shaper,
         section.shaper_advance if shaper is not None else True,
     )  # fmt: skip
 
 
-def _make_lqg(section: LQGController, experiment: Experiment) -> LinearQuadratic:
+def _make_lqg(section: LQGController, experiment: BuiltExperiment) -> LinearQuadratic:
     model = experiment.prediction
     weights = [section.weight_q] * model.n_q + [section.weight_elastic] * len(
         experiment.loop.penalised_outputs
     )
     return LinearQuadratic(
-        model, experiment.trajectory, section.Ts_s, weights,
-        experiment.prediction_model().compute, section.input_weight, _torque_bounds(section),
+        model, experiment.trajectory, experiment.loop.Ts_s, weights,
+        experiment.prediction_model().compute, section.input_weight, experiment.loop.torque_bounds,
         section.state_weight,
     )  # fmt: skip
 
@@ -547,7 +541,7 @@ def _make_lqg(section: LQGController, experiment: Experiment) -> LinearQuadratic
 CONTROLLERS = Kinds(
     "controller",
     {
-        "mpc": Kind(MPCController),
+        "mpc": Kind(MPCController, _make_mpc),
         "pd-feedforward": Kind(PDController, _make_pd),
         "input-shaping": Kind(ShapingController, _make_pd),
         "lqg": Kind(LQGController, _make_lqg),
@@ -560,7 +554,7 @@ CONTROLLERS = Kinds(
 
 ESTIMATORS = Kinds(
     "estimator",
-    {"ekf": Kind(EKFEstimator)},
+    {"ekf": Kind(EKFEstimator, _make_ekf)},
     ImportedEstimator,
     Estimator,
     "reset(x0), update(y), predict(w)",

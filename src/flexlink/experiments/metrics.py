@@ -2,24 +2,23 @@
 
 The horizons recorded are those of the controller that ran (the record's ``metadata``
 ``"controller"``, :meth:`~flexlink.experiments.runner.Experiment.simulate`): ``Hp`` and ``Hc``
-for the MPC, the preview length ``horizon`` for a controller of another kind.
+for a controller that reports them (the MPC's ``horizons``), the preview length ``horizon``
+otherwise.
 """
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
+from flexlink.experiments.protocol import BuiltExperiment
 from flexlink.results.health import assess_health
 from flexlink.results.metrics import compute_metrics
 from flexlink.simulation.closed_loop import ClosedLoopResult
 
-if TYPE_CHECKING:
-    from flexlink.experiments.runner import Experiment
-
 __all__ = ["run_metrics"]
 
 
-def run_metrics(experiment: Experiment, record: ClosedLoopResult) -> dict[str, Any]:
+def run_metrics(experiment: BuiltExperiment, record: ClosedLoopResult) -> dict[str, Any]:
     """The metrics of a recorded run of ``experiment``, with its health verdict.
 
     Parameters
@@ -35,15 +34,15 @@ def run_metrics(experiment: Experiment, record: ClosedLoopResult) -> dict[str, A
         :func:`~flexlink.results.metrics.compute_metrics`, the health verdict
         (:func:`~flexlink.results.health.assess_health`) and ``status``.
     """
-    c = experiment.config.controller
-    ran = record.metadata.get("controller") or {"kind": c.kind}
-    if ran.get("kind") == "mpc":
-        horizons: dict[str, Any] = {"Hp": c.Hp, "Hc": c.Hc}
+    ran = record.metadata.get("controller") or {}
+    if "Hp" in ran:
+        horizons: dict[str, Any] = {"Hp": ran["Hp"], "Hc": ran.get("Hc")}
     else:
         horizons = {"horizon": ran.get("horizon")}
-    metrics = compute_metrics(record, experiment.plant, experiment.trajectory, c.Ts_s,
+    loop = experiment.loop
+    metrics = compute_metrics(record, experiment.plant, experiment.trajectory, loop.Ts_s,
                               **horizons)  # fmt: skip
-    bounds = (c.torque_min_Nm, c.torque_max_Nm)
-    metrics.update(assess_health(record, metrics, experiment.config.limits.model_dump(), bounds))
+    limits = experiment.config.limits.model_dump()
+    metrics.update(assess_health(record, metrics, limits, loop.torque_bounds))
     metrics["status"] = "complete" if record.completed else "incomplete"
     return metrics

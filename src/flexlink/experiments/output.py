@@ -45,7 +45,7 @@ from flexlink.experiments.config import (
     parse_experiment,
 )
 from flexlink.experiments.metrics import run_metrics
-from flexlink.experiments.robustness import robustness_summary
+from flexlink.experiments.robustness import robustness_or_reason
 from flexlink.experiments.runner import build_experiment
 from flexlink.experiments.writer import RunWriter, check_output_dir, exit_code, save_record
 from flexlink.interrupts import Interrupted, InterruptGuard
@@ -56,7 +56,6 @@ if TYPE_CHECKING:
 __all__ = [
     "RunOutcome",
     "check_output_dir",
-    "robustness_of",
     "robustness_of_settings",
     "run_into",
     "save_run",
@@ -75,24 +74,15 @@ class RunOutcome:
     interrupted: Interrupted | None = None
 
 
-def robustness_of(config: ExperimentConfig) -> dict[str, Any]:
-    """The robustness summary a run's report shows (mismatch grid and disk margins), or
-    ``{"unavailable": reason}`` when the experiment has none (another controller or estimator
-    than the MPC and the EKF, or a loop that cannot be linearised)."""
-    try:
-        return robustness_summary(config)
-    except (FlexlinkError, KeyError, TypeError, ValueError, OSError) as exc:
-        return {"unavailable": str(exc)}
-
-
 def robustness_of_settings(settings: Mapping[str, Any]) -> dict[str, Any]:
-    """:func:`robustness_of` the experiment of a run's stored settings (plain JSON data)."""
+    """The robustness summary a report shows of the experiment of a run's stored settings
+    (plain JSON data; :func:`~flexlink.experiments.robustness.robustness_or_reason`)."""
     try:
         document = experiment_keys_in_effect(dict(settings))
-        config = parse_experiment(document, "the run's settings")
+        experiment = build_experiment(parse_experiment(document, "the run's settings"))
     except (FlexlinkError, KeyError, TypeError, ValueError, OSError) as exc:
         return {"unavailable": str(exc)}
-    return robustness_of(config)
+    return robustness_or_reason(experiment)
 
 
 def run_into(
@@ -202,7 +192,7 @@ def _run_and_write(
     if writer is None:
         return outcome
     try:
-        robustness = robustness_of(config) if report else None
+        robustness = robustness_or_reason(exp) if report else None
         writer.write_files(result, exp, metrics, report, figures, robustness)
     except Interrupted as exc:
         outcome.status, outcome.exit_code, outcome.interrupted = "interrupted", exc.exit_code, exc
@@ -217,5 +207,5 @@ def save_run(run: RunResult, out: Path, force: bool = False, report: bool = True
     """Write the directory of a finished run as :meth:`RunResult.save
     <flexlink.experiments.result.RunResult.save>` does, its report with the robustness summary
     (computed here); returns ``out``."""
-    robustness = robustness_of(run.experiment.config) if report else None
+    robustness = robustness_or_reason(run.experiment) if report else None
     return save_record(out, run.record, run.experiment, run.metrics, force, report, robustness)

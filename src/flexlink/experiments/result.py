@@ -9,6 +9,7 @@ summary for notebooks.
 from __future__ import annotations
 
 import html
+import json
 import os
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -17,7 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 from flexlink.errors import ConfigurationError, OutputError
 from flexlink.experiments.metrics import run_metrics
-from flexlink.experiments.protocol import RanExperiment
+from flexlink.experiments.protocol import BuiltExperiment
 from flexlink.simulation.closed_loop import ClosedLoopResult
 
 if TYPE_CHECKING:
@@ -51,12 +52,12 @@ class RunResult:
         The performance figures on the true plant and the health verdict (JSON-ready).
     """
 
-    experiment: RanExperiment
+    experiment: BuiltExperiment
     record: ClosedLoopResult
     metrics: dict[str, Any] = field(default_factory=dict)
 
     @classmethod
-    def from_record(cls, experiment: RanExperiment, record: ClosedLoopResult) -> RunResult:
+    def from_record(cls, experiment: BuiltExperiment, record: ClosedLoopResult) -> RunResult:
         """The result of ``record``, its metrics computed."""
         return cls(experiment, record, run_metrics(experiment, record))
 
@@ -102,7 +103,8 @@ class RunResult:
             If it cannot be written.
         """
         from flexlink.atomic import write_text_atomic
-        from flexlink.results.report import report_html
+        from flexlink.experiments.robustness import robustness_or_reason
+        from flexlink.results.report import ROBUSTNESS_ATTR, report_html
 
         target = _path_argument(path, "path")
         try:
@@ -111,7 +113,9 @@ class RunResult:
             raise OutputError(f"path {str(target)[:80]!r}: {exc.strerror}") from None
         if exists and not force:
             raise ConfigurationError(f"{target} already exists; pass force=True to overwrite it")
-        page = report_html(self.dataset, self.metrics, source=self.experiment.config.name)
+        dataset = self.dataset.copy()  # the summary is stored with the report's data, as a run's
+        dataset.attrs[ROBUSTNESS_ATTR] = json.dumps(robustness_or_reason(self.experiment))
+        page = report_html(dataset, self.metrics, source=self.experiment.config.name)
         return write_text_atomic(page, target)
 
     def save(
@@ -119,18 +123,21 @@ class RunResult:
     ) -> Path:
         """Write the run's directory as ``flexlink run --out`` does (manifest, files, metrics).
 
-        The report's robustness summary is computed when ``flexlink run`` writes a run (or by
-        :func:`flexlink.experiments.output.save_run`); this report says it is not stored.
+        With ``report``, the robustness summary it shows is computed and stored in ``run.nc``, as
+        ``flexlink run --out`` does.
 
         Raises
         ------
         OutputError, ConfigurationError
             If the directory cannot be written, or holds an earlier run and ``force`` is false.
         """
+        from flexlink.experiments.robustness import robustness_or_reason
         from flexlink.experiments.writer import save_record
 
         target = _path_argument(directory, "directory")
-        return save_record(target, self.record, self.experiment, self.metrics, force, report)
+        robustness = robustness_or_reason(self.experiment) if report else None
+        return save_record(target, self.record, self.experiment, self.metrics, force, report,
+                           robustness)  # fmt: skip
 
     def summary(self) -> str:
         """The run's figures as a readable table, with units and targets (as ``flexlink run``)."""

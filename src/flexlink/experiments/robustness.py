@@ -4,9 +4,10 @@ The prediction model and a mismatched plant (the experiment with its ``[plant]``
 e.g. ``stiffness_factor`` and ``mass_factor``) are linearised at rest in the planned
 configuration at a time of the trajectory and discretised at ``Ts``; the unconstrained MPC law and
 the stationary Kalman filter of the experiment's noise settings close the loop around the plant
-(:mod:`flexlink.control.robustness`). A spectral radius ≥ 1 means the mismatch destabilises the
-loop near that configuration; the disk margins say how much gain and phase change at the motors
-the nominal loop tolerates.
+(:mod:`flexlink.control.robustness`). The controller gives its law as its linear form
+(:func:`~flexlink.control.protocol.linear_form`): a controller without one has no such analysis.
+A spectral radius ≥ 1 means the mismatch destabilises the loop near that configuration; the disk
+margins say how much gain and phase change at the motors the nominal loop tolerates.
 """
 
 from __future__ import annotations
@@ -16,29 +17,26 @@ from typing import Any
 
 import numpy as np
 
-from flexlink.control import MPC, PredictiveController
+from flexlink.control import MPC, LinearForm, linear_form
 from flexlink.control.analysis import closed_loop_matrix
 from flexlink.control.input_filter import InputFilter
-from flexlink.control.robustness import (
-    disk_margins,
-    estimator_loop_matrix,
-    input_loop,
-    steady_state_kalman_gain,
-)
-from flexlink.errors import ConfigurationError, ParameterError
+from flexlink.control.robustness import disk_margins, estimator_loop_matrix, input_loop
+from flexlink.errors import ConfigurationError, FlexlinkError, ParameterError
+from flexlink.estimation.stationary import steady_state_kalman_gain
 from flexlink.experiments.config import ExperimentConfig, PlantSection
 from flexlink.experiments.models import build_model
-from flexlink.experiments.runner import Experiment, build_experiment, with_overrides
+from flexlink.experiments.protocol import BuiltExperiment
 from flexlink.simulation.sensors import Sensors
 
 __all__ = [
     "GRID_FACTORS",
     "LinearizedLoop",
+    "controller_linear_form",
     "input_margins",
     "linearized_loop",
     "mismatch_grid",
     "require_ekf",
-    "require_mpc",
+    "robustness_or_reason",
     "robustness_summary",
 ]
 
@@ -48,10 +46,10 @@ GRID_FACTORS = (0.8, 0.9, 1.0, 1.1, 1.2)
 
 @dataclass(frozen=True)
 class LinearizedLoop:
-    """The controller's linear model at one configuration, its MPC and its Kalman gain.
+    """The controller's linear model at one configuration, its linear law and its Kalman gain.
 
     With an input filter the model and every plant carry the filter's states after their own
-    (the controller knows them exactly: zero process noise).
+    (the controller knows them exactly: zero process noise). ``Ts`` is the sample time.
     """
 
     mpc: MPC
@@ -60,8 +58,9 @@ class LinearizedLoop:
     C_y: np.ndarray
     L: np.ndarray
     q: np.ndarray
-    experiment: Experiment
+    experiment: BuiltExperiment
     at_s: float
+    Ts: float
     input_filter: InputFilter | None = None
 
     def plant(self, model) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -79,13 +78,24 @@ class LinearizedLoop:
         return self.input_filter.augment(*lin.sub_sample_model(), lin.C_y)
 
 
-def require_mpc(config: ExperimentConfig) -> None:
-    """Raise unless the experiment's controller is the MPC, the one these analyses know."""
-    if config.controller.kind != "mpc":
+def controller_linear_form(experiment: BuiltExperiment, linearization: object) -> LinearForm:
+    """The linear form of the experiment's controller on ``linearization`` (what the linear
+    analyses close the loop with).
+
+    Raises
+    ------
+    ConfigurationError
+        If the controller of ``controller.kind`` has no linear form
+        (:func:`~flexlink.control.protocol.linear_form`).
+    """
+    form = linear_form(experiment.make_controller(), linearization)
+    if form is None:
+        kind = experiment.config.controller.kind
         raise ConfigurationError(
-            'the linear analysis knows the MPC (controller.kind = "mpc") only, got '
-            f"{config.controller.kind!r}"
+            f"the linear analysis needs a controller with a linear form (as the MPC's, "
+            f'controller.kind = "mpc"): controller.kind = {kind!r} has no linear form'
         )
+    return form
 
 
 def require_ekf(config: ExperimentConfig) -> None:
@@ -98,19 +108,18 @@ def require_ekf(config: ExperimentConfig) -> None:
         )
 
 
-def linearized_loop(config: ExperimentConfig, at_s: float | None = 0.0) -> LinearizedLoop:
-    """The experiment's controller and filter, linearised at rest at time ``at_s`` of the plan
-    (``None``: the middle of the plan).
+def linearized_loop(exp: BuiltExperiment, at_s: float | None = 0.0) -> LinearizedLoop:
+    """The built experiment's controller and filter, linearised at rest at time ``at_s`` of the
+    plan (``None``: the middle of the plan).
 
     Raises
     ------
     ConfigurationError
-        If the controller is not the MPC or the estimator not the EKF (:func:`require_mpc`,
-        :func:`require_ekf`).
+        If the estimator is not the EKF (:func:`require_ekf`) or the controller has no linear
+        form (:func:`controller_linear_form`).
     """
-    require_mpc(config)
+    config = exp.config
     require_ekf(config)
-    exp = build_experiment(config)
     duration = exp.trajectory.duration_s
     at_s = 0.5 * duration if at_s is None else at_s
     if not 0.0 <= at_s <= duration:
@@ -120,16 +129,17 @@ def linearized_loop(config: ExperimentConfig, at_s: float | None = 0.0) -> Linea
     q = exp.trajectory.sample(at_s).q
     model = exp.prediction
     lin = exp.prediction_model(model).compute(model.state(q), np.zeros(model.n_q))
-    noise = Sensors(model, exp.sensors).noise_variances() * exp.estimator.measurement_noise_factor
-    process = exp.estimator.block_vector("process", model.n_u, model.n_q)
-    filt = exp.loop.input_filter(exp.mpc.Ts, model.n_q)
+    form = controller_linear_form(exp, lin)
+    tuning = config.estimator  # the EKF's (require_ekf)
+    noise = Sensors(model, exp.sensors).noise_variances() * tuning.measurement_noise_factor
+    process = tuning.block_vector("process", model.n_u, model.n_q)
+    filt = form.input_filter
     A, B, C_y = lin.Ad, lin.Bd, lin.C_y
     if filt is not None:  # the filter's states are known exactly: no process noise
         A, B, C_y = filt.augment(*lin.sub_sample_model(), C_y)
         process = np.concatenate([process, np.zeros(filt.n_states)])
     L = steady_state_kalman_gain(A, C_y, process, np.maximum(noise, 1e-18))
-    mpc = PredictiveController(exp.mpc, lin, filt).mpc
-    return LinearizedLoop(mpc, A, B, C_y, L, q, exp, at_s, filt)
+    return LinearizedLoop(form.law, A, B, C_y, L, q, exp, at_s, form.Ts, filt)
 
 
 def _radius(M: np.ndarray) -> float:
@@ -137,7 +147,7 @@ def _radius(M: np.ndarray) -> float:
 
 
 def mismatch_grid(
-    config: ExperimentConfig,
+    experiment: BuiltExperiment,
     axes: dict[str, list[float]],
     at_s: float = 0.0,
 ) -> dict[str, Any]:
@@ -145,8 +155,8 @@ def mismatch_grid(
 
     Parameters
     ----------
-    config
-        The experiment.
+    experiment
+        The built experiment.
     axes
         Two ``{key: values}`` entries of experiment keys (e.g. ``plant.stiffness_factor`` and
         ``plant.mass_factor``); each grid point sets both, replacing the experiment's values.
@@ -159,7 +169,7 @@ def mismatch_grid(
         ``keys``, ``values`` per axis, ``spectral_radius`` (with the Kalman filter, as the
         simulator runs) and ``spectral_radius_perfect_state``, both indexed ``[i0][i1]``.
     """
-    return _grid(linearized_loop(config, at_s), config, axes)
+    return _grid(linearized_loop(experiment, at_s), experiment.config, axes)
 
 
 def _grid(loop: LinearizedLoop, config: ExperimentConfig, axes: dict[str, list[float]]) -> dict:
@@ -194,15 +204,26 @@ def _grid(loop: LinearizedLoop, config: ExperimentConfig, axes: dict[str, list[f
     }
 
 
-def input_margins(config: ExperimentConfig, at_s: float = 0.0) -> dict[str, Any]:
+def input_margins(experiment: BuiltExperiment, at_s: float = 0.0) -> dict[str, Any]:
     """Disk margins at the motors of the nominal loop (MPC and Kalman filter on the model)."""
-    return _margins(linearized_loop(config, at_s))
+    return _margins(linearized_loop(experiment, at_s), _plant_meshed_like_the_model(experiment))
 
 
-def _margins(loop: LinearizedLoop) -> dict[str, Any]:
-    A_p, B_p, C_yp = loop.plant(loop.experiment.plant)
+def _plant_meshed_like_the_model(experiment: BuiltExperiment):
+    """The experiment's plant, meshed like its prediction model (a finer plant cannot be
+    compared with the model state by state)."""
+    config = experiment.config
+    mesh = config.prediction_model.elements_per_link
+    if config.plant.elements_per_link == mesh:
+        return experiment.plant
+    section = {**config.plant.model_dump(exclude_unset=True), "elements_per_link": mesh}
+    return build_model(PlantSection.model_validate(section))
+
+
+def _margins(loop: LinearizedLoop, plant) -> dict[str, Any]:
+    A_p, B_p, C_yp = loop.plant(plant)
     A_o, B_o, C_o = input_loop(loop.mpc, loop.A, loop.B, loop.C_y, loop.L, (A_p, B_p, C_yp))
-    margins = disk_margins(A_o, B_o, C_o, loop.experiment.mpc.Ts)
+    margins = disk_margins(A_o, B_o, C_o, loop.Ts)
     return {
         "at_s": loop.at_s,
         "stable": margins["stable"],
@@ -212,7 +233,7 @@ def _margins(loop: LinearizedLoop) -> dict[str, Any]:
 
 
 def robustness_summary(
-    config: ExperimentConfig,
+    experiment: BuiltExperiment,
     at_s: float | None = None,
     axes: dict[str, list[float]] | None = None,
 ) -> dict[str, Any]:
@@ -220,8 +241,8 @@ def robustness_summary(
 
     Parameters
     ----------
-    config
-        The experiment.
+    experiment
+        The built experiment.
     at_s
         Time on the trajectory whose configuration is linearised (default: its middle).
     axes
@@ -235,12 +256,25 @@ def robustness_summary(
         ``elements_per_link``: the grid's plants are meshed like the prediction model, since a
         finer plant cannot be compared with it state by state.
     """
-    require_mpc(config)  # before any model is built
-    require_ekf(config)
+    config = experiment.config
+    require_ekf(config)  # before any model is built
     mesh = config.prediction_model.elements_per_link
     if config.plant.elements_per_link != mesh:
-        config = with_overrides(config, {"plant.elements_per_link": mesh}, "robustness summary")
+        config = config.model_copy(
+            update={"plant": config.plant.model_copy(update={"elements_per_link": mesh})}
+        )
     if axes is None:
         axes = {key: list(GRID_FACTORS) for key in ("plant.stiffness_factor", "plant.mass_factor")}
-    loop = linearized_loop(config, at_s)
-    return {**_grid(loop, config, axes), "margins": _margins(loop), "elements_per_link": mesh}
+    loop = linearized_loop(experiment, at_s)
+    margins = _margins(loop, _plant_meshed_like_the_model(experiment))
+    return {**_grid(loop, config, axes), "margins": margins, "elements_per_link": mesh}
+
+
+def robustness_or_reason(experiment: BuiltExperiment) -> dict[str, Any]:
+    """:func:`robustness_summary`, or ``{"unavailable": reason}`` when the experiment has none
+    (another controller or estimator than the MPC and the EKF, or a loop that cannot be
+    linearised): what a run's report shows."""
+    try:
+        return robustness_summary(experiment)
+    except (FlexlinkError, KeyError, TypeError, ValueError, OSError) as exc:
+        return {"unavailable": str(exc)}

@@ -15,10 +15,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from flexlink.control import Controller, MPCSettings
+from flexlink.control import Controller
 from flexlink.dynamics import ERLSModel
 from flexlink.errors import ConfigurationError, FlexlinkError, ParameterError, UserCodeError
-from flexlink.estimation import Estimator, EstimatorSettings
+from flexlink.estimation import Estimator
 from flexlink.experiments.config import (
     ExperimentConfig,
     _experiment_path,
@@ -61,19 +61,17 @@ __all__ = [
 class Experiment:
     """Everything needed to run an experiment, built and validated.
 
-    ``mpc`` is what the runner takes as its MPC settings: the MPC's with ``controller.kind =
-    "mpc"``, else the loop's sample time ``Ts`` and the torque limits (``w_min``, ``w_max``,
-    ``w_rate_max``), which a controller of another kind reads there. ``estimator`` is the EKF's
-    tuning (its defaults with another estimator kind).
+    ``loop`` holds the loop's sample time ``Ts_s`` and the motors' limits (``torque_min_Nm``,
+    ``torque_max_Nm``, ``torque_rate_max_Nm_s``), which every controller kind is built with.
+    The controller and the estimator of a run are built by the registry of their kinds
+    (:meth:`make_controller`, :meth:`make_estimator`).
     """
 
     config: ExperimentConfig
     plant: ERLSModel | None
     prediction: ERLSModel | None
     trajectory: Trajectory
-    mpc: MPCSettings
     sensors: SensorSettings
-    estimator: EstimatorSettings
     loop: LoopSettings
     conditions: PlantConditions
 
@@ -121,7 +119,7 @@ class Experiment:
         from flexlink.experiments.result import RunResult
         from flexlink.progress import ProgressBar
 
-        check_duration(duration, self.mpc.Ts, "duration")
+        check_duration(duration, self.loop.Ts_s, "duration")
         if not isinstance(progress, (bool, np.bool_)):
             raise ConfigurationError(f"progress must be True or False, got {progress!r}")
         with ProgressBar(quiet=not progress) as bar:
@@ -129,22 +127,32 @@ class Experiment:
                                    estimator=estimator)  # fmt: skip
         return RunResult.from_record(self, record)
 
-    def prediction_model(self, model: ERLSModel | None = None) -> PredictionModel:
+    def prediction_model(
+        self, model: ERLSModel | None = None, substeps: int | None = None
+    ) -> PredictionModel:
         """The linearised-model factory the runner uses, with this experiment's outputs, for
-        ``model`` (default: the prediction model)."""
+        ``model`` (default: the prediction model); ``substeps`` are the steps of its
+        nonlinear prediction over a sample (default: the prediction model's)."""
         loop = self.loop
+        steps = {} if substeps is None else {"substeps": substeps}
         return PredictionModel(
-            model or self.prediction, self.mpc.Ts, self.sensors.gauges, loop.penalised_outputs,
-            loop.ekf_substeps, loop.elastic_output_unit_m, loop.end_effector_outputs,
-            loop.input_substeps,
+            model or self.prediction, loop.Ts_s, self.sensors.gauges, loop.penalised_outputs,
+            elastic_unit_m=loop.elastic_output_unit_m,
+            end_effector_outputs=loop.end_effector_outputs, input_substeps=loop.input_substeps,
+            **steps,
         )  # fmt: skip
 
-    def make_controller(self) -> Controller | None:
-        """A new controller of ``controller.kind``, or ``None`` for the runner's MPC."""
+    def initial_estimate(self) -> np.ndarray:
+        """The estimate a run starts from: the plan's first configuration, at rest, in the
+        prediction model's coordinates."""
+        return self.prediction.state(self.trajectory.sample(0.0).q)
+
+    def make_controller(self) -> Controller:
+        """A new controller of ``controller.kind`` for one run."""
         return CONTROLLERS.make(self.config.controller, self)
 
-    def make_estimator(self) -> Estimator | None:
-        """A new estimator of ``estimator.kind``, or ``None`` for the runner's EKF."""
+    def make_estimator(self) -> Estimator:
+        """A new estimator of ``estimator.kind`` for one run."""
         return ESTIMATORS.make(self.config.estimator, self)
 
     def simulate(
@@ -161,21 +169,23 @@ class Experiment:
         controller that ran (``"controller"``: its ``kind``, the class's import path for one
         given here, and its ``horizon``).
         """
-        check_duration(duration_s, self.mpc.Ts, "duration_s")
+        check_duration(duration_s, self.loop.Ts_s, "duration_s")
         kind = self.config.controller.kind
         if controller is not None:
             kind = f"{type(controller).__module__}:{type(controller).__qualname__}"
         else:
             controller = self.make_controller()
         result = run_closed_loop(
-            self.plant, self.prediction, self.trajectory, self.mpc, self.sensors,
-            self.estimator, self.loop, duration_s=duration_s, progress=progress, stop=stop,
-            conditions=self.conditions, controller=controller,
-            estimator=self.make_estimator() if estimator is None else estimator,
+            self.plant, self.prediction, self.trajectory, controller,
+            self.make_estimator() if estimator is None else estimator, self.sensors, self.loop,
+            duration_s=duration_s, progress=progress, stop=stop, conditions=self.conditions,
+            seed=self.config.seed,
         )  # fmt: skip
-        horizon = result.metadata.get("controller", {}).get("horizon", self.mpc.Hp)
+        horizon = result.metadata["controller"]["horizon"]
         result.metadata["experiment"] = self.config.model_dump(mode="json")
         result.metadata["controller"] = {"kind": kind, "horizon": int(horizon)}
+        if kind == self.config.controller.kind:  # the experiment's own: its horizons, if any
+            result.metadata["controller"].update(getattr(controller, "horizons", {}))
         return result
 
 
@@ -258,14 +268,12 @@ def build_experiment(config: ExperimentConfig) -> Experiment:
     for name in (*config.sensors.gauges, *c.penalised_outputs):
         prediction.check_output_name(name)
         plant.check_output_name(name)
-    mpc = c.mpc_settings(prediction.n_q)
     s = config.sensors
     sensors = SensorSettings(
         encoder_counts=s.encoder_counts,
         encoder_noise_rad=s.encoder_noise_rad,
         gauges=tuple(s.gauges),
         gauge_noise_m=s.gauge_noise_m,
-        seed=config.seed,
         gauge_bias_m=s.gauge_bias_m,
         gauge_drift_m_s=s.gauge_drift_m_s,
         dropout_probability=s.dropout_probability,
@@ -300,8 +308,7 @@ def build_experiment(config: ExperimentConfig) -> Experiment:
     check_run_size(trajectory.duration_s + loop.settle_s, c.Ts_s, loop.integrator_step_s)
     CONTROLLERS.check(c)  # an import path that does not import fails now, not at the run
     ESTIMATORS.check(e)
-    return Experiment(config, plant, prediction, trajectory, mpc, sensors,
-                      e.estimator_settings(), loop, conditions)  # fmt: skip
+    return Experiment(config, plant, prediction, trajectory, sensors, loop, conditions)
 
 
 def _vibration(config: ExperimentConfig) -> ResidualVibration | None:

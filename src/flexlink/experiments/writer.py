@@ -33,7 +33,7 @@ from flexlink.errors import (
     FlexlinkError,
     OutputError,
 )
-from flexlink.experiments.protocol import RanExperiment
+from flexlink.experiments.protocol import BuiltExperiment
 from flexlink.results.closed_loop_io import (
     METRICS_FILE,
     RUN_FILE,
@@ -147,7 +147,7 @@ class RunWriter:
     def write_files(
         self,
         record: ClosedLoopResult,
-        experiment: RanExperiment,
+        experiment: BuiltExperiment,
         metrics: dict[str, Any],
         report: bool = True,
         figures: bool = True,
@@ -204,7 +204,7 @@ class RunWriter:
 def save_record(
     out: Path,
     record: ClosedLoopResult,
-    experiment: RanExperiment,
+    experiment: BuiltExperiment,
     metrics: dict[str, Any],
     force: bool = False,
     report: bool = True,

@@ -19,10 +19,10 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
+from flexlink.control.inertia_adaptation import DEAD_ZONE
 from flexlink.dynamics.factory import model_from_settings
 from flexlink.errors import FlexlinkError
 from flexlink.results.closed_loop_io import planned_crank_angles
-from flexlink.simulation.inertia_adaptation import DEAD_ZONE
 
 __all__ = ["decimate", "report_plots"]
 

@@ -1,4 +1,8 @@
-"""The one closed-loop runner: plant, sensors, EKF and MPC with reference lookahead.
+"""The one closed-loop runner: plant, sensors, an estimator and a controller with a preview.
+
+The runner knows the controller and the estimator by their step protocols only
+(:mod:`flexlink.control.protocol`, :mod:`flexlink.estimation.protocol`); the experiment's
+registry builds them (the paper's are the EKF and the MPC, whose steps are described below).
 
 Step order at every sample ``t_k = k·Ts``:
 
@@ -14,7 +18,8 @@ Step order at every sample ``t_k = k·Ts``:
    computed instead, a step the stiff elastic modes have not followed yet, made 30-sample
    predictions 30× worse and a 30-sample horizon diverge), discretised with a zero-order hold
    (``A_d = e^{A Ts}``, ``B_d = ∫₀^Ts e^{Aτ} dτ B``) and its QP matrices built — in a worker
-   thread while the plant runs (``LoopSettings.background``) — and put in force
+   thread while the plant runs (``LoopSettings.background``) — and put in force, in the
+   controller and in the estimator when they predict with it,
    ``model_latency_steps`` samples later. The worker is started after the torque went out and
    the loop waits for it before the next measurement: its slack is the rest of the sample, so it
    never holds the GIL while the next step runs (sharing it, 4–8 % of the paper run's steps
@@ -26,7 +31,7 @@ Step order at every sample ``t_k = k·Ts``:
    ``input_smoothing_substeps`` steps per sample); each is then held over its sub-interval, and
    the record keeps their mean.
 
-The EKF's process model is the nonlinear ERLS model integrated over ``Ts`` by ``ekf_substeps``
+The EKF's process model is the nonlinear ERLS model integrated over ``Ts`` by its ``substeps``
 ROS2 steps, with the iteration matrix from the exact Jacobian at the estimate, recomputed at every
 prediction as the plant does; its covariance is propagated with ``F = A_d``. Reusing the last
 linearisation's iteration matrix instead (the W-method stays second order with a stale Jacobian)
@@ -54,27 +59,25 @@ from dataclasses import dataclass, field
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from flexlink.control import MPCSettings
-from flexlink.control.bending_compensation import BendingCompensation
+from flexlink.control.inertia_adaptation import InertiaAdaptation
 from flexlink.control.input_filter import InputFilter
-from flexlink.control.planned_motion import PlannedMotion
-from flexlink.control.predictive import PredictiveController
 from flexlink.control.protocol import Controller, ModelBasedController
 from flexlink.control.settings import check_model_latency
 from flexlink.dynamics import ERLSModel
 from flexlink.errors import FlexlinkError, ParameterError, SimulationError, UserCodeError
-from flexlink.estimation import EKFSettings, Estimator, EstimatorSettings, ExtendedKalmanFilter
+from flexlink.estimation.protocol import Estimator, ModelBasedEstimator
 from flexlink.planning import Trajectory
+from flexlink.planning.bending_compensation import BendingCompensation
+from flexlink.planning.planned_motion import PlannedMotion
 from flexlink.simulation import rosw
 from flexlink.simulation.conditions import PlantConditions
 from flexlink.simulation.divergence import DEFAULT_MAX_ELASTIC_RAD, DivergenceCheck
-from flexlink.simulation.inertia_adaptation import InertiaAdaptation
 from flexlink.simulation.plant import DEFAULT_METHOD, DEFAULT_STEP_S, PlantSimulator
 from flexlink.simulation.prediction import Linearization, PredictionModel
 from flexlink.simulation.reference import ReferenceLookahead
 from flexlink.simulation.sensors import Sensors, SensorSettings
 from flexlink.simulation.user_code import Boundary, EstimateRecord, StepRecord
-from flexlink.validation import non_negative, positive
+from flexlink.validation import finite, non_negative, positive
 
 __all__ = [
     "ELASTIC_REFERENCES",
@@ -112,7 +115,12 @@ divergence check, waiting for the worker, the inertia adaptation)."""
 
 @dataclass(frozen=True)
 class LoopSettings:
-    """Timing of the loop: relinearisation period, settling time, delay, integrator step.
+    """The loop's sample time and motor limits, its timing and what it adds around the controller.
+
+    ``Ts_s`` is the sample time of the loop (s); ``torque_min_Nm``, ``torque_max_Nm`` and
+    ``torque_rate_max_Nm_s`` are the motors' limits. The loop clips into the torque bounds what
+    it adds to the controller's torque; a controller is handed these limits when it is built
+    (the experiment's ``[controller]`` table declares them for every kind).
 
     ``background`` computes each relinearisation (Jacobian, ZOH, QP matrices) in a worker
     thread while the plant runs, as a controller with a second core would; either way the model
@@ -133,7 +141,7 @@ class LoopSettings:
 
     ``bending_compensation`` (a fraction in [0, 1]) shifts the controller's crank reference by
     that fraction of the links' bending predicted along the plan
-    (:class:`~flexlink.control.bending_compensation.BendingCompensation`): at 1 the
+    (:class:`~flexlink.planning.bending_compensation.BendingCompensation`): at 1 the
     end-effector, not the rigid crank angles, is aimed at the path. The run records that
     shifted reference as the crank reference, so the joint error is the cranks' distance from
     it. ``elastic_reference`` is the penalised elastic outputs' reference: ``"zero"`` (the
@@ -142,13 +150,17 @@ class LoopSettings:
 
     ``inertia_adaptation_s`` (s; ``None``: off) estimates the rig's inertia error from the
     motor torques with that memory and adds the torque it needs beyond the model's at the
-    motors (:class:`~flexlink.simulation.inertia_adaptation.InertiaAdaptation`).
+    motors (:class:`~flexlink.control.inertia_adaptation.InertiaAdaptation`).
 
     ``elastic_output_unit_m`` is the unit in which the MPC sees the penalised elastic outputs
     (default: metres, the unit of the experiment files' ``weight_elastic``, per m²). A unit ``d``
     multiplies the elastic weights by ``1/d²``.
     """
 
+    Ts_s: float = 1e-3
+    torque_min_Nm: float = -5.0
+    torque_max_Nm: float = 5.0
+    torque_rate_max_Nm_s: float = 2000.0
     relinearize_every: int = 10
     settle_s: float = 0.3
     delay_steps: int = 0
@@ -159,7 +171,6 @@ class LoopSettings:
     max_elastic_m: float = 0.02
     max_elastic_rad: float = DEFAULT_MAX_ELASTIC_RAD
     penalised_outputs: tuple[str, ...] = ("L2_mid_transverse", "L3_mid_transverse")
-    ekf_substeps: int = 4
     perfect_state: bool = False
     background: bool = True
     model_latency_steps: int = 2
@@ -173,12 +184,17 @@ class LoopSettings:
     end_effector_outputs: bool = False
     inertia_adaptation_s: float | None = None
 
-    def input_filter(self, Ts: float, n_inputs: int) -> InputFilter | None:
-        """A new filter of :attr:`input_filter_Hz` at the sample time ``Ts``, or ``None``."""
+    @property
+    def torque_bounds(self) -> tuple[float, float]:
+        """``(torque_min_Nm, torque_max_Nm)``."""
+        return self.torque_min_Nm, self.torque_max_Nm
+
+    def input_filter(self, n_inputs: int) -> InputFilter | None:
+        """A new filter of :attr:`input_filter_Hz` at the loop's sample time, or ``None``."""
         if not self.input_filter_Hz:
             return None
         return InputFilter(
-            self.input_filter_Hz, self.input_filter_order, Ts, n_inputs,
+            self.input_filter_Hz, self.input_filter_order, self.Ts_s, n_inputs,
             self.input_smoothing_Hz or None, self.input_smoothing_substeps,
         )  # fmt: skip
 
@@ -189,6 +205,14 @@ class LoopSettings:
         return self.input_smoothing_substeps if smoothed else 1
 
     def __post_init__(self) -> None:
+        positive(self.Ts_s, "loop.Ts_s")
+        lo = finite(self.torque_min_Nm, "loop.torque_min_Nm")
+        hi = finite(self.torque_max_Nm, "loop.torque_max_Nm")
+        if not lo < hi:
+            raise ParameterError(
+                f"loop.torque_min_Nm ({lo:g}) must be < loop.torque_max_Nm ({hi:g})"
+            )
+        positive(self.torque_rate_max_Nm_s, "loop.torque_rate_max_Nm_s")
         if not isinstance(self.relinearize_every, int) or self.relinearize_every < 0:
             raise ParameterError(
                 "loop.relinearize_every must be an integer >= 0 (0: linearise once), "
@@ -209,10 +233,6 @@ class LoopSettings:
         check_model_latency(
             self.model_latency_steps, self.relinearize_every, "loop.", ParameterError
         )
-        if not isinstance(self.ekf_substeps, int) or self.ekf_substeps < 1:
-            raise ParameterError(
-                f"loop.ekf_substeps must be an integer >= 1, got {self.ekf_substeps!r}"
-            )
         if not 0.0 <= self.bending_compensation <= 1.0:
             raise ParameterError(
                 f"loop.bending_compensation must be in [0, 1], got {self.bending_compensation!r}"
@@ -241,7 +261,7 @@ class ClosedLoopResult:
 
     ``inertia_error`` holds, with the inertia adaptation, the estimated fraction per motor at
     each sample, of which the motors get all but the dead zone
-    (:mod:`flexlink.simulation.inertia_adaptation`; empty without it).
+    (:mod:`flexlink.control.inertia_adaptation`; empty without it).
 
     ``step_parts_s`` splits each controller time into the :data:`STEP_PARTS` (they add up to
     ``step_time_s``), plus ``"qp_solver"``: the time the QP solver itself reports, inside
@@ -328,56 +348,13 @@ def check_run_size(duration_s: float, Ts: float, step_s: float) -> int:
     return n
 
 
-def _estimator(
-    estimator: Estimator | None,
-    pred: PredictionModel,
-    sensors: Sensors,
-    settings: EstimatorSettings,
-    x0_hat: np.ndarray,
-) -> Estimator:
-    """``estimator`` checked against the protocol, or by default the EKF of ``settings`` on
-    ``pred``, its measurement noise that of ``sensors``."""
-    if estimator is not None:
-        if not Boundary.of("estimator", estimator).follows(Estimator)(estimator):
-            raise ParameterError(
-                "estimator must implement the Estimator protocol (reset(x0), update(y), "
-                f"predict(w)), got {type(estimator).__name__}"
-            )
-        return estimator
-    m = pred.model
-    # a floor keeps the innovation covariance invertible for noise-free sensors
-    noise = np.maximum(sensors.noise_variances() * settings.measurement_noise_factor, 1e-18)
-    return ExtendedKalmanFilter(
-        pred.transition,
-        pred.measure,
-        EKFSettings(
-            process_noise=settings.block_vector("process", m.n_u, m.n_q),
-            measurement_noise=noise,
-            initial_covariance=settings.block_vector("initial", m.n_u, m.n_q),
-        ),
-        x0_hat,
-        defer_covariance=True,  # its covariance update waits until the torque is out
-    )
-
-
-def _controller(
-    controller: Controller | None,
-    mpc_settings: MPCSettings,
-    pred: PredictionModel,
-    loop: LoopSettings,
-) -> Controller:
-    """``controller`` checked against the protocol, or by default the MPC of ``mpc_settings``
-    on ``pred`` behind ``loop``'s input filter, if any."""
-    if controller is not None:
-        if not Boundary.of("controller", controller).follows(Controller)(controller):
-            raise ParameterError(
-                "controller must implement the Controller protocol (horizon, reset(x0, w0), "
-                f"step(x_hat, reference)), got {type(controller).__name__}"
-            )
-        return controller
-    return PredictiveController(
-        mpc_settings, pred, loop.input_filter(mpc_settings.Ts, pred.model.n_q)
-    )
+def _checked(role: str, obj: object, protocol: type, methods: str) -> None:
+    """Raise unless ``obj`` follows the step ``protocol`` of its ``role``."""
+    if not Boundary.of(role, obj).follows(protocol)(obj):
+        raise ParameterError(
+            f"{role} must implement the {protocol.__name__} protocol ({methods}), got "
+            f"{type(obj).__name__}"
+        )
 
 
 def _compensation(
@@ -420,29 +397,35 @@ def run_closed_loop(
     plant: ERLSModel,
     prediction: ERLSModel,
     trajectory: Trajectory,
-    mpc_settings: MPCSettings,
+    controller: Controller,
+    estimator: Estimator,
     sensor_settings: SensorSettings | None = None,
-    estimator_settings: EstimatorSettings | None = None,
     loop: LoopSettings | None = None,
     duration_s: float | None = None,
     progress=None,
     stop: Callable[[], bool] | None = None,
     conditions: PlantConditions | None = None,
-    controller: Controller | None = None,
-    estimator: Estimator | None = None,
+    seed: int = 0,
 ) -> ClosedLoopResult:
     """Run the paper's control scheme (Fig. 2) on ``plant`` and return everything recorded.
 
     Parameters
     ----------
     plant, prediction
-        The true plant and the controller's (and EKF's) model: they may differ (mesh, parameters).
+        The true plant and the controller's (and estimator's) model: they may differ (mesh,
+        parameters).
     trajectory
         The planned joint motion; its start is the initial configuration, at rest and undeformed.
-    mpc_settings
-        Controller settings (``Ts`` is the sample time of the loop).
-    sensor_settings, estimator_settings, loop
-        Sensors and noise, EKF tuning, loop timing (defaults when omitted).
+    controller
+        Any :class:`~flexlink.control.Controller` (its step protocol: :mod:`flexlink.control.
+        protocol`), built for the loop's sample time ``loop.Ts_s`` and motor limits (e.g. by
+        :meth:`flexlink.experiments.Experiment.make_controller`).
+    estimator
+        Any :class:`~flexlink.estimation.Estimator` (:mod:`flexlink.estimation.protocol`), e.g.
+        :meth:`flexlink.experiments.Experiment.make_estimator`.
+    sensor_settings, loop
+        Sensors and noise, the loop's sample time, motor limits and timing (defaults when
+        omitted).
     duration_s
         Simulated time; default: the trajectory plus ``loop.settle_s``.
     progress
@@ -453,27 +436,24 @@ def run_closed_loop(
     stop
         Optional callable polled before every sample; when it returns true the run ends there,
         incomplete, with the message ``"interrupted at t = …"`` (a signal handler's request).
-    controller
-        Any :class:`~flexlink.control.Controller` (its step protocol: :mod:`flexlink.control.
-        protocol`); default: the MPC of ``mpc_settings`` behind ``loop``'s input filter, if any.
-        ``mpc_settings.Ts`` is the loop's sample time either way.
-    estimator
-        Any :class:`~flexlink.estimation.Estimator` (:mod:`flexlink.estimation.protocol`);
-        default: the EKF of ``estimator_settings`` on the prediction model.
+    seed
+        Seed of the sensors' noise and dropouts.
 
     Raises
     ------
     ParameterError
         If the run would have no sample, more than :data:`MAX_SAMPLES` samples, or more than
-        :data:`MAX_STEPS_PER_SAMPLE` integrator steps per sample.
+        :data:`MAX_STEPS_PER_SAMPLE` integrator steps per sample, or if ``controller`` or
+        ``estimator`` does not follow its protocol.
     UserCodeError
         If a user-supplied ``controller`` or ``estimator`` raises, or returns what its protocol
         does not allow (a torque that is not ``n_q`` finite numbers, an estimate that is not
         finite, a horizon that is not an integer from 1 to
         :data:`~flexlink.simulation.user_code.MAX_HORIZON`).
     """
+    _checked("controller", controller, Controller, "horizon, reset(x0, w0), step(x_hat, reference)")
+    _checked("estimator", estimator, Estimator, "reset(x0), update(y), predict(w)")
     sensor_settings = sensor_settings or SensorSettings()
-    estimator_settings = estimator_settings or EstimatorSettings()
     loop = loop or LoopSettings()
     conditions = conditions or PlantConditions()
     conditions.check_motors(plant.n_q)
@@ -482,13 +462,14 @@ def run_closed_loop(
             "loop.perfect_state needs the plant and the prediction model to have the same "
             f"state size, got {plant.n_x} and {prediction.n_x}"
         )
-    Ts = mpc_settings.Ts
+    Ts = loop.Ts_s
     t_end = trajectory.duration_s + loop.settle_s if duration_s is None else duration_s
     n_steps = check_run_size(t_end, Ts, loop.integrator_step_s)
-    sensors = Sensors(plant, sensor_settings)
+    sensors = Sensors(plant, sensor_settings, seed)
     pred = PredictionModel(
-        prediction, Ts, sensor_settings.gauges, loop.penalised_outputs, loop.ekf_substeps,
-        loop.elastic_output_unit_m, loop.end_effector_outputs, loop.input_substeps,
+        prediction, Ts, sensor_settings.gauges, loop.penalised_outputs,
+        elastic_unit_m=loop.elastic_output_unit_m, end_effector_outputs=loop.end_effector_outputs,
+        input_substeps=loop.input_substeps,
     )  # fmt: skip
     sim = PlantSimulator(
         plant, loop.integrator_step_s, method=loop.integrator_method,
@@ -503,11 +484,10 @@ def run_closed_loop(
     x0_hat = prediction.state(q0)
     w = np.zeros(plant.n_q)
     pred.linearize(x0_hat, w)
-    estimator = _estimator(estimator, pred, sensors, estimator_settings, x0_hat)
     est = Boundary.of("estimator", estimator)
     est.call("reset", estimator.reset, x0_hat.copy())
+    estimator_model_based = est.follows(ModelBasedEstimator)(estimator)
     n_y = len(sensors.names)
-    controller = _controller(controller, mpc_settings, pred, loop)
     ctrl = Boundary.of("controller", controller)
     horizon = ctrl.horizon(controller)
     ctrl.call("reset", controller.reset, x0_hat.copy(), w.copy())
@@ -528,7 +508,7 @@ def run_closed_loop(
                           Ts, loop.inertia_adaptation_s)
         if plan is not None and loop.inertia_adaptation_s else None
     )  # fmt: skip
-    torque_bounds = (mpc_settings.w_min, mpc_settings.w_max)
+    torque_bounds = loop.torque_bounds
     inertia_rec: list[np.ndarray] = []
     w_computed = w.reshape(1, -1).copy()
     w_model = w.copy()  # the model's mean torque over the last interval: x(t_k) its result
@@ -590,6 +570,8 @@ def run_closed_loop(
                 if pending is not None and k == pending_due:  # the model linearised earlier
                     lin, prepared = pending.result() if background else pending
                     pred.apply(lin)
+                    if estimator_model_based:
+                        est.call("set_model", estimator.set_model, lin, t=t)
                     if model_based:
                         ctrl.call("set_prepared", controller.set_prepared, prepared, t=t)
                     pending = None

@@ -32,7 +32,7 @@ class ReferenceLookahead:
         Samples evaluated at once.
     rows : callable, optional
         ``rows(t)`` → the reference rows at the times ``t``, shape (len(t), n_z), in place of
-        the planned joint angles (e.g. :meth:`~flexlink.control.bending_compensation.
+        the planned joint angles (e.g. :meth:`~flexlink.planning.bending_compensation.
         BendingCompensation.rows`).
     """
 

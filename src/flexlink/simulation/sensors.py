@@ -25,14 +25,14 @@ class SensorSettings:
     Encoders: counts per revolution and extra white noise (rad). Gauges: names, white noise (m),
     a constant bias (m) and a drift (m/s) of every reading. ``dropout_probability``: each
     reading is independently lost with this probability in a sample and the last value is held
-    (a missed packet). Bias, drift and dropouts are not known to the estimator.
+    (a missed packet). Bias, drift and dropouts are not known to the estimator. The noise's
+    seed is the run's (:class:`Sensors`).
     """
 
     encoder_counts: int = 2**16
     encoder_noise_rad: float = 0.0
     gauges: tuple[str, ...] = DEFAULT_GAUGES
     gauge_noise_m: float = 1e-6
-    seed: int = 0
     gauge_bias_m: float = 0.0
     gauge_drift_m_s: float = 0.0
     dropout_probability: float = 0.0
@@ -54,20 +54,22 @@ class SensorSettings:
 
 
 class Sensors:
-    """Measures ``y = [q (quantised + noise), gauges (+ noise)]`` from the true plant state."""
+    """Measures ``y = [q (quantised + noise), gauges (+ noise)]`` from the true plant state,
+    the noise and the dropouts drawn from ``seed``."""
 
-    def __init__(self, model: ERLSModel, settings: SensorSettings) -> None:
+    def __init__(self, model: ERLSModel, settings: SensorSettings, seed: int = 0) -> None:
         for name in settings.gauges:
             model.check_output_name(name)
         self.model = model
         self.settings = settings
+        self.seed = seed
         self.names = tuple(f"q{j + 1}" for j in range(model.n_q)) + tuple(settings.gauges)
         self.reset()
 
     def reset(self) -> None:
         """Restart the noise and dropout sequences from the seed."""
-        self._rng = np.random.default_rng(self.settings.seed)
-        self._dropouts = np.random.default_rng([self.settings.seed, 1])  # its own stream
+        self._rng = np.random.default_rng(self.seed)
+        self._dropouts = np.random.default_rng([self.seed, 1])  # its own stream
         self._last: np.ndarray | None = None
 
     def gauge_matrix(self, q: np.ndarray) -> np.ndarray:

@@ -25,7 +25,7 @@ from typing import Literal
 import numpy as np
 
 from flexlink.errors import ParameterError
-from flexlink.planning import Trajectory
+from flexlink.planning.trajectory import Trajectory
 
 __all__ = ["SHAPER_KINDS", "Shaper"]
 

@@ -8,10 +8,10 @@ accelerations.
 
 :class:`InertiaAdaptation` estimates, per motor ``j``, the fraction ``θ_j`` by which the torque
 the motors apply exceeds the plan's computed torque ``τ_p`` (the controller's model's, with the
-inertia of the changing bending: :meth:`~flexlink.control.planned_motion.PlannedMotion.
+inertia of the changing bending: :meth:`~flexlink.planning.planned_motion.PlannedMotion.
 flexible_torque`, which is what the loop applies on the model's own rig; with the bending
 compensation, plus the torque of the reference's crank shift,
-:meth:`~flexlink.control.bending_compensation.BendingCompensation.shift_torque`): the weighted
+:meth:`~flexlink.planning.bending_compensation.BendingCompensation.shift_torque`): the weighted
 least-squares fit of ``τ_j(k) − τ_p,j(k) ≈ θ_j τ_p,j(k)``. The fit forgets in proportion to
 the excitation, by ``e`` over ``memory_s`` of the plan's mean-square torque: at rest nothing is
 learnt and nothing is forgotten. The motors then get ``w + θ̂ ⊙ τ_p(k)`` for the controller's

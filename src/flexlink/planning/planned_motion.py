@@ -22,10 +22,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from flexlink.control.input_shaping import Shaper
 from flexlink.dynamics import ERLSModel
 from flexlink.dynamics.quasi_static import quasi_static_motion
-from flexlink.planning import Trajectory
+from flexlink.planning.input_shaping import Shaper
+from flexlink.planning.trajectory import Trajectory
 from flexlink.validation import positive
 
 __all__ = ["PlannedMotion"]

@@ -3,7 +3,7 @@
 Tracking the planned crank angles exactly still leaves the end-effector off the path by the
 links' bending under the motion's inertial loads (≈ 1 mm on the paper's circle, against
 ≈ 0.01 mm from the joint errors). :class:`BendingCompensation` predicts that bending along the
-plan with the controller's model (:class:`~flexlink.control.planned_motion.PlannedMotion`)
+plan with the controller's model (:class:`~flexlink.planning.planned_motion.PlannedMotion`)
 and shifts the reference so that the bent mechanism's end-effector lies on the path:
 
 * crank angles ``q*(t) = q(t) − S_C(q(t))⁻¹ u_C(t)``, with ``S_C = ∂C/∂q`` the end-effector
@@ -22,10 +22,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from flexlink.control.planned_motion import PlannedMotion
 from flexlink.dynamics import ERLSModel
 from flexlink.errors import ConfigurationError
-from flexlink.planning import Trajectory
+from flexlink.planning.planned_motion import PlannedMotion
+from flexlink.planning.trajectory import Trajectory
 
 __all__ = ["BendingCompensation"]
 
