@@ -258,6 +258,13 @@ def test_without_the_studies_extra_a_run_works_and_a_sweep_names_the_extra(
     )
     assert done.returncode == 0, done.stderr
     assert (tmp_path / "run" / "report.html").is_file()
+    # --set and compare read sweep-file syntax and study summaries, not the engine
+    done = _flexlink_without_studies(
+        "run", "paper", "--duration", "0.02", "--set", "seed=3", "--json", cwd=tmp_path
+    )
+    assert done.returncode == 0, done.stderr
+    done = _flexlink_without_studies("compare", "run", "run", "--json", cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
     for command in (["sweep", "robustness-quick", "--out", "s"], ["tune", "t.toml", "--out", "t"]):
         done = _flexlink_without_studies(*command, cwd=tmp_path)
         assert done.returncode == 2, done.stderr

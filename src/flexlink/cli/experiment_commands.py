@@ -54,7 +54,7 @@ def _run(
     def check(config) -> None:
         if duration is not None:
             check_run_size(duration, config.controller.Ts_s,
-                           config.simulation.integrator_step_s)  # fmt: skip
+                           config.simulation.integrator_step_s, "--duration")  # fmt: skip
         if out is not None:
             check_output_dir(out, force)
 

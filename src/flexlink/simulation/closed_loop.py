@@ -316,8 +316,13 @@ def _wait_for_sample_instant() -> None:
 _sched_yield = getattr(os, "sched_yield", None)
 
 
-def check_run_size(duration_s: float, Ts: float, step_s: float) -> int:
+def check_run_size(
+    duration_s: float, Ts: float, step_s: float, duration_name: str = "duration_s"
+) -> int:
     """The number of samples of a run of ``duration_s`` at ``Ts``; raise if it cannot be run.
+
+    ``duration_name`` is what the errors call the duration: a Python argument, or the command
+    line's ``--duration``.
 
     Raises
     ------
@@ -325,7 +330,7 @@ def check_run_size(duration_s: float, Ts: float, step_s: float) -> int:
         If the run has no sample, more than :data:`MAX_SAMPLES`, or more than
         :data:`MAX_STEPS_PER_SAMPLE` integrator steps of ``step_s`` per sample.
     """
-    positive(duration_s, "duration_s")
+    positive(duration_s, duration_name)
     n = round(duration_s / Ts)
     if n < 1:
         raise ParameterError(
@@ -335,7 +340,7 @@ def check_run_size(duration_s: float, Ts: float, step_s: float) -> int:
     if n > MAX_SAMPLES:
         raise ParameterError(
             f"the run ({duration_s:g} s at controller.Ts_s = {Ts:g} s) has {n} samples, more "
-            f"than the {MAX_SAMPLES} one run may have: shorten --duration, "
+            f"than the {MAX_SAMPLES} one run may have: shorten {duration_name}, "
             "simulation.settle_s or the trajectory, or split the study into runs"
         )
     steps = Ts / step_s
@@ -665,6 +670,8 @@ def run_closed_loop(
             n_whole = k + 1
             if progress is not None and k % 50 == 0:
                 progress(t, t_end)
+    if progress is not None and completed:  # the bar's exact end, short runs included
+        progress(t_end, t_end)
     wall = time.perf_counter() - wall0
     t_rec = np.array(rec["t"], dtype=float)
     planned = trajectory.sample(t_rec)  # the plan at every sample
