@@ -84,7 +84,7 @@ def test_simulate_divergence_is_reported_and_recorded(tmp_path: Path) -> None:
         "simulate", "five-bar", "--torque", "1,1", "--duration", "0.5", "--out", str(tmp_path),
         "--json",
     )  # fmt: skip
-    assert_one_line_error(result, code=1)
+    assert_one_line_error(result, code=4)  # diverged
     payload = json.loads(result.stdout)
     assert payload["completed"] is False
     with xr.open_dataset(tmp_path / "simulation.nc") as ds:

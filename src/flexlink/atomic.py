@@ -206,6 +206,7 @@ def check_writable_file(
     field: str,
     force: bool = False,
     suffixes: tuple[str, ...] = (),
+    force_name: str = "--force",
 ) -> Path:
     """Check that the file ``path`` can be written: suffix, not a directory, ``force``, location.
 
@@ -219,6 +220,8 @@ def check_writable_file(
         Whether an existing file may be replaced.
     suffixes
         Accepted suffixes (lower case, with the dot); empty accepts any.
+    force_name
+        What the errors call the overwrite switch (``force=True`` from Python).
 
     Returns
     -------
@@ -236,7 +239,7 @@ def check_writable_file(
     if is_directory(path, field):
         raise OutputError(f"{field} {str(path)!r} is a directory; give a file name")
     if exists(path, field) and not force:
-        raise OutputError(f"{str(path)!r} already exists; pass --force to overwrite")
+        raise OutputError(f"{str(path)!r} already exists; pass {force_name} to overwrite")
     check_writable_directory(path.parent, f"the directory of {field}")
     return path
 

@@ -54,8 +54,10 @@ from flexlink.mechanisms import (
     MECHANISMS,
     inverse_kinematics,
 )
+from flexlink.progress import Working
 from flexlink.results.timeseries import erls_end_effector
 from flexlink.simulation import (
+    COMPILING_MESSAGE,
     DEFAULT_STEP_S,
     METHODS,
     OpenLoopResult,
@@ -109,8 +111,8 @@ _JSON_HELP = "Print one JSON object on stdout instead of a table."
 def _warm_up_visibly(as_json: bool) -> None:
     """Compile (or load) the kernels first, saying so on stderr when it compiles."""
     if not kernels_cached():
-        typer.echo("compiling the model kernels, first run only ...", err=True)
-        report = warm_up()
+        with Working(COMPILING_MESSAGE):  # alive, with the elapsed time
+            report = warm_up()
         if not as_json or report.compiled:
             typer.echo(f"compiled in {report.seconds:.1f} s", err=True)
 

@@ -124,7 +124,7 @@ def linearized_loop(exp: BuiltExperiment, at_s: float | None = 0.0) -> Linearize
     at_s = 0.5 * duration if at_s is None else at_s
     if not 0.0 <= at_s <= duration:
         raise ParameterError(
-            f"--at must lie within the trajectory, [0, {duration:.4g}] s, got {at_s}"
+            f"at_s (--at) must lie within the trajectory, [0, {duration:.4g}] s, got {at_s}"
         )
     q = exp.trajectory.sample(at_s).q
     model = exp.prediction

@@ -67,7 +67,7 @@ def check_animation_target(out: str | os.PathLike[str]) -> str:
     if suffix == ".mp4" and not animation.writers.is_available("ffmpeg"):
         raise ConfigurationError(
             "writing .mp4 needs ffmpeg, which is not installed; write a GIF instead "
-            "(--out FILE.gif, needs only Pillow)"
+            "(a .gif file, which needs only Pillow)"
         )
     return suffix
 

@@ -110,6 +110,6 @@ def check_finished(run_dir: str | os.PathLike[str]) -> dict[str, Any] | None:
     if manifest is not None and manifest["status"] == "running":
         raise ConfigurationError(
             f'{str(run_dir)!r} holds a partial run: its manifest still says "running" (the '
-            "run was killed, or is still being written); run it again with --force"
+            "run was killed, or is still being written); run it again, replacing it (--force)"
         )
     return manifest

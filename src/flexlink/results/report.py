@@ -439,7 +439,7 @@ def build_report(
     """
     run_dir = check_run_dir(run_dir)
     target = Path(out) if out is not None else run_dir / REPORT_FILE
-    check_writable_file(target, "report file", force, REPORT_SUFFIXES)
+    check_writable_file(target, "report file", force, REPORT_SUFFIXES, "force=True")
     try:
         ds = read_closed_loop(run_dir)
     except (OSError, ValueError, RuntimeError) as exc:

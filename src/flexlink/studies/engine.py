@@ -275,7 +275,7 @@ def dask_client(
             client = Client(address, timeout="20s")
         except (OSError, TimeoutError, ValueError) as exc:
             raise ConfigurationError(
-                _one_line(f"--scheduler {scheduler}: cannot connect ({exc})")
+                _one_line(f"scheduler (--scheduler) {scheduler}: cannot connect ({exc})")
             ) from None
         try:
             client.register_plugin(WarmUp())

@@ -180,11 +180,11 @@ class SweepOutcome:
         return data
 
 
-def _listing(out: Path) -> list[str]:
+def _listing(out: Path, option: str = "out") -> list[str]:
     try:
         return sorted(p.name for p in out.iterdir())
     except OSError as exc:
-        raise OutputError(f"--out {str(out)!r}: cannot be read ({exc.strerror})") from None
+        raise OutputError(f"{option} {str(out)!r}: cannot be read ({exc.strerror})") from None
 
 
 def check_sweep_out(spec: SweepSpec, out: Path, force: bool = False, cli: bool = False) -> None:
@@ -215,7 +215,7 @@ def check_sweep_out(spec: SweepSpec, out: Path, force: bool = False, cli: bool =
     check_writable_directory(out, option)
     if not is_directory(out, option):
         return
-    names = _listing(out)
+    names = _listing(out, option)
     for name, what in _FOREIGN.items():
         if name in names:
             raise OutputError(
