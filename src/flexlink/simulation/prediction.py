@@ -20,8 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flexlink.control.discretize import zoh_discretize
 from flexlink.dynamics import ERLSModel, compiled
+from flexlink.dynamics.discretize import zoh_discretize
 from flexlink.errors import ParameterError, SimulationError
 from flexlink.simulation.integrator import advance_interval
 from flexlink.validation import positive
