@@ -13,7 +13,7 @@ from flexlink.experiments.config import ModelSection, PlantSection
 from flexlink.experiments.models import build_model, model_from_settings
 from flexlink.mechanisms import single_link
 from flexlink.params import load_parameter_set
-from flexlink.simulation.conditions import PlantConditions
+from flexlink.simulation.conditions import Disturbance, InitialOffset, PlantConditions
 from flexlink.simulation.sensors import Sensors, SensorSettings
 
 PAPER = load_experiment("paper")
@@ -90,17 +90,25 @@ def test_plant_conditions_apply_gain_disturbances_and_offsets() -> None:
     w = np.array([0.1, -0.2])
     gain = PlantConditions(torque_constant_factor=0.9)
     np.testing.assert_allclose(gain.applied_torque(w, 0.3), 0.9 * w)
-    step = PlantConditions(disturbance="step", disturbance_torque_Nm=(0.05, 0.0),
-                           disturbance_start_s=0.2)  # fmt: skip
+    step = PlantConditions(disturbance=Disturbance(kind="step", torque_Nm=(0.05, 0.0),
+                                                   start_s=0.2))  # fmt: skip
     np.testing.assert_allclose(step.applied_torque(w, 0.1), w)
     np.testing.assert_allclose(step.applied_torque(w, 0.2), w + np.array([0.05, 0.0]))
-    sine = PlantConditions(disturbance="sine", disturbance_torque_Nm=(0.1, 0.1),
-                           disturbance_frequency_Hz=5.0)  # fmt: skip
+    sine = PlantConditions(disturbance=Disturbance(kind="sine", torque_Nm=(0.1, 0.1),
+                                                   frequency_Hz=5.0))  # fmt: skip
     np.testing.assert_allclose(sine.applied_torque(w, 0.05), w + 0.1)  # a quarter period
-    offset = PlantConditions(initial_q_offset_rad=(0.01, -0.01))
-    np.testing.assert_allclose(offset.initial_q(np.array([1.0, 2.0])), [1.01, 1.99])
+    offset = PlantConditions(initial=InitialOffset(q_offset_deg=(1.0, -1.0)))
+    np.testing.assert_allclose(
+        offset.initial_q(np.array([1.0, 2.0])), [1.0 + np.radians(1.0), 2.0 - np.radians(1.0)]
+    )
     with pytest.raises(FlexlinkError, match="one per motor"):
-        PlantConditions(disturbance_torque_Nm=(1.0,), disturbance="constant").check_motors(2)
+        PlantConditions(disturbance=Disturbance(kind="constant", torque_Nm=(1.0,))).check_motors(2)
+    with pytest.raises(FlexlinkError, match=r"^disturbance\.kind must be"):
+        Disturbance(kind="ramp")
+    with pytest.raises(FlexlinkError, match=r"^disturbance\.kind"):
+        PlantConditions(disturbance={"kind": "ramp"})
+    with pytest.raises(FlexlinkError, match=r"^plant\.torque_constant_factor must be"):
+        PlantConditions(torque_constant_factor=0.0)
 
 
 def test_sensor_bias_drift_and_dropouts(five_bar_model: ERLSModel) -> None:
@@ -117,6 +125,9 @@ def test_sensor_bias_drift_and_dropouts(five_bar_model: ERLSModel) -> None:
     noise_only = np.array([plain.measure(x, 0.0) for _ in range(5)])
     again = Sensors(five_bar_model, SensorSettings(dropout_probability=0.0), seed=1)
     np.testing.assert_array_equal(noise_only, [again.measure(x, 0.0) for _ in range(5)])
+    assert SensorSettings(gauges=["L2_mid_transverse"]).gauges == ("L2_mid_transverse",)
+    with pytest.raises(FlexlinkError, match=r"^sensors\.gauge_noise_m must be greater"):
+        SensorSettings(gauge_noise_m=-1.0)
 
 
 def test_perfect_state_and_initial_offset_from_a_file() -> None:

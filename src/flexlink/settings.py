@@ -87,7 +87,8 @@ def settings_error(exc: ValidationError, path: Callable[[tuple], str], valid: st
     if error["type"] == "missing":
         return f"{path(loc)} is missing"
     got = f", got {error['input']!r}" if loc else ""
-    return f"{path(loc)} {message}{got}".splitlines()[0]
+    joint = " " if message.startswith("must") else ": "
+    return f"{path(loc)}{joint}{message}{got}".splitlines()[0]
 
 
 class RuntimeSettings(Settings):
@@ -103,6 +104,10 @@ class RuntimeSettings(Settings):
         except ValidationError as exc:
             valid = ", ".join(type(self).model_fields)
             raise ParameterError(settings_error(exc, type(self).key_path, valid)) from None
+
+    # only a wrapper of pydantic's own: validating a file's table (a nested model) skips it, so
+    # that the file's reader reports pydantic's errors with the file's name
+    __init__.__pydantic_base_init__ = True  # type: ignore[attr-defined]
 
     @classmethod
     def key_path(cls, loc: tuple) -> str:

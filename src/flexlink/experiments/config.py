@@ -39,8 +39,10 @@ from flexlink.experiments.kinds import (
     MPCController,
 )
 from flexlink.experiments.tables import Condition, Table
+from flexlink.settings import Settings
 from flexlink.simulation import rosw
-from flexlink.simulation.sensors import DEFAULT_GAUGES
+from flexlink.simulation.conditions import Disturbance, InitialOffset, MotorGain
+from flexlink.simulation.sensors import SensorSettings
 
 __all__ = [
     "ExperimentConfig",
@@ -119,40 +121,17 @@ class ModelSection(Table):
     }
 
 
-class PlantSection(ModelSection):
-    """The simulated plant: a model, and how the motors turn commands into torques."""
-
-    torque_constant_factor: _Factor = 1.0  # applied = factor × commanded torque
-
-
-class DisturbanceSection(Table):
-    """A torque added to the motors' torques on the plant (the controller does not know it)."""
-
-    kind: Literal["none", "constant", "step", "sine"] = "none"
-    # amplitude per motor, within ±1e4 N m (2000 × the rig's motors: another machine beyond)
-    torque_Nm: list[Annotated[float, Field(ge=-1e4, le=1e4)]] = Field(
-        default_factory=lambda: [0.0, 0.0]
-    )
-    start_s: float = Field(0.0, ge=0.0, le=3600.0)  # onset (the step's time), within an hour
-    # of the sine, held at Ts: below the Nyquist frequency of controller.Ts_s (checked with it)
-    frequency_Hz: float = Field(1.0, ge=1e-3, le=5e4)
-
-    conditional_keys: ClassVar[Mapping[str, Condition]] = {
-        **{
-            key: ("kind", lambda v: v != "none", 'kind = "constant", "step" or "sine"')
-            for key in ("torque_Nm", "start_s")
-        },
-        "frequency_Hz": ("kind", lambda v: v == "sine", 'kind = "sine"'),
-    }
+class PlantSection(MotorGain, ModelSection):
+    """The simulated plant: a model, and how the motors turn commands into torques
+    (:class:`~flexlink.simulation.conditions.MotorGain`)."""
 
 
-class InitialSection(Table):
-    """The plant's initial state, relative to the start of the plan (the EKF is not told)."""
+DisturbanceSection = Disturbance
+"""The ``[disturbance]`` table: the plant conditions' own declaration,
+:class:`~flexlink.simulation.conditions.Disturbance`."""
 
-    # per crank, degrees: within half a turn (a larger offset is the same angle)
-    q_offset_deg: list[Annotated[float, Field(ge=-180.0, le=180.0)]] = Field(
-        default_factory=lambda: [0.0, 0.0]
-    )
+InitialSection = InitialOffset
+"""The ``[initial]`` table: :class:`~flexlink.simulation.conditions.InitialOffset`."""
 
 
 class TrajectorySection(Table):
@@ -213,20 +192,9 @@ class TrajectorySection(Table):
         return self
 
 
-class SensorSection(Table):
-    """Encoders and elastic-displacement gauges, with the errors of real ones."""
-
-    # counts per revolution (14 bit: 16384); 32 bits is the finest encoder made
-    encoder_counts: int = Field(2**16, ge=2, le=2**32)
-    # standard deviation; 0.1 rad (6°) is no encoder's any more
-    encoder_noise_rad: float = Field(0.0, ge=0.0, le=0.1)
-    gauges: list[str] = Field(default_factory=lambda: list(DEFAULT_GAUGES), min_length=1)
-    # the gauges' errors, each within 1 cm (or 1 cm/s): 10 × the links' largest bending in a
-    # run, beyond which a gauge measures nothing (at 1e300 the filter's variances overflowed)
-    gauge_noise_m: float = Field(1e-6, ge=0.0, le=0.01)  # standard deviation of white noise
-    gauge_bias_m: float = Field(0.0, ge=-0.01, le=0.01)  # constant offset of every reading
-    gauge_drift_m_s: float = Field(0.0, ge=-0.01, le=0.01)  # offset growing linearly with time
-    dropout_probability: float = Field(0.0, ge=0.0, lt=1.0)  # a reading repeats the last one
+SensorSection = SensorSettings
+"""The ``[sensors]`` table: the sensors' own declaration,
+:class:`~flexlink.simulation.sensors.SensorSettings`."""
 
 
 class SimulationSection(Table):
@@ -288,22 +256,22 @@ class ExperimentConfig(Table):
     plant: PlantSection = PlantSection()
     prediction_model: ModelSection = ModelSection()
     trajectory: TrajectorySection = TrajectorySection()
-    sensors: SensorSection = SensorSection()
+    sensors: SensorSettings = SensorSettings()
     estimator: EstimatorTable = EKFEstimator()
     controller: ControllerTable = MPCController()
-    disturbance: DisturbanceSection = DisturbanceSection()
-    initial: InitialSection = InitialSection()
+    disturbance: Disturbance = Disturbance()
+    initial: InitialOffset = InitialOffset()
     simulation: SimulationSection = SimulationSection()
     limits: LimitsSection = LimitsSection()
 
 
-_TABLES: dict[str, type[Table] | Kinds] = {
+_TABLES: dict[str, type[Settings] | Kinds] = {
     "plant": PlantSection,
     "prediction_model": ModelSection,
     "trajectory": TrajectorySection,
     "controller": CONTROLLERS,
     "estimator": ESTIMATORS,
-    "disturbance": DisturbanceSection,
+    "disturbance": Disturbance,
 }
 """The tables whose keys may have no effect with their other values (or their ``kind``)."""
 

@@ -268,25 +268,11 @@ def build_experiment(config: ExperimentConfig) -> Experiment:
     for name in (*config.sensors.gauges, *c.penalised_outputs):
         prediction.check_output_name(name)
         plant.check_output_name(name)
-    s = config.sensors
-    sensors = SensorSettings(
-        encoder_counts=s.encoder_counts,
-        encoder_noise_rad=s.encoder_noise_rad,
-        gauges=tuple(s.gauges),
-        gauge_noise_m=s.gauge_noise_m,
-        gauge_bias_m=s.gauge_bias_m,
-        gauge_drift_m_s=s.gauge_drift_m_s,
-        dropout_probability=s.dropout_probability,
-    )
     e = config.estimator
-    d = config.disturbance
     conditions = PlantConditions(
         torque_constant_factor=config.plant.torque_constant_factor,
-        disturbance=d.kind,
-        disturbance_torque_Nm=tuple(d.torque_Nm),
-        disturbance_start_s=d.start_s,
-        disturbance_frequency_Hz=d.frequency_Hz,
-        initial_q_offset_rad=tuple(np.radians(config.initial.q_offset_deg)),
+        disturbance=config.disturbance,
+        initial=config.initial,
     )
     conditions.check_motors(plant.n_q)
     if e.perfect_state and plant.n_x != prediction.n_x:
@@ -308,7 +294,7 @@ def build_experiment(config: ExperimentConfig) -> Experiment:
     check_run_size(trajectory.duration_s + loop.settle_s, c.Ts_s, loop.integrator_step_s)
     CONTROLLERS.check(c)  # an import path that does not import fails now, not at the run
     ESTIMATORS.check(e)
-    return Experiment(config, plant, prediction, trajectory, sensors, loop, conditions)
+    return Experiment(config, plant, prediction, trajectory, config.sensors, loop, conditions)
 
 
 def _vibration(config: ExperimentConfig) -> ResidualVibration | None:

@@ -1,14 +1,18 @@
-"""Sensors: quantised crank encoders and elastic-displacement gauges with seeded white noise."""
+"""Sensors: quantised crank encoders and elastic-displacement gauges with seeded white noise.
+
+:class:`SensorSettings` is the one declaration of the sensors' settings: the ``[sensors]``
+table of an experiment file and what :class:`Sensors` measures with.
+"""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import Any, ClassVar
 
 import numpy as np
+from pydantic import Field, field_validator
 
 from flexlink.dynamics import ERLSModel
-from flexlink.errors import ParameterError
-from flexlink.validation import finite, non_negative, positive_int
+from flexlink.settings import RuntimeSettings
 
 __all__ = ["DEFAULT_GAUGES", "SensorSettings", "Sensors"]
 
@@ -18,34 +22,50 @@ mid-span of the two 0.6 m couplers, the most flexible links (in our numbering th
 and u17, u18 with the coupler angles)."""
 
 
-@dataclass(frozen=True)
-class SensorSettings:
-    """Encoders and gauges, with the errors of real ones.
+class SensorSettings(RuntimeSettings):
+    """Encoders and elastic-displacement gauges, with the errors of real ones: the
+    ``[sensors]`` table of an experiment file, and what :class:`Sensors` measures with.
 
-    Encoders: counts per revolution and extra white noise (rad). Gauges: names, white noise (m),
-    a constant bias (m) and a drift (m/s) of every reading. ``dropout_probability``: each
-    reading is independently lost with this probability in a sample and the last value is held
-    (a missed packet). Bias, drift and dropouts are not known to the estimator. The noise's
-    seed is the run's (:class:`Sensors`).
+    Parameters
+    ----------
+    encoder_counts : int
+        Counts per revolution of each crank encoder (14 bit: 16384), 2 to 2³².
+    encoder_noise_rad : float
+        Standard deviation of extra white noise on each encoder reading (rad), up to 0.1.
+    gauges : tuple of str
+        The elastic outputs measured (at least one), by the model's output names.
+    gauge_noise_m : float
+        Standard deviation of the gauges' white noise (m), up to 1 cm.
+    gauge_bias_m, gauge_drift_m_s : float
+        A constant offset (m) and an offset growing linearly with time (m/s) of every gauge
+        reading, each within 1 cm (or 1 cm/s).
+    dropout_probability : float
+        Each reading is independently lost with this probability in a sample and the last
+        value is held (a missed packet), in [0, 1).
+
+    Bias, drift and dropouts are not known to the estimator. The noise's seed is the run's
+    (:class:`Sensors`). A list of gauges is taken as a tuple.
     """
 
-    encoder_counts: int = 2**16
-    encoder_noise_rad: float = 0.0
-    gauges: tuple[str, ...] = DEFAULT_GAUGES
-    gauge_noise_m: float = 1e-6
-    gauge_bias_m: float = 0.0
-    gauge_drift_m_s: float = 0.0
-    dropout_probability: float = 0.0
+    table: ClassVar[str] = "sensors"
 
-    def __post_init__(self) -> None:
-        positive_int(self.encoder_counts, "sensors.encoder_counts")
-        non_negative(self.encoder_noise_rad, "sensors.encoder_noise_rad")
-        non_negative(self.gauge_noise_m, "sensors.gauge_noise_m")
-        finite(self.gauge_bias_m, "sensors.gauge_bias_m")
-        finite(self.gauge_drift_m_s, "sensors.gauge_drift_m_s")
-        p = non_negative(self.dropout_probability, "sensors.dropout_probability")
-        if p >= 1.0:
-            raise ParameterError(f"sensors.dropout_probability must be < 1, got {p:g}")
+    # counts per revolution (14 bit: 16384); 32 bits is the finest encoder made
+    encoder_counts: int = Field(2**16, ge=2, le=2**32)
+    # standard deviation; 0.1 rad (6°) is no encoder's any more
+    encoder_noise_rad: float = Field(0.0, ge=0.0, le=0.1)
+    gauges: tuple[str, ...] = Field(DEFAULT_GAUGES, min_length=1)
+    # the gauges' errors, each within 1 cm (or 1 cm/s): 10 × the links' largest bending in a
+    # run, beyond which a gauge measures nothing (at 1e300 the filter's variances overflowed)
+    gauge_noise_m: float = Field(1e-6, ge=0.0, le=0.01)  # standard deviation of white noise
+    gauge_bias_m: float = Field(0.0, ge=-0.01, le=0.01)  # constant offset of every reading
+    gauge_drift_m_s: float = Field(0.0, ge=-0.01, le=0.01)  # offset growing linearly with time
+    dropout_probability: float = Field(0.0, ge=0.0, lt=1.0)  # a reading repeats the last one
+
+    @field_validator("gauges", mode="before")
+    @classmethod
+    def _list_of_names(cls, value: Any) -> Any:
+        """A list of names (as a file writes them) is taken as a tuple."""
+        return tuple(value) if isinstance(value, list) else value
 
     @property
     def resolution_rad(self) -> float:
