@@ -113,7 +113,7 @@ def test_the_keys_every_controller_kind_has_act_with_an_imported_class() -> None
     assert limits == (2e-3, -4.0, 4.0, 100.0)
     loop = exp.loop
     assert (loop.relinearize_every, loop.model_latency_steps, loop.delay_steps) == (4, 1, 1)
-    assert loop.penalised_outputs == ("L2_mid_transverse",) and loop.input_filter_Hz is None
+    assert loop.penalised_outputs == ("L2_mid_transverse",) and loop.input_filter_Hz is False
     made = exp.make_controller()
     assert isinstance(made, Hold) and made.torque.tolist() == [0.5, 0.5]
 

@@ -86,6 +86,8 @@ def settings_error(exc: ValidationError, path: Callable[[tuple], str], valid: st
         return f"{path(loc)} is an unknown setting (valid: {valid})"
     if error["type"] == "missing":
         return f"{path(loc)} is missing"
+    if not loc and message.startswith(f"{path(loc)}."):  # a check across keys naming them
+        return message.splitlines()[0]
     got = f", got {error['input']!r}" if loc else ""
     joint = " " if message.startswith("must") else ": "
     return f"{path(loc)}{joint}{message}{got}".splitlines()[0]

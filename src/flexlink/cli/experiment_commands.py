@@ -311,7 +311,6 @@ def bench_control(
     the measurement, the controller step, the plant, the EKF's prediction and the rest. Target
     of the whole run: 5x real time.
     """
-    from dataclasses import replace
 
     from flexlink.experiments.runner import build_experiment
     from flexlink.simulation.closed_loop import SAMPLE_PARTS, STEP_PARTS, run_closed_loop
@@ -319,7 +318,7 @@ def bench_control(
     if repeat < 1 or not duration > 0:
         fail("--repeat must be >= 1 and --duration > 0")
     exp = build_experiment(load_experiment(paper_experiment_path()))
-    loop = replace(exp.loop, background=background)
+    loop = exp.loop.model_copy(update={"background": background})
 
     def run(seconds: float):
         return run_closed_loop(

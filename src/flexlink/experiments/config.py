@@ -40,8 +40,8 @@ from flexlink.experiments.kinds import (
 )
 from flexlink.experiments.tables import Condition, Table
 from flexlink.settings import Settings
-from flexlink.simulation import rosw
 from flexlink.simulation.conditions import Disturbance, InitialOffset, MotorGain
+from flexlink.simulation.loop_settings import PlantIntegration
 from flexlink.simulation.sensors import SensorSettings
 
 __all__ = [
@@ -197,19 +197,9 @@ SensorSection = SensorSettings
 :class:`~flexlink.simulation.sensors.SensorSettings`."""
 
 
-class SimulationSection(Table):
-    """Plant integration and run length."""
-
-    # fixed-step methods only; at most the longest sample time (a step spans one sample)
-    integrator_step_s: float = Field(5e-5, gt=0.0, le=0.1)
-    method: Literal["ros34pw2", "ros2", "trapezoidal"] = "ros34pw2"
-    # tolerances above double precision's resolution (atol = 1e-300 made the state NaN)
-    rtol: float = Field(rosw.DEFAULT_RTOL, ge=1e-12, lt=1.0)
-    atol: float = Field(rosw.DEFAULT_ATOL, ge=1e-15, le=1.0)
-    settle_s: float = Field(0.3, ge=0.0, le=600.0)  # as long as the longest motion at most
-    # a larger elastic translation (rotation) stops the run; a link's length (a radian) at most
-    max_elastic_m: float = Field(0.02, gt=0.0, le=1.0)
-    max_elastic_rad: float = Field(0.2, gt=0.0, le=1.0)
+SimulationSection = PlantIntegration
+"""The ``[simulation]`` table: the loop's own declaration,
+:class:`~flexlink.simulation.loop_settings.PlantIntegration`."""
 
 
 class LimitsSection(Table):
@@ -261,7 +251,7 @@ class ExperimentConfig(Table):
     controller: ControllerTable = MPCController()
     disturbance: Disturbance = Disturbance()
     initial: InitialOffset = InitialOffset()
-    simulation: SimulationSection = SimulationSection()
+    simulation: PlantIntegration = PlantIntegration()
     limits: LimitsSection = LimitsSection()
 
 

@@ -38,17 +38,15 @@ from dataclasses import dataclass
 from typing import Annotated, Any, ClassVar, Literal, Union
 
 import numpy as np
-from pydantic import Discriminator, Field, Tag, field_validator, model_validator
+from pydantic import Discriminator, Field, Tag, model_validator
 
 from flexlink.control.baselines import LinearQuadratic, PDFeedforward
-from flexlink.control.input_filter import MIN_CUTOFF_HZ
 from flexlink.control.predictive import PredictiveController
 from flexlink.control.protocol import Controller
 from flexlink.control.settings import (
     MAX_TERMINAL_FACTOR,
     MPCSettings,
     check_horizons,
-    check_model_latency,
 )
 from flexlink.dynamics import modal_analysis
 from flexlink.errors import ConfigurationError, UserCodeError
@@ -56,8 +54,9 @@ from flexlink.estimation import EKFTuning, Estimator, ModelEKF
 from flexlink.experiments.protocol import BuiltExperiment
 from flexlink.experiments.tables import Condition, Table
 from flexlink.planning.input_shaping import Shaper
+from flexlink.simulation.loop_settings import LoopInputs, LoopTiming
 from flexlink.simulation.prediction import PredictionModel
-from flexlink.simulation.sensors import DEFAULT_GAUGES, Sensors
+from flexlink.simulation.sensors import Sensors
 
 __all__ = [
     "CONTROLLERS",
@@ -90,14 +89,19 @@ IMPORTED = "package.module:Class"
 """The union tag of the imported-class member (what an import path ``kind`` selects)."""
 _IMPORT_PATH = re.compile(r"[A-Za-z_][\w.]*:[A-Za-z_]\w*")
 _Positive = Annotated[float, Field(gt=0.0)]
-_Cutoff = Annotated[float, Field(ge=MIN_CUTOFF_HZ)]  # upper bound: Nyquist, checked at the build
 _Weight = Annotated[float, Field(ge=0.0, le=MAX_WEIGHT)]
-_TORQUE_NM = 1e4  # 2000 × the rig's 5 N m motors: larger torques are another machine
 
 
 # ------------------------------------------------------------------------------- controllers
-class ControllerBase(Table):
-    """The keys of ``[controller]`` that every kind has.
+class _Kind(Table):
+    """A table selected by ``kind``, its first key."""
+
+    kind: str
+
+
+class ControllerBase(LoopTiming, _Kind):
+    """The keys of ``[controller]`` that every kind has: the loop's
+    (:class:`~flexlink.simulation.loop_settings.LoopTiming`).
 
     ``Ts_s`` is the loop's sample time; the torque bounds and rate bound are the motors' limits
     (the loop's: ``experiment.loop``, handed to every kind when it is built); the
@@ -107,53 +111,16 @@ class ControllerBase(Table):
     """
 
     kind: str
-    Ts_s: float = Field(1e-3, ge=1e-5, le=0.1)  # 10 µs .. 100 ms: the structure is 15 Hz-kHz
-    torque_min_Nm: float = Field(-5.0, ge=-_TORQUE_NM, le=_TORQUE_NM)
-    torque_max_Nm: float = Field(5.0, ge=-_TORQUE_NM, le=_TORQUE_NM)
-    torque_rate_max_Nm_s: float = Field(2000.0, gt=0.0)
-    relinearize_every: int = Field(10, ge=0)
-    model_latency_steps: int = Field(2, ge=0)
-    delay_steps: Literal[0, 1] = 0
-    penalised_outputs: list[str] = Field(default_factory=lambda: list(DEFAULT_GAUGES))
-
-    conditional_keys: ClassVar[Mapping[str, Condition]] = {
-        "model_latency_steps": (
-            "relinearize_every",
-            lambda v: v != 0,
-            "relinearize_every > 0 (0 linearises once)",
-        ),
-    }
-
-    @model_validator(mode="after")
-    def _consistent(self) -> ControllerBase:
-        check_model_latency(self.model_latency_steps, self.relinearize_every)
-        if not self.torque_min_Nm < self.torque_max_Nm:
-            raise ValueError(
-                f"torque_min_Nm ({self.torque_min_Nm}) must be < torque_max_Nm "
-                f"({self.torque_max_Nm})"
-            )
-        return self
 
     def loop_keys(self) -> dict[str, Any]:
         """The keyword arguments of :class:`~flexlink.simulation.closed_loop.LoopSettings`
         this table sets."""
-        return {
-            "Ts_s": self.Ts_s,
-            "torque_min_Nm": self.torque_min_Nm,
-            "torque_max_Nm": self.torque_max_Nm,
-            "torque_rate_max_Nm_s": self.torque_rate_max_Nm_s,
-            "relinearize_every": self.relinearize_every,
-            "model_latency_steps": self.model_latency_steps,
-            "delay_steps": self.delay_steps,
-            "penalised_outputs": tuple(self.penalised_outputs),
-        }
+        return {key: getattr(self, key) for key in LoopTiming.model_fields}
 
 
-class MPCController(ControllerBase):
-    """The paper's MPC (eq. 1; :class:`~flexlink.control.predictive.PredictiveController`), the
-    default kind, with an optional Butterworth low-pass to the motors it predicts through."""
+class _PredictiveKeys(ControllerBase):
+    """The MPC's own keys (horizons, cost, solver), before the loop's input keys it sets."""
 
-    kind: Literal["mpc"] = "mpc"
     Hp: int = Field(5, ge=1, le=500)  # prediction matrices grow as Hp²; 500 samples ~ 0.5 s
     Hc: int = Field(5, ge=1, le=100)  # QP variables: Hc per motor
     weight_q: _Weight = 4e4
@@ -163,43 +130,21 @@ class MPCController(ControllerBase):
     terminal: Literal["none", "output", "riccati"] = "none"
     # a scale of the last stage's cost: past 1e6 the other stages vanish in double precision
     terminal_factor: float = Field(1.0, ge=1e-6, le=MAX_TERMINAL_FACTOR)
-    input_filter_Hz: _Cutoff | Literal[False] = False  # low-pass between MPC and motors
-    input_filter_order: int = Field(2, ge=1, le=4)  # of the Butterworth filter
-    input_smoothing_Hz: _Cutoff | Literal[False] = False  # the drive's 2nd-order smoothing
-    input_smoothing_substeps: int = Field(10, ge=2, le=50)  # its steps per sample
-    # the fraction of the crank shift that aims the bent end-effector at the path (true: 1)
-    bending_compensation: float = Field(0.0, ge=0.0, le=1.0)
-    elastic_reference: Literal["zero", "planned"] = "zero"  # or the bending predicted on the plan
-    outputs: Literal["joints", "end_effector"] = "joints"  # what the crank-angle rows measure
-    # the memory (s) of the rig's inertia error estimated from the motor torques (false: off):
-    # from a sample at 1 kHz to 1000 s, longer than any run
-    inertia_adaptation_s: Annotated[float, Field(ge=1e-3, le=1e3)] | Literal[False] = False
+
+
+class MPCController(LoopInputs, _PredictiveKeys):
+    """The paper's MPC (eq. 1; :class:`~flexlink.control.predictive.PredictiveController`), the
+    default kind, with what the loop adds around it
+    (:class:`~flexlink.simulation.loop_settings.LoopInputs`: an optional Butterworth low-pass
+    to the motors it predicts through, the bending compensation, the references)."""
+
+    kind: Literal["mpc"] = "mpc"
 
     conditional_keys: ClassVar[Mapping[str, Condition]] = {
         **ControllerBase.conditional_keys,
         "terminal_factor": ("terminal", lambda v: v != "none", 'terminal = "output" or "riccati"'),
-        "input_filter_order": (
-            "input_filter_Hz",
-            lambda v: v is not False,
-            "input_filter_Hz is a frequency",
-        ),
-        "input_smoothing_Hz": (
-            "input_filter_Hz",
-            lambda v: v is not False,
-            "input_filter_Hz is a frequency",
-        ),
-        "input_smoothing_substeps": (
-            "input_smoothing_Hz",
-            lambda v: v is not False,
-            "input_smoothing_Hz is a frequency",
-        ),
+        **LoopInputs.conditional_keys,
     }
-
-    @field_validator("bending_compensation", mode="before")
-    @classmethod
-    def _all_or_nothing(cls, value: Any) -> Any:
-        """``true`` is the whole shift, ``false`` none."""
-        return float(value) if isinstance(value, bool) else value
 
     @model_validator(mode="after")
     def _horizons(self) -> MPCController:
@@ -207,17 +152,10 @@ class MPCController(ControllerBase):
         return self
 
     def loop_keys(self) -> dict[str, Any]:
-        """As :meth:`ControllerBase.loop_keys`, and the input filter."""
+        """As :meth:`ControllerBase.loop_keys`, and the loop's input keys."""
         return {
             **super().loop_keys(),
-            "input_filter_Hz": self.input_filter_Hz or None,
-            "input_filter_order": self.input_filter_order,
-            "input_smoothing_Hz": self.input_smoothing_Hz or None,
-            "input_smoothing_substeps": self.input_smoothing_substeps,
-            "bending_compensation": float(self.bending_compensation),
-            "elastic_reference": self.elastic_reference,
-            "end_effector_outputs": self.outputs == "end_effector",
-            "inertia_adaptation_s": self.inertia_adaptation_s or None,
+            **{key: getattr(self, key) for key in LoopInputs.model_fields},
         }
 
 

@@ -28,7 +28,7 @@ project's errors (exit 2); a failing user-supplied controller or estimator raise
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -164,7 +164,7 @@ def _run_and_write(
         writer.clear()
     exp = build_experiment(config)  # planning: a signal raises at once
     if one_thread:
-        exp.loop = replace(exp.loop, background=False)
+        exp.loop = exp.loop.model_copy(update={"background": False})
     with guard.deferred():  # the loop: a signal ends it at the next sample
         result = exp.simulate(
             duration_s=duration_s, progress=progress, stop=lambda: guard.requested

@@ -138,7 +138,7 @@ class Experiment:
         return PredictionModel(
             model or self.prediction, loop.Ts_s, self.sensors.gauges, loop.penalised_outputs,
             elastic_unit_m=loop.elastic_output_unit_m,
-            end_effector_outputs=loop.end_effector_outputs, input_substeps=loop.input_substeps,
+            end_effector_outputs=loop.outputs == "end_effector", input_substeps=loop.input_substeps,
             **steps,
         )  # fmt: skip
 
@@ -283,13 +283,7 @@ def build_experiment(config: ExperimentConfig) -> Experiment:
     loop = LoopSettings(
         **c.loop_keys(),
         **e.loop_keys(),
-        settle_s=config.simulation.settle_s,
-        integrator_step_s=config.simulation.integrator_step_s,
-        integrator_method=config.simulation.method,
-        integrator_rtol=config.simulation.rtol,
-        integrator_atol=config.simulation.atol,
-        max_elastic_m=config.simulation.max_elastic_m,
-        max_elastic_rad=config.simulation.max_elastic_rad,
+        **dict(config.simulation),
     )
     check_run_size(trajectory.duration_s + loop.settle_s, c.Ts_s, loop.integrator_step_s)
     CONTROLLERS.check(c)  # an import path that does not import fails now, not at the run

@@ -60,24 +60,22 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from flexlink.control.inertia_adaptation import InertiaAdaptation
-from flexlink.control.input_filter import InputFilter
 from flexlink.control.protocol import Controller, ModelBasedController
-from flexlink.control.settings import check_model_latency
 from flexlink.dynamics import ERLSModel
 from flexlink.errors import FlexlinkError, ParameterError, SimulationError, UserCodeError
 from flexlink.estimation.protocol import Estimator, ModelBasedEstimator
 from flexlink.planning import Trajectory
 from flexlink.planning.bending_compensation import BendingCompensation
 from flexlink.planning.planned_motion import PlannedMotion
-from flexlink.simulation import rosw
 from flexlink.simulation.conditions import PlantConditions
-from flexlink.simulation.divergence import DEFAULT_MAX_ELASTIC_RAD, DivergenceCheck
-from flexlink.simulation.plant import DEFAULT_METHOD, DEFAULT_STEP_S, PlantSimulator
+from flexlink.simulation.divergence import DivergenceCheck
+from flexlink.simulation.loop_settings import ELASTIC_REFERENCES, LoopSettings
+from flexlink.simulation.plant import PlantSimulator
 from flexlink.simulation.prediction import Linearization, PredictionModel
 from flexlink.simulation.reference import ReferenceLookahead
 from flexlink.simulation.sensors import Sensors, SensorSettings
 from flexlink.simulation.user_code import Boundary, EstimateRecord, StepRecord
-from flexlink.validation import finite, non_negative, positive
+from flexlink.validation import positive
 
 __all__ = [
     "ELASTIC_REFERENCES",
@@ -92,8 +90,6 @@ __all__ = [
 ]
 
 
-ELASTIC_REFERENCES: tuple[str, ...] = ("zero", "planned")
-"""References of the penalised elastic outputs: zero, or the bending predicted along the plan."""
 MAX_SAMPLES = 300_000
 """Most controller samples of one run (5 min at 1 kHz): every sample records about 1 kB, and a
 longer run would take hours of wall time; split longer studies into runs."""
@@ -111,139 +107,6 @@ SAMPLE_PARTS: tuple[str, ...] = ("sensors", "controller", "plant", "prediction",
 measurement, the controller step (its :data:`STEP_PARTS`), the plant's integration over the
 sample, the estimator's prediction, and the rest (recording, the reference's next chunk, the
 divergence check, waiting for the worker, the inertia adaptation)."""
-
-
-@dataclass(frozen=True)
-class LoopSettings:
-    """The loop's sample time and motor limits, its timing and what it adds around the controller.
-
-    ``Ts_s`` is the sample time of the loop (s); ``torque_min_Nm``, ``torque_max_Nm`` and
-    ``torque_rate_max_Nm_s`` are the motors' limits. The loop clips into the torque bounds what
-    it adds to the controller's torque; a controller is handed these limits when it is built
-    (the experiment's ``[controller]`` table declares them for every kind).
-
-    ``background`` computes each relinearisation (Jacobian, ZOH, QP matrices) in a worker
-    thread while the plant runs, as a controller with a second core would; either way the model
-    linearised at the estimate of sample k is used from sample k + ``model_latency_steps`` on,
-    so both settings give identical runs and only the controller's critical path differs. With
-    ``model_latency_steps = 0`` the model is linearised at the start of the sample it is used in,
-    on the critical path (no worker thread).
-
-    ``perfect_state`` feeds the controller the true plant state instead of the EKF's estimate (a
-    study of control without estimation; the EKF still runs and is recorded). It needs the plant
-    and the prediction model to have the same coordinates.
-
-    ``input_filter_Hz`` puts a Butterworth low-pass of ``input_filter_order`` between the MPC and
-    the motors (:class:`~flexlink.control.input_filter.InputFilter`; ``None``: none); the MPC
-    predicts through it. ``input_smoothing_Hz`` adds the drive's second-order smoothing
-    low-pass, run ``input_smoothing_substeps`` times per sample: the torque is then held over
-    that many equal sub-intervals of each sample.
-
-    ``bending_compensation`` (a fraction in [0, 1]) shifts the controller's crank reference by
-    that fraction of the links' bending predicted along the plan
-    (:class:`~flexlink.planning.bending_compensation.BendingCompensation`): at 1 the
-    end-effector, not the rigid crank angles, is aimed at the path. The run records that
-    shifted reference as the crank reference, so the joint error is the cranks' distance from
-    it. ``elastic_reference`` is the penalised elastic outputs' reference: ``"zero"`` (the
-    paper's) or ``"planned"``, the bending predicted along the plan, so that their weight acts
-    on the vibration about it.
-
-    ``inertia_adaptation_s`` (s; ``None``: off) estimates the rig's inertia error from the
-    motor torques with that memory and adds the torque it needs beyond the model's at the
-    motors (:class:`~flexlink.control.inertia_adaptation.InertiaAdaptation`).
-
-    ``elastic_output_unit_m`` is the unit in which the MPC sees the penalised elastic outputs
-    (default: metres, the unit of the experiment files' ``weight_elastic``, per m²). A unit ``d``
-    multiplies the elastic weights by ``1/d²``.
-    """
-
-    Ts_s: float = 1e-3
-    torque_min_Nm: float = -5.0
-    torque_max_Nm: float = 5.0
-    torque_rate_max_Nm_s: float = 2000.0
-    relinearize_every: int = 10
-    settle_s: float = 0.3
-    delay_steps: int = 0
-    integrator_step_s: float = DEFAULT_STEP_S
-    integrator_method: str = DEFAULT_METHOD
-    integrator_rtol: float = rosw.DEFAULT_RTOL
-    integrator_atol: float = rosw.DEFAULT_ATOL
-    max_elastic_m: float = 0.02
-    max_elastic_rad: float = DEFAULT_MAX_ELASTIC_RAD
-    penalised_outputs: tuple[str, ...] = ("L2_mid_transverse", "L3_mid_transverse")
-    perfect_state: bool = False
-    background: bool = True
-    model_latency_steps: int = 2
-    elastic_output_unit_m: float = 1.0
-    input_filter_Hz: float | None = None
-    input_filter_order: int = 2
-    input_smoothing_Hz: float | None = None
-    input_smoothing_substeps: int = 10
-    bending_compensation: float = 0.0
-    elastic_reference: str = "zero"
-    end_effector_outputs: bool = False
-    inertia_adaptation_s: float | None = None
-
-    @property
-    def torque_bounds(self) -> tuple[float, float]:
-        """``(torque_min_Nm, torque_max_Nm)``."""
-        return self.torque_min_Nm, self.torque_max_Nm
-
-    def input_filter(self, n_inputs: int) -> InputFilter | None:
-        """A new filter of :attr:`input_filter_Hz` at the loop's sample time, or ``None``."""
-        if not self.input_filter_Hz:
-            return None
-        return InputFilter(
-            self.input_filter_Hz, self.input_filter_order, self.Ts_s, n_inputs,
-            self.input_smoothing_Hz or None, self.input_smoothing_substeps,
-        )  # fmt: skip
-
-    @property
-    def input_substeps(self) -> int:
-        """Equal sub-intervals of a sample over which the plant's torque is held."""
-        smoothed = self.input_filter_Hz and self.input_smoothing_Hz
-        return self.input_smoothing_substeps if smoothed else 1
-
-    def __post_init__(self) -> None:
-        positive(self.Ts_s, "loop.Ts_s")
-        lo = finite(self.torque_min_Nm, "loop.torque_min_Nm")
-        hi = finite(self.torque_max_Nm, "loop.torque_max_Nm")
-        if not lo < hi:
-            raise ParameterError(
-                f"loop.torque_min_Nm ({lo:g}) must be < loop.torque_max_Nm ({hi:g})"
-            )
-        positive(self.torque_rate_max_Nm_s, "loop.torque_rate_max_Nm_s")
-        if not isinstance(self.relinearize_every, int) or self.relinearize_every < 0:
-            raise ParameterError(
-                "loop.relinearize_every must be an integer >= 0 (0: linearise once), "
-                f"got {self.relinearize_every!r}"
-            )
-        non_negative(self.settle_s, "loop.settle_s")
-        if self.delay_steps not in (0, 1):
-            raise ParameterError(f"loop.delay_steps must be 0 or 1, got {self.delay_steps!r}")
-        positive(self.integrator_step_s, "loop.integrator_step_s")
-        positive(self.max_elastic_m, "loop.max_elastic_m")
-        positive(self.max_elastic_rad, "loop.max_elastic_rad")
-        positive(self.elastic_output_unit_m, "loop.elastic_output_unit_m")
-        if not isinstance(self.model_latency_steps, int) or self.model_latency_steps < 0:
-            raise ParameterError(
-                "loop.model_latency_steps must be an integer >= 0, got "
-                f"{self.model_latency_steps!r}"
-            )
-        check_model_latency(
-            self.model_latency_steps, self.relinearize_every, "loop.", ParameterError
-        )
-        if not 0.0 <= self.bending_compensation <= 1.0:
-            raise ParameterError(
-                f"loop.bending_compensation must be in [0, 1], got {self.bending_compensation!r}"
-            )
-        if self.inertia_adaptation_s is not None:
-            positive(self.inertia_adaptation_s, "loop.inertia_adaptation_s")
-        if self.elastic_reference not in ELASTIC_REFERENCES:
-            raise ParameterError(
-                f"loop.elastic_reference must be one of {', '.join(ELASTIC_REFERENCES)}, "
-                f"got {self.elastic_reference!r}"
-            )
 
 
 @dataclass
@@ -375,7 +238,7 @@ def _compensation(
         return None
     return BendingCompensation(
         pred.model, trajectory, Ts, loop.penalised_outputs, loop.elastic_output_unit_m,
-        0.0 if loop.end_effector_outputs else loop.bending_compensation,
+        0.0 if loop.outputs == "end_effector" else loop.bending_compensation,
         loop.elastic_reference == "planned", plan,
     )  # fmt: skip
 
@@ -473,12 +336,12 @@ def run_closed_loop(
     sensors = Sensors(plant, sensor_settings, seed)
     pred = PredictionModel(
         prediction, Ts, sensor_settings.gauges, loop.penalised_outputs,
-        elastic_unit_m=loop.elastic_output_unit_m, end_effector_outputs=loop.end_effector_outputs,
-        input_substeps=loop.input_substeps,
+        elastic_unit_m=loop.elastic_output_unit_m,
+        end_effector_outputs=loop.outputs == "end_effector", input_substeps=loop.input_substeps,
     )  # fmt: skip
     sim = PlantSimulator(
-        plant, loop.integrator_step_s, method=loop.integrator_method,
-        rtol=loop.integrator_rtol, atol=loop.integrator_atol,
+        plant, loop.integrator_step_s, method=loop.method,
+        rtol=loop.rtol, atol=loop.atol,
     )  # fmt: skip
     diverged = DivergenceCheck(
         plant, loop.max_elastic_m, loop.max_elastic_rad, "simulation.max_elastic_m",
