@@ -3,19 +3,23 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Literal
+from typing import Annotated, ClassVar, Literal
 
 import numpy as np
+from pydantic import Field, model_validator
 
 from flexlink.errors import ConfigurationError, FlexlinkError
+from flexlink.settings import Condition, Settings
 from flexlink.validation import non_negative, positive, positive_int
 
 __all__ = [
     "MAX_TERMINAL_FACTOR",
+    "MAX_WEIGHT",
     "PAPER_OUTPUT_WEIGHTS",
     "TERMINAL_OPTIONS",
+    "MPCKeys",
     "MPCSettings",
     "check_horizons",
     "check_model_latency",
@@ -32,6 +36,11 @@ TERMINAL_OPTIONS: tuple[str, ...] = ("none", "output", "riccati")
 MAX_TERMINAL_FACTOR = 1e6
 """Largest ``terminal_factor``: beyond a million times the stage cost the QP's Hessian, in
 double precision, no longer sees the other stages (at 1e300 it is not positive definite)."""
+
+MAX_WEIGHT = 1e12
+"""Largest weight of a cost (per rad², per m², per (N m)²): the QP and the Riccati equation are
+solved in double precision, whose 16 digits a larger weight against the others' leaves without
+(a state weight of 1e300 made the LQR torque NaN)."""
 
 _SOLVERS = ("daqp", "quadprog")
 _ERR = ConfigurationError
@@ -252,3 +261,68 @@ class MPCSettings:
                 f"got {v.size}"
             )
         return np.broadcast_to(v, (n_z,)).astype(float)
+
+
+_Weight = Annotated[float, Field(ge=0.0, le=MAX_WEIGHT)]
+
+
+class MPCKeys(Settings):
+    """The MPC's own keys, declared once: the ``mpc`` kind of an experiment file's
+    ``[controller]`` table inherits them, and :meth:`mpc_settings` builds from them the
+    :class:`MPCSettings` the MPC runs with.
+
+    ``Hp`` and ``Hc`` are the prediction and control horizons (steps, ``Hc <= Hp``);
+    ``weight_q`` weighs each crank angle (per rad²), ``weight_elastic`` each penalised elastic
+    output (per m²), ``input_weight`` each torque increment (per (N m)²); ``solver`` solves the
+    QP; ``terminal`` is the terminal cost (:class:`MPCSettings`), scaled by
+    ``terminal_factor``.
+    """
+
+    Hp: int = Field(5, ge=1, le=500)  # prediction matrices grow as Hp²; 500 samples ~ 0.5 s
+    Hc: int = Field(5, ge=1, le=100)  # QP variables: Hc per motor
+    weight_q: _Weight = 4e4
+    weight_elastic: _Weight = 2e3
+    input_weight: float = Field(1.0, gt=0.0, le=MAX_WEIGHT)
+    solver: Literal["daqp", "quadprog"] = "daqp"
+    terminal: Literal["none", "output", "riccati"] = "none"
+    # a scale of the last stage's cost: past 1e6 the other stages vanish in double precision
+    terminal_factor: float = Field(1.0, ge=1e-6, le=MAX_TERMINAL_FACTOR)
+
+    conditional_keys: ClassVar[Mapping[str, Condition]] = {
+        "terminal_factor": ("terminal", lambda v: v != "none", 'terminal = "output" or "riccati"'),
+    }
+
+    @model_validator(mode="after")
+    def _horizons(self) -> MPCKeys:
+        check_horizons(self.Hp, self.Hc)
+        return self
+
+    def output_weights(self, n_q: int, n_elastic: int) -> tuple[float, ...]:
+        """The per-output weights: ``weight_q`` on each of the ``n_q`` crank angles, then
+        ``weight_elastic`` on each of the ``n_elastic`` penalised outputs."""
+        return (self.weight_q,) * n_q + (self.weight_elastic,) * n_elastic
+
+    def mpc_settings(
+        self,
+        Ts: float,
+        bounds: tuple[float, float],
+        rate_max: float,
+        n_q: int,
+        n_elastic: int,
+    ) -> MPCSettings:
+        """The :class:`MPCSettings` of these keys at sample time ``Ts`` (s), with the motors'
+        torque ``bounds`` (N m) and rate bound ``rate_max`` (N m/s), for ``n_q`` crank angles
+        and ``n_elastic`` penalised outputs."""
+        return MPCSettings(
+            Ts=Ts,
+            Hp=self.Hp,
+            Hc=self.Hc,
+            output_weights=self.output_weights(n_q, n_elastic),
+            input_weights=self.input_weight,
+            w_min=bounds[0],
+            w_max=bounds[1],
+            w_rate_max=rate_max,
+            terminal=self.terminal,
+            terminal_factor=self.terminal_factor,
+            solver=self.solver,
+        )

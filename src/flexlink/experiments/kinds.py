@@ -38,16 +38,12 @@ from dataclasses import dataclass
 from typing import Annotated, Any, ClassVar, Literal, Union
 
 import numpy as np
-from pydantic import Discriminator, Field, Tag, model_validator
+from pydantic import Discriminator, Field, Tag
 
 from flexlink.control.baselines import LinearQuadratic, PDFeedforward
 from flexlink.control.predictive import PredictiveController
 from flexlink.control.protocol import Controller
-from flexlink.control.settings import (
-    MAX_TERMINAL_FACTOR,
-    MPCSettings,
-    check_horizons,
-)
+from flexlink.control.settings import MAX_WEIGHT, MPCKeys
 from flexlink.dynamics import modal_analysis
 from flexlink.errors import ConfigurationError, UserCodeError
 from flexlink.estimation import EKFTuning, Estimator, ModelEKF
@@ -79,11 +75,6 @@ __all__ = [
     "ShapingController",
     "import_class",
 ]
-
-MAX_WEIGHT = 1e12
-"""Largest weight of a cost (per rad², per m², per (N m)²): the QP and the Riccati equation are
-solved in double precision, whose 16 digits a larger weight against the others' leaves without
-(a state weight of 1e300 made the LQR torque NaN)."""
 
 IMPORTED = "package.module:Class"
 """The union tag of the imported-class member (what an import path ``kind`` selects)."""
@@ -118,18 +109,9 @@ class ControllerBase(LoopTiming, _Kind):
         return {key: getattr(self, key) for key in LoopTiming.model_fields}
 
 
-class _PredictiveKeys(ControllerBase):
-    """The MPC's own keys (horizons, cost, solver), before the loop's input keys it sets."""
-
-    Hp: int = Field(5, ge=1, le=500)  # prediction matrices grow as Hp²; 500 samples ~ 0.5 s
-    Hc: int = Field(5, ge=1, le=100)  # QP variables: Hc per motor
-    weight_q: _Weight = 4e4
-    weight_elastic: _Weight = 2e3
-    input_weight: float = Field(1.0, gt=0.0, le=MAX_WEIGHT)
-    solver: Literal["daqp", "quadprog"] = "daqp"
-    terminal: Literal["none", "output", "riccati"] = "none"
-    # a scale of the last stage's cost: past 1e6 the other stages vanish in double precision
-    terminal_factor: float = Field(1.0, ge=1e-6, le=MAX_TERMINAL_FACTOR)
+class _PredictiveKeys(MPCKeys, ControllerBase):
+    """The MPC's own keys (:class:`~flexlink.control.settings.MPCKeys`: horizons, cost,
+    solver) after every kind's, before the loop's input keys it sets."""
 
 
 class MPCController(LoopInputs, _PredictiveKeys):
@@ -142,14 +124,9 @@ class MPCController(LoopInputs, _PredictiveKeys):
 
     conditional_keys: ClassVar[Mapping[str, Condition]] = {
         **ControllerBase.conditional_keys,
-        "terminal_factor": ("terminal", lambda v: v != "none", 'terminal = "output" or "riccati"'),
+        **MPCKeys.conditional_keys,
         **LoopInputs.conditional_keys,
     }
-
-    @model_validator(mode="after")
-    def _horizons(self) -> MPCController:
-        check_horizons(self.Hp, self.Hc)
-        return self
 
     def loop_keys(self) -> dict[str, Any]:
         """As :meth:`ControllerBase.loop_keys`, and the loop's input keys."""
@@ -421,19 +398,8 @@ def _make_mpc(section: MPCController, experiment: BuiltExperiment) -> Predictive
     penalised output; the loop's sample time and motor limits; the loop's input filter."""
     loop = experiment.loop
     n_q = experiment.prediction.n_q
-    settings = MPCSettings(
-        Ts=loop.Ts_s,
-        Hp=section.Hp,
-        Hc=section.Hc,
-        output_weights=(section.weight_q,) * n_q
-        + (section.weight_elastic,) * len(loop.penalised_outputs),
-        input_weights=section.input_weight,
-        w_min=loop.torque_min_Nm,
-        w_max=loop.torque_max_Nm,
-        w_rate_max=loop.torque_rate_max_Nm_s,
-        terminal=section.terminal,
-        terminal_factor=section.terminal_factor,
-        solver=section.solver,
+    settings = section.mpc_settings(
+        loop.Ts_s, loop.torque_bounds, loop.torque_rate_max_Nm_s, n_q, len(loop.penalised_outputs)
     )
     return PredictiveController(settings, _linearized(experiment), loop.input_filter(n_q))
 
