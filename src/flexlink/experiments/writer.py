@@ -40,6 +40,7 @@ from flexlink.results.closed_loop_io import (
     closed_loop_dataset,
     write_metrics,
 )
+from flexlink.results.folders import markers_of_other_kinds
 from flexlink.results.manifest import MANIFEST_FILE, read_manifest, write_manifest
 from flexlink.results.report import REPORT_FILE, ROBUSTNESS_ATTR
 from flexlink.simulation.closed_loop import ClosedLoopResult
@@ -52,9 +53,6 @@ __all__ = [
     "run_outputs",
     "save_record",
 ]
-
-_STUDY_OUTPUTS = {"index.parquet": "a sweep", "study.db": "a tuning"}
-"""Files that mark a study's directory, which a run never writes into, even with ``force``."""
 
 
 def run_outputs() -> tuple[str, ...]:
@@ -80,7 +78,7 @@ def check_output_dir(
         If it holds an earlier run's files and ``force`` is false.
     """
     check_writable_directory(out, option)
-    for name, what in _STUDY_OUTPUTS.items():
+    for name, what in markers_of_other_kinds("run").items():
         if (out / name).exists():  # its report.html is the study's: never replaced by a run's
             raise ConfigurationError(
                 f"{option} {str(out)!r} holds {what} ({name}); write the run to another directory"

@@ -27,6 +27,7 @@ from typing import Any
 
 from flexlink.atomic import atomic_path
 from flexlink.errors import ConfigurationError
+from flexlink.results.folders import INDEX_FILE
 
 __all__ = [
     "DONE_STATUSES",
@@ -40,7 +41,6 @@ __all__ = [
     "write_index",
 ]
 
-INDEX_FILE = "index.parquet"
 """Name of the run index in a sweep directory."""
 
 DONE_STATUSES = ("complete", "diverged")

@@ -53,8 +53,9 @@ from flexlink.errors import (
     OutputError,
 )
 from flexlink.interrupts import Interrupted, InterruptGuard
-from flexlink.results.closed_loop_io import METRICS_FILE, RUN_FILE, read_metrics
-from flexlink.results.manifest import MANIFEST_FILE, read_manifest
+from flexlink.results.closed_loop_io import METRICS_FILE, read_metrics
+from flexlink.results.folders import markers_of_other_kinds
+from flexlink.results.manifest import read_manifest
 from flexlink.studies.engine import (
     FAILURE_CLASSES,
     RunTask,
@@ -88,14 +89,6 @@ RUNS_DIR = "runs"
 
 FAILURE_EXIT_CODES = {"bug": EXIT_BUG, "user_code": EXIT_USER_CODE, "bad_input": EXIT_BAD_INPUT}
 """Exit code of a study with failed runs, by the runs' failure class, in order of precedence."""
-
-_FOREIGN = {
-    MANIFEST_FILE: "a run of `flexlink run`",
-    RUN_FILE: "a run of `flexlink run`",
-    METRICS_FILE: "a run of `flexlink run`",
-    "study.db": "a tuning of `flexlink tune`",
-}
-"""Files that make a folder something else than a sweep: it is never written into."""
 
 
 def study_exit_code(failed: dict[str, int], n_complete: int, n_diverged: int) -> int:
@@ -216,7 +209,7 @@ def check_sweep_out(spec: SweepSpec, out: Path, force: bool = False, cli: bool =
     if not is_directory(out, option):
         return
     names = _listing(out, option)
-    for name, what in _FOREIGN.items():
+    for name, what in markers_of_other_kinds("sweep").items():
         if name in names:
             raise OutputError(
                 f"{option} {str(out)!r} holds {what} ({name}); a sweep is written into a folder of "

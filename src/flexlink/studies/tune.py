@@ -70,6 +70,7 @@ from flexlink.errors import (
 from flexlink.experiments.config import ExperimentConfig
 from flexlink.experiments.runner import with_overrides
 from flexlink.interrupts import InterruptGuard
+from flexlink.results.folders import STUDY_FILE, markers_of_other_kinds
 from flexlink.studies.engine import check_scheduler_address, dask_client
 from flexlink.studies.index import FAILURE_CLASSES, INDEX_FILE, read_index
 from flexlink.studies.objective import Objective
@@ -102,14 +103,10 @@ __all__ = [
 
 STUDY_NAME = "flexlink-tune"
 """Name of the first study in ``study.db``; a study started with ``force`` adds ``-2``, ``-3``…"""
-STUDY_FILE = "study.db"
 TRIAL_FAILURES = ("diverged", *FAILURE_CLASSES, "objective")
 """Classes of a failed trial: a run diverged, a run failed (by its class), no objective value."""
 _TRIAL_EXIT_CODES = {"bug": EXIT_BUG, "user_code": EXIT_USER_CODE, "bad_input": EXIT_BAD_INPUT,
                      "objective": EXIT_BAD_INPUT, "diverged": EXIT_DIVERGED}  # fmt: skip
-_FOREIGN = {"manifest.json": "a run of `flexlink run`", "run.nc": "a run of `flexlink run`",
-            "metrics.json": "a run of `flexlink run`",
-            INDEX_FILE: "a sweep of `flexlink sweep`"}  # fmt: skip
 
 
 class SearchParam(_Table):
@@ -248,7 +245,7 @@ def check_tune_out(out: Path, cli: bool = False) -> None:
     check_writable_directory(out, option)
     if not is_directory(out, option):
         return
-    for name, what in _FOREIGN.items():
+    for name, what in markers_of_other_kinds("tuning").items():
         if exists(out / name, option):
             raise OutputError(
                 f"{option} {str(out)!r} holds {what} ({name}); a tuning is written into a folder "
