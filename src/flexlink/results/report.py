@@ -343,11 +343,11 @@ def report_html(
         items = "".join(f"<li>{html.escape(str(r))}</li>" for r in reasons)
         extra.append(f"<p><strong>Unhealthy:</strong></p><ul>{items}</ul>")
     warning = (metrics or {}).get("estimator_warning")
-    if warning:
+    limits = settings.get("limits") if isinstance(settings, Mapping) else None
+    required = isinstance(limits, Mapping) and limits.get("require_consistent_estimator")
+    if warning and not required:  # when a limit requires it, it is among the reasons above
         extra.append(f'<p class="warning"><strong>Warning:</strong> {html.escape(str(warning))}'
-                     " (a warning: no limit requires a consistent estimator)</p>"
-                     if "require_consistent_estimator" not in " ".join(map(str, reasons))
-                     else "")  # fmt: skip
+                     " (a warning: no limit requires a consistent estimator)</p>")  # fmt: skip
     untested = (metrics or {}).get("limits_not_tested") or []
     if untested:
         items = "".join(f"<li>{html.escape(str(r))}</li>" for r in untested)
